@@ -1,0 +1,56 @@
+"""Domains: batched numpy simulators, their gymnasium environments, and the registry.
+
+Importing this package registers every environment with gymnasium under ``safecli/…``.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from safecli.domains.base import (
+    GOAL,
+    OUTCOME_LABELS,
+    OUTCOME_NAMES,
+    RUNNING,
+    STARTED_TERMINAL,
+    TIMEOUT,
+    UNSAFE,
+    BatchedSim,
+    DomainSpec,
+    RowRNG,
+    StepResult,
+)
+from safecli.domains.registry import DOMAINS, get_domain
+
+__all__ = [
+    "DOMAINS",
+    "GOAL",
+    "OUTCOME_LABELS",
+    "OUTCOME_NAMES",
+    "RUNNING",
+    "STARTED_TERMINAL",
+    "TIMEOUT",
+    "UNSAFE",
+    "BatchedSim",
+    "DomainSpec",
+    "RowRNG",
+    "StepResult",
+    "get_domain",
+]
+
+
+def _register_all() -> None:
+    for spec in DOMAINS.values():
+        if spec.gym_id not in gym.registry:
+            gym.register(
+                id=spec.gym_id,
+                entry_point="safecli.domains.gym_env:SafeCLIEnv",
+                kwargs={
+                    "sim_cls": spec.sim_cls,
+                    "max_steps": spec.train_max_steps,
+                    **spec.default_options,
+                },
+            )
+
+
+_register_all()
