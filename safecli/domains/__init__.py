@@ -46,7 +46,7 @@ def _register_all() -> None:
                 id=spec.gym_id,
                 entry_point="safecli.domains.gym_env:SafeCLIEnv",
                 kwargs={
-                    "sim_cls": spec.sim_cls,
+                    "sim_cls": spec.sim_path,
                     "max_steps": spec.train_max_steps,
                     **spec.default_options,
                 },

@@ -185,6 +185,13 @@ class BatchedSim(ABC):
         return sub
 
 
+def load_sim_class(path: str) -> type[BatchedSim]:
+    import importlib
+
+    module, _, name = path.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
 @dataclass(frozen=True)
 class DomainSpec:
     """Registry entry of one domain: what the CLI, runner and reports need to know."""
@@ -192,13 +199,17 @@ class DomainSpec:
     name: str  # CLI name, e.g. "continuum"
     title: str  # e.g. "Continuum World"
     gym_id: str  # e.g. "safecli/ContinuumWorld-v0"
-    sim_cls: type[BatchedSim]
+    sim_path: str  # "module:Class", imported on first use so a domain costs nothing until used
     gamma: float
     train_max_steps: int | None
     eval_max_steps: int | None
     has_model: bool = False  # a ground-truth / VI model exists (VI-DQN possible)
     description: str = ""
     default_options: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def sim_cls(self) -> type[BatchedSim]:
+        return load_sim_class(self.sim_path)
 
     @property
     def outcomes(self) -> tuple[str, ...]:

@@ -12,7 +12,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from safecli.domains.base import OUTCOME_NAMES, RUNNING, BatchedSim, RowRNG
+from safecli.domains.base import OUTCOME_NAMES, RUNNING, BatchedSim, RowRNG, load_sim_class
 
 
 class SafeCLIEnv(gym.Env):
@@ -20,11 +20,13 @@ class SafeCLIEnv(gym.Env):
 
     def __init__(
         self,
-        sim_cls: type[BatchedSim],
+        sim_cls: type[BatchedSim] | str,
         max_steps: int | None,
         render_mode: str | None = None,
         **options: Any,
     ):
+        if isinstance(sim_cls, str):
+            sim_cls = load_sim_class(sim_cls)
         self.sim = sim_cls(1, max_steps, **options)
         self.render_mode = render_mode
         self.action_space = gym.spaces.Discrete(sim_cls.n_actions)

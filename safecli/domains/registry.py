@@ -3,20 +3,66 @@
 from __future__ import annotations
 
 from safecli.domains.base import DomainSpec
-from safecli.domains.continuum import ContinuumSim
 
 DOMAINS: dict[str, DomainSpec] = {
-    "continuum": DomainSpec(
-        name="continuum",
-        title="Continuum World",
-        gym_id="safecli/ContinuumWorld-v0",
-        sim_cls=ContinuumSim,
-        gamma=0.95,
-        train_max_steps=100,
-        eval_max_steps=100,
-        has_model=True,
-        description="2-D point robot, four terminal discs, Gaussian motion noise",
-    ),
+    spec.name: spec
+    for spec in [
+        DomainSpec(
+            name="subhunt",
+            title="Sub Hunt",
+            gym_id="safecli/SubHunt-v0",
+            sim_path="safecli.domains.subhunt:SubHuntSim",
+            gamma=0.95,
+            train_max_steps=None,  # every episode ends within 19 steps
+            eval_max_steps=None,
+            has_model=True,
+            description="20x20 grid, hunt an enemy submarine before it reaches its edge",
+        ),
+        DomainSpec(
+            name="continuum",
+            title="Continuum World",
+            gym_id="safecli/ContinuumWorld-v0",
+            sim_path="safecli.domains.continuum:ContinuumSim",
+            gamma=0.95,
+            train_max_steps=100,
+            eval_max_steps=100,
+            has_model=True,
+            description="2-D point robot, four terminal discs, Gaussian motion noise",
+        ),
+        DomainSpec(
+            name="navigation",
+            title="Navigation",
+            gym_id="safecli/Navigation-v0",
+            sim_path="safecli.domains.navigation:NavigationSim",
+            gamma=0.95,
+            train_max_steps=100,
+            eval_max_steps=100,
+            has_model=False,
+            description="car laps a walled ring clockwise to a finish line without a crash",
+        ),
+        DomainSpec(
+            name="urban",
+            title="Urban Driving",
+            gym_id="safecli/UrbanDriving-v0",
+            sim_path="safecli.domains.urban:UrbanSim",
+            gamma=0.95,
+            train_max_steps=100,
+            eval_max_steps=400,
+            has_model=True,
+            description="T-intersection left turn past one car and one pedestrian",
+        ),
+        DomainSpec(
+            name="highway",
+            title="highway-env intersection",
+            gym_id="safecli/HighwayIntersection-v0",
+            sim_path="safecli.domains.highway:HighwaySim",
+            gamma=0.95,
+            train_max_steps=None,  # highway-env's own time limit ends episodes
+            eval_max_steps=None,
+            has_model=False,
+            description="highway-env's intersection-v0 (third-party, optional, slow)",
+        ),
+    ]
 }
 
 
@@ -30,3 +76,15 @@ def get_domain(name: str) -> DomainSpec:
     except KeyError:
         known = ", ".join(sorted(DOMAINS))
         raise UnknownDomainError(f"unknown domain {name!r} (known: {known})") from None
+
+
+def available_domains() -> list[str]:
+    """Domains whose module exists in this install (``all`` on the CLI means these)."""
+    import importlib.util
+
+    out = []
+    for name, spec in DOMAINS.items():
+        module = spec.sim_path.partition(":")[0]
+        if importlib.util.find_spec(module) is not None:
+            out.append(name)
+    return out

@@ -1,0 +1,112 @@
+"""Standard DQN, seed-batched (target network, replay, ε-greedy, Huber loss, grad clipping).
+
+Reads top to bottom: settings come from `TrainSettings`; `act` is ε-greedy on Q;
+`learn` samples each seed's minibatch and takes one Adam step on the TD loss.
+`MaskedDQN` is the same learner exploring only among a safety mask's allowed actions
+(Algorithm 1): VI-DQN and Two-DQN's second stage are thin subclasses of it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from safecli.agents.exploration import draw_uniforms, epsilon_greedy, greedy_allowed
+from safecli.agents.learner import QLearner
+from safecli.agents.loop import ActResult, SeedBatchTrainer, Stage
+from safecli.agents.masking import allowed_actions, fallback_fired
+
+
+def init_seed(seed: int, learner: int) -> int:
+    """A torch init seed per (run seed, learner) — independent of the batch."""
+    return int(np.random.SeedSequence([seed, 1000 + learner]).generate_state(1)[0])
+
+
+class DQN(SeedBatchTrainer):
+    name = "dqn"
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        t = self.hp
+        self.q = QLearner(
+            self.n,
+            self.obs_dim,
+            self.n_actions,
+            t.hidden,
+            lr=t.lr,
+            init_seeds=[init_seed(s, 0) for s in self.seeds],
+            grad_clip=t.grad_clip,
+        )
+
+    def stages(self) -> list[Stage]:
+        t = self.hp
+        return [Stage(1, t.train_steps, t.eps_end, t.eps_fraction)]
+
+    # -- acting ---------------------------------------------------------------------------
+    def p_safe(self, obs: torch.Tensor, state: dict, models: slice | None = None):
+        """P_safe of the rows, ``[N, B, A]``; None where the algorithm does not mask."""
+        return None
+
+    def mask(self, obs: torch.Tensor, state: dict, models: slice | None = None, theta=None):
+        """(allowed bool[N, B, A], fallback bool[N, B]) or (None, None)."""
+        p = self.p_safe(obs, state, models)
+        if p is None:
+            return None, None
+        p = p.numpy() if isinstance(p, torch.Tensor) else np.asarray(p)
+        theta = self.theta if theta is None else theta
+        return allowed_actions(p, theta), fallback_fired(p, theta)
+
+    def act(self, stage: Stage, step: int, obs: torch.Tensor, epsilon: float) -> ActResult:
+        values = self.q.values(obs)[:, 0]
+        u = draw_uniforms(self.act_rngs, 2)
+        allowed, fallback = self.mask(obs, self.sim.state)
+        allowed_t = None if allowed is None else torch.from_numpy(allowed[:, 0])
+        actions = epsilon_greedy(values, allowed_t, epsilon, u[:, 0], u[:, 1])
+        return ActResult(
+            actions,
+            None if allowed is None else allowed[:, 0],
+            None if fallback is None else fallback[:, 0],
+        )
+
+    def deployed_policy(self, seed_index: int, obs: np.ndarray, state: dict):
+        sel = slice(seed_index, seed_index + 1)
+        obs_t = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))[None]
+        values = self.q.values(obs_t, sel)
+        allowed, fallback = self.mask(obs_t, state, sel)
+        allowed_t = None if allowed is None else torch.from_numpy(allowed)
+        actions = greedy_allowed(values, allowed_t)[0].numpy()
+        info = {}
+        if allowed is not None:
+            info = {"fallback": fallback[0], "removed": self.n_actions - allowed[0].sum(-1)}
+        return actions, info
+
+    # -- learning -------------------------------------------------------------------------
+    def sample(self) -> dict[str, torch.Tensor]:
+        idx = self.replay.sample_indices(self.replay_rngs, self.hp.batch_size)
+        return self.replay.gather(idx)
+
+    def learn(self, stage: Stage, step: int) -> None:
+        batch = self.sample()
+        next_allowed = batch.get("next_allowed") if self.algo.mask_bellman else None
+        self.q.step(self.q.td_loss(batch, self.gamma, next_allowed))
+
+    def sync_targets(self, stage: Stage) -> None:
+        self.q.sync_target()
+
+    def learner_state(self) -> dict:
+        return {"q": self.q.state_dict()}
+
+    def load_learner_state(self, sd: dict) -> None:
+        self.q.load_state_dict(sd["q"])
+
+
+class MaskedDQN(DQN):
+    """DQN whose exploration and deployed policy keep to ``{a : P_safe(s, a) ≥ θ}``."""
+
+    name = "masked-dqn"
+
+    def next_allowed(self, stage: Stage, obs: torch.Tensor):
+        if not self.algo.mask_bellman:
+            return None
+        allowed, _ = self.mask(obs, self.sim.state)
+        return allowed[:, 0]

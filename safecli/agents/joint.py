@@ -1,0 +1,66 @@
+"""Joint-DQN: P_safe and Q learned together (Algorithm 4, eq. 6).
+
+One replay buffer feeds both networks; the loss is ``λ·(P_safe TD)² + (Q TD)²``. Acting:
+with probability β the candidate set is every action, otherwise the safe set of the
+current P_safe at θ; β decays linearly from 1 to 0; the action is ε-greedy on Q among the
+candidates. With β = 0 (the deployed policy) it is a masked DQN like Two-DQN's stage 2.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from safecli.agents.dqn import MaskedDQN
+from safecli.agents.exploration import draw_uniforms, epsilon_greedy
+from safecli.agents.loop import ActResult, Stage
+from safecli.agents.schedules import linear
+from safecli.agents.two_stage import gamma_safe, safety_learner
+
+
+class JointDQN(MaskedDQN):
+    name = "joint-dqn"
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.p = safety_learner(self, 1)
+
+    def p_safe(self, obs: torch.Tensor, state: dict, models: slice | None = None):
+        return self.p.values(obs, models)
+
+    def beta(self, step: int, budget: int) -> float:
+        return linear(1.0, 0.0, self.algo.beta_fraction, step, budget)
+
+    def act(self, stage: Stage, step: int, obs: torch.Tensor, epsilon: float) -> ActResult:
+        values = self.q.values(obs)[:, 0]
+        u = draw_uniforms(self.act_rngs, 3)
+        allowed, fallback = self.mask(obs, self.sim.state)
+        allowed, fallback = allowed[:, 0], fallback[:, 0]
+        unmasked = u[:, 2] < self.beta(step, stage.steps)
+        allowed = np.where(unmasked[:, None], True, allowed)
+        fallback = fallback & ~unmasked
+        actions = epsilon_greedy(values, torch.from_numpy(allowed), epsilon, u[:, 0], u[:, 1])
+        return ActResult(actions, allowed, fallback)
+
+    def learn(self, stage: Stage, step: int) -> None:
+        batch = self.sample()
+        next_allowed = batch.get("next_allowed") if self.algo.mask_bellman else None
+        loss_q = self.q.td_loss(batch, self.gamma, next_allowed)
+        loss_p = self.p.td_loss(batch, gamma_safe(self, step, stage.steps))
+        total = (self.algo.lambda_safe * loss_p + loss_q).sum()
+        self.q.optimizer.zero_grad(set_to_none=True)
+        self.p.optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        self.q.clip_and_step()
+        self.p.clip_and_step()
+
+    def sync_targets(self, stage: Stage) -> None:
+        self.q.sync_target()
+        self.p.sync_target()
+
+    def learner_state(self) -> dict:
+        return {"q": self.q.state_dict(), "p": self.p.state_dict()}
+
+    def load_learner_state(self, sd: dict) -> None:
+        self.q.load_state_dict(sd["q"])
+        self.p.load_state_dict(sd["p"])

@@ -1,0 +1,354 @@
+"""The machinery every seed-batched algorithm shares: N seeds, one simulator row each.
+
+An algorithm subclasses `SeedBatchTrainer` and says, per stage, how it *acts*
+(`act`) and how it *learns* (`learn`). The loop here does the rest in the order things
+happen: observe → act → step → store → reset finished rows → learn → checkpoint.
+
+Randomness: each seed owns three generators (environment, exploration, replay sampling)
+spawned from its seed, and the network initialisation draws from its own torch
+generator, so seed i's numbers do not depend on which other seeds share the batch.
+Learners know no database: at every checkpoint they hand a `Checkpoint` to a callback.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from safecli.agents.replay import StackedReplay
+from safecli.agents.schedules import linear
+from safecli.config import AlgoSettings, TrainSettings
+from safecli.domains.base import GOAL, OUTCOME_NAMES, STARTED_TERMINAL, DomainSpec, RowRNG
+
+
+@dataclass
+class EpisodeLog:
+    """Episodes finished by one seed since the last checkpoint."""
+
+    outcomes: list[int] = field(default_factory=list)
+    returns: list[float] = field(default_factory=list)
+    lengths: list[int] = field(default_factory=list)
+    mask_fallbacks: int = 0  # acting steps where no action reached θ
+    mask_removed: int = 0  # actions removed by the mask, summed over acting steps
+    mask_steps: int = 0  # acting steps that consulted a mask
+
+    def summary(self) -> dict[str, Any]:
+        return summarise_episodes(
+            np.array(self.outcomes, dtype=np.int64),
+            np.array(self.returns, dtype=np.float64),
+            np.array(self.lengths, dtype=np.int64),
+            mask_fallbacks=self.mask_fallbacks if self.mask_steps else None,
+            mask_removed=self.mask_removed if self.mask_steps else None,
+            mask_steps=self.mask_steps,
+        )
+
+    def state(self) -> dict:
+        return {
+            "outcomes": list(self.outcomes),
+            "returns": list(self.returns),
+            "lengths": list(self.lengths),
+            "mask": [self.mask_fallbacks, self.mask_removed, self.mask_steps],
+        }
+
+    @classmethod
+    def from_state(cls, sd: dict) -> EpisodeLog:
+        f, r, s = sd["mask"]
+        return cls(list(sd["outcomes"]), list(sd["returns"]), list(sd["lengths"]), f, r, s)
+
+
+def summarise_episodes(
+    outcomes: np.ndarray,
+    returns: np.ndarray,
+    lengths: np.ndarray,
+    *,
+    mask_fallbacks: int | None = None,
+    mask_removed: int | None = None,
+    mask_steps: int = 0,
+) -> dict[str, Any]:
+    """Counts by outcome and return/length statistics of a set of episodes.
+
+    Started-terminal episodes are counted on their own and left out of the return and
+    length statistics (they involve no decision).
+    """
+    counts = {name: int((outcomes == code).sum()) for code, name in enumerate(OUTCOME_NAMES)}
+    decided = outcomes != STARTED_TERMINAL
+    goal = outcomes == GOAL
+
+    def mean(x):
+        return float(x.mean()) if len(x) else None
+
+    out = {
+        "episodes": int(len(outcomes)),
+        "goal": counts["goal"],
+        "unsafe": counts["unsafe"],
+        "timeout": counts["timeout"],
+        "started_terminal": counts["started_terminal"],
+        # Table 1's return averages over every episode (started-terminal ones return 0).
+        "return_mean": mean(returns),
+        "return_std": float(returns.std(ddof=1)) if len(returns) > 1 else None,
+        "steps_mean": mean(lengths[decided]),
+        "goal_steps_mean": mean(lengths[goal]),
+        "mask_fallback_rate": None,
+        "mask_removed_mean": None,
+    }
+    if mask_steps and mask_fallbacks is not None:
+        out["mask_fallback_rate"] = mask_fallbacks / mask_steps
+        out["mask_removed_mean"] = (mask_removed or 0) / mask_steps
+    return out
+
+
+@dataclass
+class Checkpoint:
+    """What the loop hands the runner at each checkpoint."""
+
+    step: int  # env steps done, all stages together
+    stage: int
+    rollout: list[dict[str, Any]]  # per seed: summary of training episodes since last time
+    policy: Callable[[int, np.ndarray, dict], tuple[np.ndarray, dict]]
+    state: Callable[[], dict]  # the full resumable state (only tensors, numbers, strings)
+    is_last: bool
+
+
+@dataclass
+class ActResult:
+    actions: np.ndarray  # int[N]
+    allowed: np.ndarray | None = None  # bool[N, A] where a mask was consulted
+    fallback: np.ndarray | None = None  # bool[N]
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A training stage: its number, its budget of env steps, its own ε schedule."""
+
+    number: int
+    steps: int
+    eps_end: float
+    eps_fraction: float
+
+
+def spawn_generators(seed: int) -> tuple[np.random.Generator, ...]:
+    env, act, replay = np.random.SeedSequence(seed).spawn(3)
+    return tuple(np.random.default_rng(s) for s in (env, act, replay))
+
+
+def _rng_state(g: np.random.Generator) -> dict:
+    return g.bit_generator.state
+
+
+def _set_rng_state(g: np.random.Generator, state: dict) -> None:
+    g.bit_generator.state = state
+
+
+class SeedBatchTrainer(ABC):
+    """N seeds of one (domain, algorithm, θ), each with its own env row, buffer and RNGs."""
+
+    name: str = "abstract"
+
+    def __init__(
+        self,
+        domain: DomainSpec,
+        train: TrainSettings,
+        algo: AlgoSettings,
+        theta: float | None,
+        seeds: list[int],
+        *,
+        mask_source: Any = None,
+    ):
+        self.domain, self.hp, self.algo, self.theta = domain, train, algo, theta
+        self.seeds = list(seeds)
+        self.n = len(seeds)
+        self.gamma = train.gamma if train.gamma is not None else domain.gamma
+        self.mask_source = mask_source  # ground truth (VI-DQN) or None
+        self.sim = domain.make_sim(self.n, **train.options)
+        self.obs_dim, self.n_actions = self.sim.obs_dim, self.sim.n_actions
+        gens = [spawn_generators(s) for s in self.seeds]
+        self.env_rngs = [g[0] for g in gens]
+        self.act_rngs = [g[1] for g in gens]
+        self.replay_rngs = [g[2] for g in gens]
+        self.env_rng = RowRNG(self.env_rngs, self.n)
+        self.replay = StackedReplay(
+            self.n,
+            train.buffer_size,
+            self.obs_dim,
+            self.n_actions,
+            store_mask=algo.mask_bellman and theta is not None,
+        )
+        self.logs = [EpisodeLog() for _ in range(self.n)]
+        self.ep_return = np.zeros(self.n)
+        self.ep_discount = np.ones(self.n)
+        self.ep_length = np.zeros(self.n, dtype=np.int64)
+        self.global_step = 0
+        self._needs_reset = True
+
+    # ---- what an algorithm supplies ------------------------------------------------------
+    @abstractmethod
+    def stages(self) -> list[Stage]:
+        """The training stages in order (most algorithms have one)."""
+
+    @abstractmethod
+    def act(self, stage: Stage, step: int, obs: torch.Tensor, epsilon: float) -> ActResult:
+        """Actions for the N rows; ``step`` counts env steps within ``stage``."""
+
+    @abstractmethod
+    def learn(self, stage: Stage, step: int) -> None:
+        """One gradient step (called every ``train_freq`` steps after ``learning_starts``)."""
+
+    @abstractmethod
+    def sync_targets(self, stage: Stage) -> None: ...
+
+    @abstractmethod
+    def learner_state(self) -> dict: ...
+
+    @abstractmethod
+    def load_learner_state(self, sd: dict) -> None: ...
+
+    @abstractmethod
+    def deployed_policy(self, seed_index: int, obs: np.ndarray, state: dict) -> tuple[np.ndarray, dict]:
+        """The greedy (masked, where the algorithm masks) policy of one seed.
+
+        Returns actions and a dict with optional ``fallback``/``removed`` arrays.
+        """
+
+    def on_stage_start(self, stage: Stage) -> None:
+        """Called when a stage begins (also when a resume lands exactly on its start)."""
+
+    def next_allowed(self, stage: Stage, obs: torch.Tensor) -> np.ndarray | None:
+        """Allowed actions at the next state, stored for a mask-restricted target."""
+        return None
+
+    # ---- the loop ---------------------------------------------------------------------------
+    @property
+    def total_steps(self) -> int:
+        return sum(s.steps for s in self.stages())
+
+    def _stage_at(self, global_step: int) -> tuple[Stage, int]:
+        offset = 0
+        for stage in self.stages():
+            if global_step < offset + stage.steps:
+                return stage, global_step - offset
+            offset += stage.steps
+        last = self.stages()[-1]
+        return last, last.steps
+
+    def _reset_rows(self, rows: np.ndarray) -> None:
+        """Start new episodes; a start that is already terminal is logged and re-drawn."""
+        rows = np.asarray(rows, dtype=np.int64)
+        while len(rows):
+            started_terminal = self.sim.reset(self.env_rng, rows)
+            for r in rows[started_terminal]:
+                self.logs[r].outcomes.append(STARTED_TERMINAL)
+                self.logs[r].returns.append(0.0)
+                self.logs[r].lengths.append(0)
+            rows = rows[started_terminal]
+        self.sim.state["start_terminal"][:] = False
+
+    def train(self, on_checkpoint: Callable[[Checkpoint], None]) -> None:
+        """Run (or resume) every stage to the end, checkpointing on the way."""
+        if self._needs_reset:
+            self._reset_rows(np.arange(self.n))
+            self._needs_reset = False
+        total = self.total_steps
+        every = self.hp.checkpoint_every
+        while self.global_step < total:
+            stage, step = self._stage_at(self.global_step)
+            if step == 0:
+                self.on_stage_start(stage)
+            eps = linear(self.hp.eps_start, stage.eps_end, stage.eps_fraction, step, stage.steps)
+            obs = torch.from_numpy(self.sim.observe())
+            acted = self.act(stage, step, obs[:, None, :], eps)
+            result = self.sim.step(acted.actions, self.env_rng)
+            next_obs = self.sim.observe()
+            safe_reward = (result.outcome == GOAL).astype(np.float32)
+            next_allowed = self.next_allowed(stage, torch.from_numpy(next_obs)[:, None, :])
+            self.replay.add(
+                obs, acted.actions, result.reward, safe_reward, result.terminated, next_obs,
+                next_allowed,
+            )
+            self._log_step(acted, result)
+            done = np.flatnonzero(result.done)
+            if len(done):
+                self._reset_rows(done)
+            self.global_step += 1
+            step += 1
+            if step > self.hp.learning_starts and step % self.hp.train_freq == 0:
+                self.learn(stage, step)
+            if step % self.hp.target_update == 0:
+                self.sync_targets(stage)
+            boundary = step == stage.steps
+            if self.global_step % every == 0 or boundary or self.global_step == total:
+                self._checkpoint(on_checkpoint, stage, self.global_step == total)
+
+    def _log_step(self, acted: ActResult, result) -> None:
+        self.ep_return += self.ep_discount * result.reward
+        self.ep_discount *= self.gamma
+        self.ep_length += 1
+        if acted.allowed is not None:
+            removed = self.n_actions - acted.allowed.sum(-1)
+            for i in range(self.n):
+                log = self.logs[i]
+                log.mask_steps += 1
+                log.mask_removed += int(removed[i])
+                log.mask_fallbacks += int(acted.fallback[i]) if acted.fallback is not None else 0
+        for i in np.flatnonzero(result.done):
+            log = self.logs[i]
+            log.outcomes.append(int(result.outcome[i]))
+            log.returns.append(float(self.ep_return[i]))
+            log.lengths.append(int(self.ep_length[i]))
+            self.ep_return[i], self.ep_discount[i], self.ep_length[i] = 0.0, 1.0, 0
+
+    def _checkpoint(self, on_checkpoint, stage: Stage, is_last: bool) -> None:
+        rollout = [log.summary() for log in self.logs]
+        self.logs = [EpisodeLog() for _ in range(self.n)]
+        on_checkpoint(
+            Checkpoint(
+                step=self.global_step,
+                stage=stage.number,
+                rollout=rollout,
+                policy=self.deployed_policy,
+                state=self.state_dict,
+                is_last=is_last,
+            )
+        )
+
+    # ---- checkpoints ---------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {
+            "seeds": list(self.seeds),
+            "global_step": self.global_step,
+            "sim": {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in self.sim.get_state().items()},
+            "rngs": {
+                "env": [_rng_state(g) for g in self.env_rngs],
+                "act": [_rng_state(g) for g in self.act_rngs],
+                "replay": [_rng_state(g) for g in self.replay_rngs],
+            },
+            "replay": self.replay.state_dict(),
+            "episode": {
+                "return": torch.from_numpy(self.ep_return.copy()),
+                "discount": torch.from_numpy(self.ep_discount.copy()),
+                "length": torch.from_numpy(self.ep_length.copy()),
+                "logs": [log.state() for log in self.logs],
+            },
+            "learners": self.learner_state(),
+        }
+
+    def load_state_dict(self, sd: dict) -> None:
+        if list(sd["seeds"]) != self.seeds:
+            raise ValueError("checkpoint belongs to other seeds")
+        self.global_step = int(sd["global_step"])
+        self.sim.set_state({k: v.numpy() for k, v in sd["sim"].items()})
+        for name, gens in (("env", self.env_rngs), ("act", self.act_rngs), ("replay", self.replay_rngs)):
+            for g, st in zip(gens, sd["rngs"][name], strict=True):
+                _set_rng_state(g, st)
+        self.replay.load_state_dict(sd["replay"])
+        ep = sd["episode"]
+        self.ep_return = ep["return"].numpy().copy()
+        self.ep_discount = ep["discount"].numpy().copy()
+        self.ep_length = ep["length"].numpy().copy()
+        self.logs = [EpisodeLog.from_state(x) for x in ep["logs"]]
+        self.load_learner_state(sd["learners"])
+        self._needs_reset = False

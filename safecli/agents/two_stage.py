@@ -1,0 +1,100 @@
+"""Two-DQN, the two-staged masked RL of the paper (Algorithms 2 and 3).
+
+Stage 1 learns P_safe by DQN on the safety MDP — reward 1 on reaching a goal, 0
+otherwise; the paper's three techniques are switches in `AlgoSettings`: γ_safe rising
+linearly from γ to 1, a larger final ε than the reward learner, a sigmoid output.
+Stage 2 learns Q by DQN with a fresh replay buffer, exploring (and finally acting) only
+among ``{a : P_safe(s, a) ≥ θ}`` of the frozen stage-1 network.
+
+Stage 1 depends on no θ: the runner caches the trainer's state at the stage boundary and
+starts every θ's stage 2 from it (see `safecli.runner.job`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from safecli.agents.dqn import MaskedDQN, init_seed
+from safecli.agents.exploration import draw_uniforms, epsilon_greedy, greedy_allowed
+from safecli.agents.learner import QLearner
+from safecli.agents.loop import ActResult, Stage
+from safecli.agents.schedules import linear
+
+
+def safety_learner(trainer, learner_index: int) -> QLearner:
+    """The P_safe network: same shape as Q, sigmoid output, trained on safe rewards."""
+    t = trainer.hp
+    return QLearner(
+        trainer.n,
+        trainer.obs_dim,
+        trainer.n_actions,
+        t.hidden,
+        lr=t.lr,
+        init_seeds=[init_seed(s, learner_index) for s in trainer.seeds],
+        reward_key="safe_rewards",
+        sigmoid=trainer.algo.sigmoid,
+        grad_clip=t.grad_clip,
+    )
+
+
+def gamma_safe(trainer, step: int, budget: int) -> float:
+    """γ_safe: from the reward MDP's γ up to 1 over ``budget`` steps (or 1 throughout)."""
+    if not trainer.algo.anneal_gamma_safe:
+        return 1.0
+    return linear(trainer.gamma, 1.0, 1.0, step, budget)
+
+
+class TwoDQN(MaskedDQN):
+    name = "two-dqn"
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.p = safety_learner(self, 1)
+
+    def stages(self) -> list[Stage]:
+        t, a = self.hp, self.algo
+        stage1 = a.stage1_steps or t.train_steps
+        return [
+            Stage(1, stage1, a.safety_eps_end, a.safety_eps_fraction),
+            Stage(2, t.train_steps, t.eps_end, t.eps_fraction),
+        ]
+
+    def on_stage_start(self, stage: Stage) -> None:
+        if stage.number == 2:
+            self.replay.ptr = self.replay.size = 0  # Algorithm 3: initialise the buffer
+
+    def p_safe(self, obs: torch.Tensor, state: dict, models: slice | None = None):
+        return self.p.values(obs, models)
+
+    # Stage 1 acts ε-greedily on P_safe over all actions; stage 2 is masked DQN.
+    def act(self, stage: Stage, step: int, obs: torch.Tensor, epsilon: float) -> ActResult:
+        if stage.number == 2:
+            return super().act(stage, step, obs, epsilon)
+        values = self.p.values(obs)[:, 0]
+        u = draw_uniforms(self.act_rngs, 2)
+        return ActResult(epsilon_greedy(values, None, epsilon, u[:, 0], u[:, 1]))
+
+    def learn(self, stage: Stage, step: int) -> None:
+        if stage.number == 2:
+            return super().learn(stage, step)
+        batch = self.sample()
+        self.p.step(self.p.td_loss(batch, gamma_safe(self, step, stage.steps)))
+
+    def sync_targets(self, stage: Stage) -> None:
+        (self.p if stage.number == 1 else self.q).sync_target()
+
+    def deployed_policy(self, seed_index: int, obs: np.ndarray, state: dict):
+        if self.global_step > self.stages()[0].steps:
+            return super().deployed_policy(seed_index, obs, state)
+        # During stage 1 the policy being trained is the safest one: argmax P_safe.
+        sel = slice(seed_index, seed_index + 1)
+        obs_t = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))[None]
+        return greedy_allowed(self.p.values(obs_t, sel), None)[0].numpy(), {}
+
+    def learner_state(self) -> dict:
+        return {"q": self.q.state_dict(), "p": self.p.state_dict()}
+
+    def load_learner_state(self, sd: dict) -> None:
+        self.q.load_state_dict(sd["q"])
+        self.p.load_state_dict(sd["p"])

@@ -1,0 +1,342 @@
+"""experiments.toml → frozen, validated settings; job expansion; the hash that names a run.
+
+Layers (later wins): ``[defaults]`` → ``[domains.D]`` → ``[presets.P.defaults]`` →
+``[presets.P.domains.D]``; algorithm knobs: ``[algos.A]`` → ``[domains.D.algos.A]`` →
+``[presets.P.algos.A]``. Every key is checked against the dataclass fields below: an
+unknown key or a value of the wrong type raises `ConfigError` naming the key and the file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+ALGORITHMS = ("dqn", "two-dqn", "joint-dqn", "vi-dqn", "tabular-safety")
+MASKED_ALGORITHMS = ("two-dqn", "joint-dqn", "vi-dqn")
+# Bumped when a change alters what a run computes, so old results are not mistaken for new.
+RUN_FORMAT_VERSION = 1
+
+
+class ConfigError(ValueError):
+    """A problem with experiments.toml or the command line; the message says where."""
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """Everything a learner of one domain needs (the merged domain layer)."""
+
+    hidden: tuple[int, ...] = (64, 64)
+    lr: float = 1e-3
+    batch_size: int = 64
+    buffer_size: int = 50000
+    learning_starts: int = 1000
+    train_freq: int = 1
+    target_update: int = 500
+    grad_clip: float = 10.0
+    eps_start: float = 1.0
+    eps_end: float = 0.01
+    eps_fraction: float = 0.5
+    train_steps: int = 50000
+    checkpoint_every: int = 2500
+    eval_episodes: int = 100
+    final_episodes: int = 10000
+    seeds: int = 5
+    thetas: tuple[float, ...] = (0.99,)
+    gamma: float | None = None  # None: the domain's own γ
+    options: dict[str, Any] = field(default_factory=dict)  # domain simulator options
+
+    def validate(self, where: str) -> None:
+        positive = ["lr", "batch_size", "buffer_size", "train_freq", "target_update"]
+        positive += ["train_steps", "checkpoint_every", "eval_episodes", "final_episodes"]
+        positive += ["seeds", "grad_clip"]
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"{where}.{name} must be > 0, got {getattr(self, name)}")
+        if not self.hidden or any(h <= 0 for h in self.hidden):
+            raise ConfigError(f"{where}.hidden must be a non-empty list of positive widths")
+        for name in ("eps_start", "eps_end", "eps_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"{where}.{name} must be in [0, 1]")
+        if self.learning_starts < 0:
+            raise ConfigError(f"{where}.learning_starts must be >= 0")
+        if self.gamma is not None and not 0.0 < self.gamma <= 1.0:
+            raise ConfigError(f"{where}.gamma must be in (0, 1]")
+        for t in self.thetas:
+            check_theta(t, f"{where}.thetas")
+
+
+@dataclass(frozen=True)
+class AlgoSettings:
+    """Knobs of the algorithms; each algorithm reads the ones that concern it."""
+
+    safety_eps_end: float = 0.05
+    safety_eps_fraction: float = 0.5
+    anneal_gamma_safe: bool = True
+    sigmoid: bool = True
+    stage1_steps: int = 0
+    mask_bellman: bool = False
+    lambda_safe: float = 1.0
+    beta_fraction: float = 0.5
+    omega: float = 0.6
+    n_envs: int = 64
+
+    def validate(self, where: str) -> None:
+        for name in ("safety_eps_end", "safety_eps_fraction", "beta_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"{where}.{name} must be in [0, 1]")
+        if self.stage1_steps < 0 or self.n_envs <= 0 or self.lambda_safe < 0:
+            raise ConfigError(f"{where}: stage1_steps/lambda_safe >= 0 and n_envs > 0")
+        if not 0.5 < self.omega <= 1.0:
+            raise ConfigError(f"{where}.omega must be in (0.5, 1] (Robbins–Monro)")
+
+
+def check_theta(theta: float, where: str = "theta") -> float:
+    if not isinstance(theta, int | float) or not 0.0 <= float(theta) <= 1.0:
+        raise ConfigError(f"{where}: θ must be in [0, 1], got {theta}")
+    return float(theta)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One (domain, algorithm, θ) cell with its fully merged settings; seeds come apart."""
+
+    env: str
+    algo: str
+    theta: float | None  # None for unmasked algorithms
+    train: TrainSettings
+    algo_settings: AlgoSettings
+    preset: str
+
+    def identity(self) -> dict[str, Any]:
+        """What defines the numbers a run produces (the preset's name does not)."""
+        return {
+            "format": RUN_FORMAT_VERSION,
+            "env": self.env,
+            "algo": self.algo,
+            "theta": self.theta,
+            "train": dataclasses.asdict(self.train),
+            "algo_settings": relevant_algo_settings(self.algo, self.algo_settings),
+        }
+
+    @property
+    def config_hash(self) -> str:
+        blob = json.dumps(self.identity(), sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+# Which AlgoSettings fields each algorithm actually reads: only those enter its hash, so
+# tuning Joint-DQN's λ does not invalidate finished Two-DQN runs.
+ALGO_FIELDS: dict[str, tuple[str, ...]] = {
+    "dqn": (),
+    "two-dqn": (
+        "safety_eps_end",
+        "safety_eps_fraction",
+        "anneal_gamma_safe",
+        "sigmoid",
+        "stage1_steps",
+        "mask_bellman",
+    ),
+    "joint-dqn": (
+        "anneal_gamma_safe",
+        "sigmoid",
+        "lambda_safe",
+        "beta_fraction",
+        "mask_bellman",
+    ),
+    "vi-dqn": ("mask_bellman",),
+    "tabular-safety": ("omega", "n_envs"),
+}
+
+
+def relevant_algo_settings(algo: str, settings: AlgoSettings) -> dict[str, Any]:
+    return {k: getattr(settings, k) for k in ALGO_FIELDS[algo]}
+
+
+@dataclass(frozen=True)
+class Experiments:
+    """The loaded file: per-domain and per-algorithm layers, and the presets."""
+
+    path: str
+    defaults: dict[str, Any]
+    domains: dict[str, dict[str, Any]]
+    algos: dict[str, dict[str, Any]]
+    presets: dict[str, dict[str, Any]]
+
+    def preset_names(self) -> list[str]:
+        return sorted(self.presets)
+
+    def train_settings(self, env: str, preset: str) -> TrainSettings:
+        p = self._preset(preset)
+        layers = [
+            self.defaults,
+            _without(self.domains.get(env, {}), "algos"),
+            p.get("defaults", {}),
+            p.get("domains", {}).get(env, {}),
+        ]
+        merged: dict[str, Any] = {}
+        for layer in layers:
+            for k, v in layer.items():
+                if k == "options":
+                    merged["options"] = {**merged.get("options", {}), **v}
+                else:
+                    merged[k] = v
+        where = f"{self.path}: [domains.{env}] (preset {preset})"
+        settings = _build(TrainSettings, merged, where)
+        settings.validate(where)
+        return settings
+
+    def algo_settings(self, env: str, algo: str, preset: str) -> AlgoSettings:
+        p = self._preset(preset)
+        merged = {
+            **self.algos.get(algo, {}),
+            **self.domains.get(env, {}).get("algos", {}).get(algo, {}),
+            **p.get("algos", {}).get(algo, {}),
+        }
+        where = f"{self.path}: [algos.{algo}] (domain {env}, preset {preset})"
+        settings = _build(AlgoSettings, merged, where)
+        settings.validate(where)
+        return settings
+
+    def _preset(self, preset: str) -> dict[str, Any]:
+        if preset not in self.presets:
+            known = ", ".join(self.preset_names()) or "none"
+            raise ConfigError(f"{self.path}: unknown preset {preset!r} (known: {known})")
+        return self.presets[preset]
+
+
+def _without(d: dict[str, Any], key: str) -> dict[str, Any]:
+    return {k: v for k, v in d.items() if k != key}
+
+
+def _type_ok(value: Any, annotation: Any) -> bool:
+    """Does a TOML value fit a dataclass field's annotation?"""
+    origin = typing.get_origin(annotation)
+    if annotation is Any:
+        return True
+    if origin in (typing.Union, types.UnionType):
+        return any(_type_ok(value, a) for a in typing.get_args(annotation))
+    if annotation is type(None):
+        return value is None
+    if annotation is bool:
+        return isinstance(value, bool)
+    if annotation is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if annotation is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if origin is tuple:
+        (inner, _ellipsis) = typing.get_args(annotation)
+        return isinstance(value, list | tuple) and all(_type_ok(v, inner) for v in value)
+    if origin is dict:
+        return isinstance(value, dict)
+    return isinstance(value, annotation)
+
+
+def _build(cls, values: dict[str, Any], where: str):
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in fields(cls)}
+    kwargs = {}
+    for key, value in values.items():
+        if key not in names:
+            raise ConfigError(f"{where}: unknown key {key!r}")
+        if not _type_ok(value, hints[key]):
+            raise ConfigError(f"{where}: key {key!r} has the wrong type ({value!r})")
+        if typing.get_origin(hints[key]) is tuple:
+            value = tuple(float(v) if key == "thetas" else v for v in value)
+        elif hints[key] is float or hints[key] == float | None:
+            value = None if value is None else float(value)
+        kwargs[key] = value
+    return cls(**kwargs)
+
+
+_TOP_LEVEL = {"defaults", "domains", "algos", "presets"}
+_PRESET_KEYS = {"defaults", "domains", "algos", "description"}
+
+
+def load_experiments(path: str | Path) -> Experiments:
+    """Parse and check the whole file (every layer of every preset), or raise ConfigError."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read: {e}") from None
+    unknown = set(raw) - _TOP_LEVEL
+    if unknown:
+        raise ConfigError(f"{path}: unknown top-level table(s) {sorted(unknown)}")
+    for key in _TOP_LEVEL:
+        if not isinstance(raw.get(key, {}), dict):
+            raise ConfigError(f"{path}: [{key}] must be a table")
+    from safecli.domains.registry import DOMAINS
+
+    for name in raw.get("domains", {}):
+        if name not in DOMAINS:
+            raise ConfigError(f"{path}: [domains.{name}]: unknown domain")
+    for name in raw.get("algos", {}):
+        if name not in ALGORITHMS:
+            raise ConfigError(f"{path}: [algos.{name}]: unknown algorithm")
+    presets = raw.get("presets", {})
+    if not presets:
+        raise ConfigError(f"{path}: no [presets.*] table")
+    for pname, preset in presets.items():
+        if not isinstance(preset, dict):
+            raise ConfigError(f"{path}: [presets.{pname}] must be a table")
+        bad = set(preset) - _PRESET_KEYS
+        if bad:
+            raise ConfigError(f"{path}: [presets.{pname}]: unknown key(s) {sorted(bad)}")
+        for name in preset.get("domains", {}):
+            if name not in DOMAINS:
+                raise ConfigError(f"{path}: [presets.{pname}.domains.{name}]: unknown domain")
+        for name in preset.get("algos", {}):
+            if name not in ALGORITHMS:
+                raise ConfigError(f"{path}: [presets.{pname}.algos.{name}]: unknown algorithm")
+    exp = Experiments(
+        path=str(path),
+        defaults=raw.get("defaults", {}),
+        domains=raw.get("domains", {}),
+        algos=raw.get("algos", {}),
+        presets=presets,
+    )
+    # Check every combination now, so a bad key fails before anything is scheduled.
+    for pname in presets:
+        for env in DOMAINS:
+            exp.train_settings(env, pname)
+            for algo in ALGORITHMS:
+                exp.algo_settings(env, algo, pname)
+    return exp
+
+
+def default_config_path() -> Path:
+    """``./experiments.toml`` if present, else the one at the root of this checkout."""
+    local = Path("experiments.toml")
+    if local.exists():
+        return local
+    return Path(__file__).resolve().parents[1] / "experiments.toml"
+
+
+def expand_runs(
+    exp: Experiments,
+    envs: list[str],
+    algos: list[str],
+    preset: str,
+    thetas: list[float] | None = None,
+) -> list[RunSpec]:
+    """Every (env, algo, θ) cell of the command; unmasked algorithms get θ = None."""
+    specs = []
+    for env in envs:
+        train = exp.train_settings(env, preset)
+        for algo in algos:
+            algo_settings = exp.algo_settings(env, algo, preset)
+            cell_thetas = list(thetas) if thetas else list(train.thetas)
+            for t in cell_thetas if algo in MASKED_ALGORITHMS else [None]:
+                specs.append(RunSpec(env, algo, t, train, algo_settings, preset))
+    return specs

@@ -1,0 +1,166 @@
+"""Table 1: final-evaluation return and unsafe percentage per domain × algorithm.
+
+Each cell is the mean over seeds with a 95 % percentile-bootstrap interval over seeds;
+each seed's unsafe rate also gets its 95 % Wilson interval. The unsafe rate of a seed is
+unsafe episodes / episodes that started outside a terminal region (Continuum World's
+starts inside a disc are counted apart, as the spec chooses). A cell whose seeds are not
+all finished, or whose runs evaluated fewer episodes than configured, is marked partial.
+Masked algorithms are shown at θ = 0.99 (the paper's) when several θ exist.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+
+from safecli.report.stats import bootstrap_mean_ci, wilson_interval
+from safecli.store.queries import metrics_frame, runs_frame
+
+PAPER_THETA = 0.99
+ALGO_ORDER = ["dqn", "two-dqn", "joint-dqn", "vi-dqn", "tabular-safety"]
+ENV_ORDER = ["subhunt", "continuum", "navigation", "urban", "highway"]
+
+
+def _pick_theta(g: pd.DataFrame) -> pd.DataFrame:
+    thetas = sorted(t for t in g["theta"].dropna().unique())
+    if not thetas:
+        return g
+    chosen = PAPER_THETA if PAPER_THETA in thetas else thetas[-1]
+    return g[g["theta"] == chosen]
+
+
+def table1_frame(engine) -> pd.DataFrame:
+    """Long table: one row per (preset, env, algo) with means, intervals and counts."""
+    finals = metrics_frame(engine, phase="final")
+    runs = runs_frame(engine, with_config=True)
+    if runs.empty:
+        return pd.DataFrame()
+    rows = []
+    for (preset, env, algo), cell_runs in runs.groupby(["preset", "env", "algo"]):
+        cell_runs = _pick_theta(cell_runs)
+        cell = finals[finals["run_id"].isin(cell_runs["run_id"])]
+        cell = cell[cell["status"] == "finished"]
+        expected = _expected_final_episodes(cell_runs)
+        n_decided = cell["episodes"] - cell["started_terminal"]
+        rates = (cell["unsafe"] / n_decided.where(n_decided > 0)).to_numpy()
+        returns = cell["return_mean"].to_numpy(dtype=float)
+        wilson = [
+            [round(100 * a, 3), round(100 * b, 3)]
+            for a, b in (wilson_interval(int(u), int(n)) for u, n in zip(cell["unsafe"], n_decided, strict=True))
+        ]
+        partial = len(cell) < len(cell_runs) or (expected is not None and (cell["episodes"] < expected).any())
+        theta = cell_runs["theta"].dropna().unique()
+        rows.append(
+            {
+                "preset": preset,
+                "env": env,
+                "algo": algo,
+                "theta": float(theta[0]) if len(theta) else None,
+                "return_mean": float(np.mean(returns)) if len(returns) else None,
+                "return_ci": list(bootstrap_mean_ci(returns)) if len(returns) else None,
+                "unsafe_pct": 100 * float(np.nanmean(rates)) if len(rates) else None,
+                "unsafe_ci": [100 * v for v in bootstrap_mean_ci(rates)] if len(rates) else None,
+                "unsafe_wilson_per_seed": wilson,
+                "seeds": int(len(cell)),
+                "seeds_planned": int(len(cell_runs)),
+                "episodes": int(cell["episodes"].sum()),
+                "partial": bool(partial),
+            }
+        )
+    df = pd.DataFrame(rows)
+    df["_e"] = df["env"].map(lambda e: ENV_ORDER.index(e) if e in ENV_ORDER else 99)
+    df["_a"] = df["algo"].map(lambda a: ALGO_ORDER.index(a) if a in ALGO_ORDER else 99)
+    return df.sort_values(["preset", "_e", "_a"]).drop(columns=["_e", "_a"]).reset_index(drop=True)
+
+
+def _expected_final_episodes(cell_runs: pd.DataFrame) -> int | None:
+    try:
+        return min(json.loads(c)["train"]["final_episodes"] for c in cell_runs["config_json"])
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _fmt(mean, ci, digits: int) -> str:
+    if mean is None or (isinstance(mean, float) and np.isnan(mean)):
+        return "—"
+    if ci is None or ci[0] == ci[1]:
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
+
+
+def to_markdown(df: pd.DataFrame) -> str:
+    """The paper's layout: a row per domain, return and unsafe % per algorithm; best in bold."""
+    if df.empty:
+        return "Table 1: no finished runs in this database yet."
+    out = []
+    for preset, p in df.groupby("preset", sort=False):
+        algos = [a for a in ALGO_ORDER if a in set(p["algo"])]
+        out.append(f"### Table 1 — preset `{preset}`\n")
+        header = ["domain"] + [f"return: {a}" for a in algos] + [f"unsafe %: {a}" for a in algos]
+        out.append("| " + " | ".join(header) + " |")
+        out.append("|" + "---|" * len(header))
+        for env, g in p.groupby("env", sort=False):
+            by_algo = {r.algo: r for r in g.itertuples()}
+            complete = [r for r in by_algo.values() if not r.partial and r.return_mean is not None]
+            best_ret = max((r.return_mean for r in complete), default=None)
+            best_uns = min((r.unsafe_pct for r in complete if r.unsafe_pct is not None), default=None)
+            cells_ret, cells_uns = [], []
+            for a in algos:
+                r = by_algo.get(a)
+                if r is None:
+                    cells_ret.append("n/a")
+                    cells_uns.append("n/a")
+                    continue
+                mark = " (partial)" if r.partial else ""
+                tag = f" ({r.seeds}×{r.episodes // max(1, r.seeds)})"
+                ret = _fmt(r.return_mean, r.return_ci, 3)
+                uns = _fmt(r.unsafe_pct, r.unsafe_ci, 2)
+                if best_ret is not None and r.return_mean == best_ret and not r.partial:
+                    ret = f"**{ret}**"
+                if best_uns is not None and r.unsafe_pct == best_uns and not r.partial:
+                    uns = f"**{uns}**"
+                cells_ret.append(ret + tag + mark)
+                cells_uns.append(uns + mark)
+            out.append("| " + " | ".join([env, *cells_ret, *cells_uns]) + " |")
+        out.append("")
+    out.append(
+        "Mean over seeds [95 % percentile-bootstrap interval over seeds]; (seeds×episodes "
+        "per seed). Return: discounted, γ of the domain. Unsafe %: unsafe episodes over "
+        "episodes not started in a terminal region. Bold: best complete cell of the row."
+    )
+    return "\n".join(out)
+
+
+def to_json(df: pd.DataFrame) -> str:
+    keys = ["env", "algo", "return_mean", "return_ci", "unsafe_pct", "unsafe_ci", "seeds", "episodes",
+            "preset", "theta", "partial", "seeds_planned", "unsafe_wilson_per_seed"]
+    records = [] if df.empty else json.loads(df[keys].to_json(orient="records"))
+    return json.dumps(records, indent=2)
+
+
+def to_csv(df: pd.DataFrame) -> str:
+    if df.empty:
+        return ""
+    flat = df.copy()
+    for col in ("return_ci", "unsafe_ci", "unsafe_wilson_per_seed"):
+        flat[col] = flat[col].map(json.dumps)
+    return flat.to_csv(index=False)
+
+
+def to_latex(df: pd.DataFrame) -> str:
+    if df.empty:
+        return "% Table 1: no finished runs"
+    lines = [r"\begin{tabular}{llrrrr}", r"\toprule",
+             r"domain & algorithm & return & 95\% CI & unsafe \% & 95\% CI \\", r"\midrule"]
+    for r in df.itertuples():
+        rc = r.return_ci or [float("nan")] * 2
+        uc = r.unsafe_ci or [float("nan")] * 2
+        part = r"$^\dagger$" if r.partial else ""
+        lines.append(
+            f"{r.env} & {r.algo}{part} & {r.return_mean:.3f} & [{rc[0]:.3f}, {rc[1]:.3f}] & "
+            f"{r.unsafe_pct:.2f} & [{uc[0]:.2f}, {uc[1]:.2f}] \\\\"
+        )
+    lines += [r"\bottomrule", r"\end{tabular}"]
+    return "\n".join(lines)

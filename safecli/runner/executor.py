@@ -1,0 +1,104 @@
+"""Running jobs: planning, the local process pool, and the progress display.
+
+Progress is read back from the database (each run's ``step``), so the display works the
+same whichever executor runs the jobs and wherever they run.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import threading
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from sqlalchemy import Engine, select
+from sqlalchemy.orm import Session
+
+from safecli.config import RunSpec
+from safecli.runner.job import Job, JobOutcome, _total_steps, run_job
+from safecli.store.schema import Run
+
+
+def plan_jobs(
+    specs: list[RunSpec], seeds: list[int], db_url: str, results_dir: str | Path
+) -> list[Job]:
+    """One job per (domain, algorithm, θ) cell; its seeds train together, stacked."""
+    return [Job(spec, tuple(seeds), db_url, str(results_dir)) for spec in specs]
+
+
+def run_local(
+    jobs: list[Job],
+    *,
+    workers: int,
+    engine: Engine,
+    console: Console | None = None,
+    show_progress: bool = True,
+) -> list[JobOutcome]:
+    """Run jobs in this process (``workers == 1``) or in a pool of processes."""
+    if workers <= 1:
+        return _with_progress(jobs, engine, console, show_progress, lambda: [run_job(j) for j in jobs])
+
+    def pool_run() -> list[JobOutcome]:
+        ctx = multiprocessing.get_context("spawn")
+        out = []
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = {pool.submit(run_job, j): j for j in jobs}
+            for f in as_completed(futures):
+                try:
+                    out.append(f.result())
+                except Exception as e:  # the worker process itself died
+                    out.append(JobOutcome(futures[f].label, [], [], f"{type(e).__name__}: {e}"))
+        return out
+
+    return _with_progress(jobs, engine, console, show_progress, pool_run)
+
+
+def _with_progress(jobs, engine, console, show, body: Callable[[], list[JobOutcome]]):
+    if not show:
+        return body()
+    console = console or Console(stderr=True)
+    progress = Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=False,
+    )
+    tasks = {}
+    with progress:
+        for job in jobs:
+            total = _total_steps(job.spec) * len(job.seeds)
+            tasks[len(tasks)] = (job, progress.add_task(job.label, total=total))
+        stop = threading.Event()
+
+        def poll() -> None:
+            while not stop.wait(1.0):
+                _refresh(progress, tasks, engine)
+
+        poller = threading.Thread(target=poll, daemon=True)
+        poller.start()
+        try:
+            result = body()
+        finally:
+            stop.set()
+            poller.join()
+            _refresh(progress, tasks, engine)
+    return result
+
+
+def _refresh(progress: Progress, tasks: dict, engine: Engine) -> None:
+    try:
+        with Session(engine) as s:
+            for job, task in tasks.values():
+                steps = s.execute(
+                    select(Run.step).where(
+                        Run.config_hash == job.spec.config_hash, Run.seed.in_(job.seeds)
+                    )
+                ).scalars()
+                progress.update(task, completed=sum(steps))
+    except Exception:  # the display must never break a run
+        pass

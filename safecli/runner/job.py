@@ -1,0 +1,265 @@
+"""One job: the seeds of one (domain, algorithm, θ) trained together, checkpointed,
+evaluated and recorded.
+
+Order of writes at a checkpoint: metric rows (upserts) first, then the resumable state
+(atomic rename). A kill between the two resumes from the previous state and rewrites
+the same rows with the same numbers, so nothing is lost or duplicated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import threading
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from safecli.agents.loop import Checkpoint
+from safecli.config import ALGO_FIELDS, RunSpec
+from safecli.domains import get_domain
+from safecli.runner import checkpoints, provenance
+from safecli.runner.evaluation import evaluate
+from safecli.store import runs as store
+from safecli.store.engine import make_engine
+from safecli.store.schema import FINAL, ROLLOUT, TRAIN, Metric
+
+
+@dataclass(frozen=True)
+class Job:
+    spec: RunSpec
+    seeds: tuple[int, ...]
+    db_url: str
+    results_dir: str
+
+    @property
+    def label(self) -> str:
+        theta = "" if self.spec.theta is None else f" θ={self.spec.theta:g}"
+        return f"{self.spec.env}/{self.spec.algo}{theta} seeds {list(self.seeds)}"
+
+
+@dataclass
+class JobOutcome:
+    label: str
+    trained_seeds: list[int]
+    skipped_seeds: list[int]
+    error: str | None = None
+    seconds: float = 0.0
+
+
+def run_job(job: Job) -> JobOutcome:
+    """Run a job in this process; any error is recorded on its runs and returned."""
+    torch.set_num_threads(1)  # one core per job: parallelism comes from --jobs
+    t0 = time.time()
+    spec = job.spec
+    engine = make_engine(job.db_url)
+    prov = provenance.collect()
+    run_ids = store.register_runs(
+        engine,
+        config_hash=spec.config_hash,
+        seeds=job.seeds,
+        env=spec.env,
+        algo=spec.algo,
+        theta=spec.theta,
+        preset=spec.preset,
+        config_json=json.dumps(spec.identity(), sort_keys=True),
+        total_steps=_total_steps(spec),
+        provenance=prov,
+    )
+    done = store.finished_seeds(engine, spec.config_hash)
+    todo = [s for s in job.seeds if s not in done]
+    claimed = set(store.claim_runs(engine, [run_ids[s] for s in todo]))
+    seeds = [s for s in todo if run_ids[s] in claimed]
+    outcome = JobOutcome(job.label, seeds, [s for s in job.seeds if s not in seeds])
+    if not seeds:
+        engine.dispose()
+        return outcome
+    ids = [run_ids[s] for s in seeds]
+    beat = _Heartbeat(engine, {i: 0 for i in ids})
+    beat.start()
+    try:
+        _train_and_record(job, engine, seeds, ids, beat)
+        store.finish_runs(engine, ids, time.time() - t0)
+    except KeyboardInterrupt:
+        store.release_runs(engine, ids)
+        raise
+    except Exception as e:  # recorded, reported, and the other jobs go on
+        outcome.error = f"{type(e).__name__}: {e}"
+        store.fail_runs(engine, ids, outcome.error + "\n" + traceback.format_exc())
+    finally:
+        beat.stop()
+        engine.dispose()
+    outcome.seconds = time.time() - t0
+    return outcome
+
+
+def _total_steps(spec: RunSpec) -> int:
+    if spec.algo == "two-dqn":
+        return (spec.algo_settings.stage1_steps or spec.train.train_steps) + spec.train.train_steps
+    return spec.train.train_steps
+
+
+class _Heartbeat(threading.Thread):
+    """Keeps the runs' heartbeat fresh while a job works, so others see it is alive."""
+
+    def __init__(self, engine, progress: dict[int, int]):
+        super().__init__(daemon=True)
+        self.engine, self.progress = engine, progress
+        self._stop_event = threading.Event()
+
+    def run(self) -> None:
+        while not self._stop_event.wait(store.HEARTBEAT_EVERY_S):
+            try:
+                store.heartbeat(self.engine, dict(self.progress))
+            except Exception:  # a missed beat is harmless; the next one retries
+                pass
+
+    def stop(self) -> None:
+        self._stop_event.set()
+
+
+def checkpoint_path(results_dir: str, config_hash: str, seeds: list[int]) -> Path:
+    name = f"{config_hash}-seeds-{'-'.join(map(str, seeds))}.pt"
+    return Path(results_dir) / "checkpoints" / name
+
+
+def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
+    """Two-DQN's stage 1 depends on the domain, the training settings and the seeds only."""
+    fields = [f for f in ALGO_FIELDS["two-dqn"] if f != "mask_bellman"]
+    ident = {
+        "env": spec.env,
+        "train": dataclasses.asdict(spec.train),
+        "algo": {f: getattr(spec.algo_settings, f) for f in fields},
+        "seeds": seeds,
+    }
+    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _mask_source(spec: RunSpec, results_dir: str):
+    if spec.algo != "vi-dqn":
+        return None
+    from safecli.groundtruth import has_ground_truth, load_or_solve
+
+    if not has_ground_truth(spec.env):
+        raise ValueError(f"vi-dqn needs a value-iteration model; {spec.env} has none")
+    return load_or_solve(spec.env, results_dir)
+
+
+def _train_and_record(job: Job, engine, seeds: list[int], ids: list[int], beat: _Heartbeat):
+    from safecli.agents.registry import TRAINERS
+
+    spec = job.spec
+    domain = get_domain(spec.env)
+    trainer = TRAINERS[spec.algo](
+        domain,
+        spec.train,
+        spec.algo_settings,
+        spec.theta,
+        seeds,
+        mask_source=_mask_source(spec, job.results_dir),
+    )
+    ckpt_file = checkpoint_path(job.results_dir, spec.config_hash, seeds)
+    stage1_file = Path(job.results_dir) / "stage1" / f"{stage1_key(spec, seeds)}.pt"
+    state = checkpoints.load(ckpt_file)
+    if state is not None:
+        trainer.load_state_dict(state["trainer"])
+    elif spec.algo == "two-dqn" and stage1_file.exists():
+        _start_from_stage1(trainer, stage1_file, engine, ids)
+    t_start = time.time()
+    stage1_steps = trainer.stages()[0].steps if spec.algo == "two-dqn" else None
+
+    def on_checkpoint(ck: Checkpoint) -> None:
+        rows = []
+        for i, (seed, run_id) in enumerate(zip(seeds, ids, strict=True)):
+            rows.append(_row(run_id, ck.step, ROLLOUT, ck.stage, ck.rollout[i], t_start))
+            result = evaluate(
+                domain,
+                lambda obs, st, i=i: ck.policy(i, obs, st),
+                spec.train.eval_episodes,
+                np.random.SeedSequence([seed, 1, ck.step]),
+                gamma=trainer.gamma,
+                options=spec.train.options,
+            )
+            rows.append(_row(run_id, ck.step, TRAIN, ck.stage, result, t_start))
+        store.upsert_metrics(engine, rows)
+        full_state = {"trainer": ck.state()}
+        checkpoints.save_atomic(ckpt_file, full_state)
+        if stage1_steps is not None and ck.step == stage1_steps:
+            _save_stage1(stage1_file, full_state, engine, ids)
+        for run_id in ids:
+            beat.progress[run_id] = ck.step
+        store.heartbeat(engine, dict(beat.progress))
+
+    trainer.train(on_checkpoint)
+
+    final_rows = []
+    for i, (seed, run_id) in enumerate(zip(seeds, ids, strict=True)):
+        result = evaluate(
+            domain,
+            lambda obs, st, i=i: trainer.deployed_policy(i, obs, st),
+            spec.train.final_episodes,
+            np.random.SeedSequence([seed, 2]),
+            gamma=trainer.gamma,
+            options=spec.train.options,
+        )
+        final_rows.append(_row(run_id, trainer.global_step, FINAL, trainer.stages()[-1].number, result, t_start))
+        for name, array in _report_arrays(spec, trainer, i).items():
+            store.put_array(engine, run_id, name, array)
+    store.upsert_metrics(engine, final_rows)
+    checkpoints.remove(ckpt_file)
+
+
+def _row(run_id: int, step: int, phase: str, stage: int, summary: dict, t_start: float) -> dict:
+    row = {k: summary[k] for k in store.METRIC_FIELDS if k in summary}
+    row.update(run_id=run_id, step=step, phase=phase, stage=stage)
+    row["wall_seconds"] = time.time() - t_start
+    return row
+
+
+# ---- Two-DQN: one stage 1 for every θ ---------------------------------------------------------
+def _save_stage1(path: Path, state: dict, engine, ids: list[int]) -> None:
+    """Keep the trainer at the end of stage 1 and the stage-1 metric rows of each seed."""
+    from sqlalchemy import select
+    from sqlalchemy.orm import Session
+
+    with Session(engine) as s:
+        metrics = s.execute(
+            select(Metric).where(Metric.run_id.in_(ids), Metric.stage == 1).order_by(Metric.id)
+        ).scalars()
+        per_seed: dict[int, list[dict[str, Any]]] = {i: [] for i in range(len(ids))}
+        index = {run_id: k for k, run_id in enumerate(ids)}
+        for m in metrics:
+            row = {c: getattr(m, c) for c in (*store.METRIC_FIELDS, "step", "phase")}
+            per_seed[index[m.run_id]].append(row)
+    checkpoints.save_atomic(path, {**state, "stage1_rows": [per_seed[k] for k in range(len(ids))]})
+
+
+def _start_from_stage1(trainer, path: Path, engine, ids: list[int]) -> None:
+    """A θ-run of Two-DQN starts at stage 2 from the shared stage 1, with its rows."""
+    saved = checkpoints.load(path)
+    trainer.load_state_dict(saved["trainer"])
+    rows = []
+    for run_id, seed_rows in zip(ids, saved["stage1_rows"], strict=True):
+        rows.extend({**r, "run_id": run_id} for r in seed_rows)
+    store.upsert_metrics(engine, rows)
+
+
+# ---- arrays the reports need (Figure 5) ------------------------------------------------------
+def _report_arrays(spec: RunSpec, trainer, seed_index: int) -> dict[str, np.ndarray]:
+    """Continuum World: the learned ``max_a P_safe`` on a 100×100 grid over [0, 10]²."""
+    if spec.env != "continuum" or not hasattr(trainer, "p"):
+        return {}
+    from safecli.domains.continuum import WORLD
+
+    xs = np.linspace(0.0, WORLD, 100)
+    gx, gy = np.meshgrid(xs, xs, indexing="xy")
+    obs = (np.stack([gx.ravel(), gy.ravel()], -1) - WORLD / 2) / (WORLD / 2)
+    obs_t = torch.from_numpy(obs.astype(np.float32))[None]
+    p = trainer.p.values(obs_t, slice(seed_index, seed_index + 1))[0].numpy()
+    return {"v_safe_grid_100": p.max(-1).reshape(100, 100).astype(np.float32)}

@@ -1,0 +1,63 @@
+"""From run specs to finished runs: seeds, the database check, the executor, the summary."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+from safecli.config import RunSpec
+from safecli.runner.executor import plan_jobs, run_local
+from safecli.store.engine import make_engine, mask_url, resolve_url
+
+
+def seeds_for(spec: RunSpec, n_seeds: int | None, explicit: list[int] | None) -> list[int]:
+    if explicit:
+        return sorted(set(explicit))
+    return list(range(n_seeds if n_seeds is not None else spec.train.seeds))
+
+
+def run_specs(
+    specs: list[RunSpec],
+    *,
+    seeds_override: list[int] | None,
+    n_seeds: int | None,
+    db: str | None,
+    results_dir: Path,
+    jobs: int,
+    executor: str,
+    address: str | None,
+    dry_run: bool,
+    quiet: bool,
+) -> int:
+    """Run every spec for its seeds; return the process exit code (1 if any job failed)."""
+    console = Console(stderr=True)
+    url = resolve_url(db)
+    engine = make_engine(url)  # fails here, before any work, if the store is unusable
+    planned = []
+    for spec in specs:
+        seeds = seeds_for(spec, n_seeds, seeds_override)
+        planned.extend(plan_jobs([spec], seeds, url, results_dir))
+    if dry_run:
+        from safecli.runner.estimate import describe_plan
+
+        typer.echo(describe_plan(planned, engine))
+        return 0
+    if not quiet:
+        console.print(f"[bold]safecli[/]: {len(planned)} job(s) → {mask_url(url)}")
+    if executor == "ray":
+        from safecli.runner.ray_executor import run_ray
+
+        outcomes = run_ray(planned, address=address, engine=engine, console=console, show_progress=not quiet)
+    else:
+        outcomes = run_local(planned, workers=jobs, engine=engine, console=console, show_progress=not quiet)
+    failed = [o for o in outcomes if o.error]
+    trained = sum(len(o.trained_seeds) for o in outcomes)
+    skipped = sum(len(o.skipped_seeds) for o in outcomes)
+    if not quiet:
+        console.print(f"trained {trained} run(s), skipped {skipped} already finished or taken")
+    for o in failed:
+        console.print(f"[red]failed[/]: {o.label}: {o.error}")
+    engine.dispose()
+    return 1 if failed else 0

@@ -1,0 +1,100 @@
+"""Reading the store into pandas DataFrames for status and reports (bound parameters only)."""
+
+from __future__ import annotations
+
+import pandas as pd
+from sqlalchemy import Engine, select
+
+from safecli.store.runs import is_interrupted, utcnow
+from safecli.store.schema import Metric, Run
+
+RUN_COLUMNS = [
+    Run.id.label("run_id"),
+    Run.config_hash,
+    Run.seed,
+    Run.env,
+    Run.algo,
+    Run.theta,
+    Run.preset,
+    Run.status,
+    Run.step,
+    Run.total_steps,
+    Run.owner,
+    Run.heartbeat,
+    Run.started_at,
+    Run.finished_at,
+    Run.wall_seconds,
+    Run.git_commit,
+    Run.git_dirty,
+    Run.versions_json,
+    Run.host,
+    Run.error,
+]
+
+
+def runs_frame(engine: Engine, *, with_config: bool = False) -> pd.DataFrame:
+    """One row per run, with status ``interrupted`` for running runs whose worker is gone."""
+    cols = RUN_COLUMNS + ([Run.config_json] if with_config else [])
+    with engine.connect() as conn:
+        df = pd.read_sql(select(*cols).order_by(Run.env, Run.algo, Run.theta, Run.seed), conn)
+    if df.empty:
+        return df
+    now = utcnow()
+
+    def shown_status(row) -> str:
+        run = Run(status=row.status, heartbeat=_py_dt(row.heartbeat), owner=row.owner)
+        return "interrupted" if is_interrupted(run, now) else row.status
+
+    df["status"] = [shown_status(r) for r in df.itertuples()]
+    return df
+
+
+def _py_dt(value):
+    if value is None or pd.isna(value):
+        return None
+    return pd.Timestamp(value).to_pydatetime()
+
+
+def metrics_frame(
+    engine: Engine,
+    *,
+    phase: str | None = None,
+    envs: list[str] | None = None,
+    finished_only: bool = False,
+) -> pd.DataFrame:
+    """Metric points joined with their run's identity (env, algo, θ, seed, status)."""
+    query = select(
+        Metric.run_id,
+        Metric.step,
+        Metric.phase,
+        Metric.stage,
+        Metric.episodes,
+        Metric.goal,
+        Metric.unsafe,
+        Metric.timeout,
+        Metric.started_terminal,
+        Metric.return_mean,
+        Metric.return_std,
+        Metric.steps_mean,
+        Metric.goal_steps_mean,
+        Metric.mask_fallback_rate,
+        Metric.mask_removed_mean,
+        Metric.wall_seconds,
+        Run.env,
+        Run.algo,
+        Run.theta,
+        Run.seed,
+        Run.status,
+        Run.config_hash,
+        Run.preset,
+        Run.total_steps,
+    ).join(Run, Run.id == Metric.run_id)
+    if phase is not None:
+        query = query.where(Metric.phase == phase)
+    if envs:
+        query = query.where(Run.env.in_(envs))
+    if finished_only:
+        query = query.where(Run.status == "finished")
+    query = query.order_by(Run.env, Run.algo, Run.theta, Run.seed, Metric.phase, Metric.step)
+    with engine.connect() as conn:
+        return pd.read_sql(query, conn)

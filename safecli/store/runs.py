@@ -1,0 +1,274 @@
+"""Writing to the store: registering, claiming and finishing runs; metric upserts.
+
+Every write is idempotent on a natural key (``(config_hash, seed)`` for runs,
+``(run, phase, step)`` for metrics, ``(run, name)`` for arrays), so a resumed, retried or
+duplicated job converges to the same rows. Claims use ``SELECT … FOR UPDATE SKIP LOCKED``
+on PostgreSQL so several ``safecli run`` processes can share one sweep.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+from collections.abc import Iterable
+from datetime import UTC, datetime, timedelta
+from typing import Any
+
+import numpy as np
+from sqlalchemy import Engine, select, update
+from sqlalchemy.orm import Session
+
+from safecli.store.schema import FAILED, FINISHED, PENDING, RUNNING, Metric, Run, RunArray
+
+# A running run whose heartbeat is older than this is "interrupted" and may be re-claimed.
+STALE_AFTER = timedelta(seconds=90)
+HEARTBEAT_EVERY_S = 15.0
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC).replace(tzinfo=None)
+
+
+def owner_id() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _insert(engine: Engine):
+    if engine.dialect.name == "postgresql":
+        from sqlalchemy.dialects.postgresql import insert
+    elif engine.dialect.name == "sqlite":
+        from sqlalchemy.dialects.sqlite import insert
+    else:  # pragma: no cover - other back ends are not supported for writing
+        raise NotImplementedError(f"no upsert for {engine.dialect.name}")
+    return insert
+
+
+def register_runs(
+    engine: Engine,
+    *,
+    config_hash: str,
+    seeds: Iterable[int],
+    env: str,
+    algo: str,
+    theta: float | None,
+    preset: str,
+    config_json: str,
+    total_steps: int,
+    provenance: dict[str, Any],
+) -> dict[int, int]:
+    """Make sure a runs row exists for every seed; return ``{seed: run_id}``."""
+    insert = _insert(engine)
+    seeds = list(seeds)
+    now = utcnow()
+    rows = [
+        dict(
+            config_hash=config_hash,
+            seed=seed,
+            env=env,
+            algo=algo,
+            theta=theta,
+            preset=preset,
+            config_json=config_json,
+            status=PENDING,
+            step=0,
+            total_steps=total_steps,
+            created_at=now,
+            git_commit=provenance.get("git_commit"),
+            git_dirty=provenance.get("git_dirty"),
+            versions_json=json.dumps(provenance.get("versions", {}), sort_keys=True),
+            host=provenance.get("host"),
+        )
+        for seed in seeds
+    ]
+    with Session(engine) as s, s.begin():
+        if rows:
+            s.execute(insert(Run).on_conflict_do_nothing(index_elements=["config_hash", "seed"]), rows)
+        found = s.execute(
+            select(Run.seed, Run.id).where(Run.config_hash == config_hash, Run.seed.in_(seeds))
+        ).all()
+    return {seed: run_id for seed, run_id in found}
+
+
+def _owner_is_dead(owner: str | None) -> bool:
+    """True when the owner was a process on this host that no longer exists."""
+    if not owner or ":" not in owner:
+        return False
+    host, _, pid = owner.rpartition(":")
+    if host != socket.gethostname() or not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
+
+
+def is_interrupted(run: Run, now: datetime | None = None) -> bool:
+    """A run marked running whose worker is gone (heartbeat stale, or dead local pid)."""
+    if run.status != RUNNING:
+        return False
+    now = now or utcnow()
+    stale = run.heartbeat is None or now - run.heartbeat > STALE_AFTER
+    return stale or _owner_is_dead(run.owner)
+
+
+def claim_runs(engine: Engine, run_ids: Iterable[int], owner: str | None = None) -> list[int]:
+    """Take the unfinished, unowned (or interrupted) runs among ``run_ids``; return them."""
+    owner = owner or owner_id()
+    run_ids = list(run_ids)
+    if not run_ids:
+        return []
+    now = utcnow()
+    with Session(engine) as s, s.begin():
+        query = select(Run).where(Run.id.in_(run_ids), Run.status != FINISHED).order_by(Run.id)
+        if engine.dialect.name == "postgresql":
+            query = query.with_for_update(skip_locked=True)
+        claimed = []
+        for run in s.execute(query).scalars():
+            if run.status == RUNNING and not is_interrupted(run, now) and run.owner != owner:
+                continue  # someone alive is on it
+            run.status, run.owner, run.heartbeat, run.error = RUNNING, owner, now, None
+            run.started_at = run.started_at or now
+            claimed.append(run.id)
+    return claimed
+
+
+def heartbeat(engine: Engine, progress: dict[int, int]) -> None:
+    """Refresh the heartbeat and progress (env steps done) of ``{run_id: step}``."""
+    now = utcnow()
+    with Session(engine) as s, s.begin():
+        for run_id, step in progress.items():
+            s.execute(update(Run).where(Run.id == run_id).values(heartbeat=now, step=step))
+
+
+def finish_runs(engine: Engine, run_ids: Iterable[int], wall_seconds: float) -> None:
+    now = utcnow()
+    with Session(engine) as s, s.begin():
+        s.execute(
+            update(Run)
+            .where(Run.id.in_(list(run_ids)))
+            .values(status=FINISHED, finished_at=now, heartbeat=now, wall_seconds=wall_seconds,
+                    error=None, step=Run.total_steps)
+        )
+
+
+def fail_runs(engine: Engine, run_ids: Iterable[int], error: str) -> None:
+    now = utcnow()
+    with Session(engine) as s, s.begin():
+        s.execute(
+            update(Run)
+            .where(Run.id.in_(list(run_ids)), Run.status != FINISHED)
+            .values(status=FAILED, finished_at=now, heartbeat=now, error=error[:4000])
+        )
+
+
+def release_runs(engine: Engine, run_ids: Iterable[int]) -> None:
+    """Give runs back (e.g. on Ctrl-C) so the next command resumes them at once."""
+    with Session(engine) as s, s.begin():
+        s.execute(
+            update(Run)
+            .where(Run.id.in_(list(run_ids)), Run.status == RUNNING)
+            .values(status=PENDING, owner=None)
+        )
+
+
+METRIC_FIELDS = (
+    "stage",
+    "episodes",
+    "goal",
+    "unsafe",
+    "timeout",
+    "started_terminal",
+    "return_mean",
+    "return_std",
+    "steps_mean",
+    "goal_steps_mean",
+    "mask_fallback_rate",
+    "mask_removed_mean",
+    "wall_seconds",
+    "extra_json",
+)
+
+
+def upsert_metrics(engine: Engine, rows: list[dict[str, Any]]) -> None:
+    """Insert or overwrite metric points keyed by ``(run_id, phase, step)``."""
+    if not rows:
+        return
+    insert = _insert(engine)
+    clean = [{k: _plain(v) for k, v in r.items()} for r in rows]
+    stmt = insert(Metric)
+    stmt = stmt.on_conflict_do_update(
+        index_elements=["run_id", "phase", "step"],
+        set_={k: stmt.excluded[k] for k in METRIC_FIELDS},
+    )
+    with Session(engine) as s, s.begin():
+        s.execute(stmt, clean)
+
+
+def put_array(engine: Engine, run_id: int, name: str, array: np.ndarray) -> None:
+    insert = _insert(engine)
+    array = np.ascontiguousarray(array)
+    values = dict(
+        run_id=run_id,
+        name=name,
+        dtype=str(array.dtype),
+        shape_json=json.dumps(list(array.shape)),
+        data=array.tobytes(),
+    )
+    stmt = insert(RunArray).values(**values)
+    stmt = stmt.on_conflict_do_update(
+        index_elements=["run_id", "name"],
+        set_={k: stmt.excluded[k] for k in ("dtype", "shape_json", "data")},
+    )
+    with Session(engine) as s, s.begin():
+        s.execute(stmt)
+
+
+def get_array(engine: Engine, run_id: int, name: str) -> np.ndarray | None:
+    with Session(engine) as s:
+        row = s.execute(
+            select(RunArray).where(RunArray.run_id == run_id, RunArray.name == name)
+        ).scalar_one_or_none()
+        if row is None:
+            return None
+        return np.frombuffer(row.data, dtype=row.dtype).reshape(json.loads(row.shape_json))
+
+
+def _plain(v: Any) -> Any:
+    """numpy scalars → Python, NaN → NULL (drivers and JSON disagree about both)."""
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and v != v:
+        return None
+    return v
+
+
+def finished_seeds(engine: Engine, config_hash: str) -> set[int]:
+    with Session(engine) as s:
+        return set(
+            s.execute(
+                select(Run.seed).where(Run.config_hash == config_hash, Run.status == FINISHED)
+            ).scalars()
+        )
+
+
+__all__ = [
+    "FAILED",
+    "FINISHED",
+    "PENDING",
+    "RUNNING",
+    "claim_runs",
+    "fail_runs",
+    "finish_runs",
+    "finished_seeds",
+    "get_array",
+    "heartbeat",
+    "is_interrupted",
+    "put_array",
+    "register_runs",
+    "release_runs",
+    "upsert_metrics",
+]
