@@ -4,10 +4,17 @@ from __future__ import annotations
 
 from safecli.agents.dqn import DQN
 from safecli.agents.joint import JointDQN
+from safecli.agents.tabular_trainer import TabularSafetyTrainer
 from safecli.agents.two_stage import TwoDQN
 from safecli.agents.vi_dqn import VIDQN
 
-TRAINERS = {"dqn": DQN, "two-dqn": TwoDQN, "joint-dqn": JointDQN, "vi-dqn": VIDQN}
+TRAINERS = {
+    "dqn": DQN,
+    "two-dqn": TwoDQN,
+    "joint-dqn": JointDQN,
+    "vi-dqn": VIDQN,
+    "tabular-safety": TabularSafetyTrainer,
+}
 
 ALGO_INFO = {
     "dqn": "standard DQN (no mask)",

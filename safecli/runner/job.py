@@ -142,8 +142,8 @@ def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
 
 
 def _mask_source(spec: RunSpec, results_dir: str):
-    if spec.algo != "vi-dqn":
-        return None
+    if spec.algo not in ("vi-dqn", "tabular-safety"):
+        return None  # tabular-safety uses the exact P_safe only to measure its error
     from safecli.groundtruth import has_ground_truth, load_or_solve
 
     if not has_ground_truth(spec.env):
