@@ -33,7 +33,8 @@ class QLearner:
         self.target = copy.deepcopy(self.online)
         for p in self.target.parameters():
             p.requires_grad_(False)
-        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=lr)
+        # Fused Adam on the one aligned parameter tensor: fast and still per-seed exact.
+        self.optimizer = torch.optim.Adam([self.online.flat], lr=lr, fused=True)
         self.reward_key = reward_key
         self.grad_clip = grad_clip
 
@@ -70,7 +71,7 @@ class QLearner:
         self.clip_and_step()
 
     def clip_and_step(self) -> None:
-        per_model_grad_clip_(list(self.online.parameters()), self.grad_clip)
+        per_model_grad_clip_(self.online.flat, self.grad_clip)
         self.optimizer.step()
 
     def sync_target(self) -> None:

@@ -25,7 +25,7 @@ class StackedReplay:
         )
         self.ptr = 0
         self.size = 0
-        self._rows = torch.arange(n)[:, None]
+        self._offsets = torch.arange(n)[:, None] * capacity
 
     def add(self, obs, actions, rewards, safe_rewards, terminals, next_obs, next_allowed=None):
         """Append one transition per seed (arrays with leading dim N)."""
@@ -46,17 +46,25 @@ class StackedReplay:
         return torch.from_numpy(idx)
 
     def gather(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
-        r = self._rows
+        # One flat index_select per field is much cheaper than 2-D fancy indexing.
+        n, b = idx.shape
+        flat = (idx + self._offsets).reshape(-1)
+
+        def take(t: torch.Tensor) -> torch.Tensor:
+            return t.reshape(n * self.capacity, *t.shape[2:]).index_select(0, flat).reshape(
+                n, b, *t.shape[2:]
+            )
+
         batch = {
-            "obs": self.obs[r, idx],
-            "next_obs": self.next_obs[r, idx],
-            "actions": self.actions[r, idx],
-            "rewards": self.rewards[r, idx],
-            "safe_rewards": self.safe_rewards[r, idx],
-            "terminals": self.terminals[r, idx],
+            "obs": take(self.obs),
+            "next_obs": take(self.next_obs),
+            "actions": take(self.actions),
+            "rewards": take(self.rewards),
+            "safe_rewards": take(self.safe_rewards),
+            "terminals": take(self.terminals),
         }
         if self.next_allowed is not None:
-            batch["next_allowed"] = self.next_allowed[r, idx]
+            batch["next_allowed"] = take(self.next_allowed)
         return batch
 
     # ---- checkpoints: everything is a tensor or an int (safe for weights_only loads) ----
