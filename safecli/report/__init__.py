@@ -1,23 +1,99 @@
-"""Reports: the paper's Table 1 and figures, rendered from database queries only."""
+"""Reports: the paper's Table 1 and figures, rendered from database queries only.
+
+``render(name, engine, out, formats)`` is what ``safecli report NAME`` calls. Names:
+``table1`` (``formats`` picks md/csv/json/tex, default md, and the first one is printed),
+``fig1``–``fig5`` and ``fig7`` (always PNG and PDF; Figure 5 also ``fig5.json``), and
+``all`` (everything plus ``index.html``). Every report also runs on an empty database:
+tables say there is nothing yet, and figures are still written, each empty panel carrying
+a note that says why (one rule everywhere, so ``index.html`` never points at a missing
+file).
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from safecli.report import table1
+from safecli.report.plotting import FigureResult
 
-TABLE_WRITERS = {"md": table1.to_markdown, "csv": table1.to_csv, "json": table1.to_json,
-                 "tex": table1.to_latex}
+TABLE_WRITERS = {
+    "md": table1.to_markdown,
+    "csv": table1.to_csv,
+    "json": table1.to_json,
+    "tex": table1.to_latex,
+}
 EXT = {"md": "md", "csv": "csv", "json": "json", "tex": "tex"}
+FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig7")
+REPORTS = ("table1", *FIGURES, "all")
+
+
+def results_dir(engine) -> Path:
+    """Where caches live: beside a SQLite file, else ``$SAFECLI_RESULTS`` or ``results/``
+    (the same place ``safecli run`` keeps them, so Figure 5 reuses VI-DQN's solution)."""
+    url = engine.url
+    if url.get_backend_name() == "sqlite" and url.database not in (None, "", ":memory:"):
+        return Path(url.database).parent
+    return Path(os.environ.get("SAFECLI_RESULTS", "results"))
+
+
+def render_figure(name: str, engine, out: Path) -> FigureResult:
+    """Draw one figure by name; return what it wrote."""
+    if name == "fig1":
+        from safecli.report.fig_mask import figure1
+
+        return figure1(out)
+    if name == "fig2":
+        from safecli.report.fig_domains import figure2
+
+        return figure2(out)
+    if name == "fig3":
+        from safecli.report.fig_training import figure3
+
+        return figure3(engine, out)
+    if name == "fig4":
+        from safecli.report.fig_training import figure4
+
+        return figure4(engine, out)
+    if name == "fig5":
+        from safecli.report.fig_continuum import figure5
+
+        return figure5(engine, out, results_dir(engine))
+    if name == "fig7":
+        from safecli.report.fig_theta import figure7
+
+        return figure7(engine, out)
+    raise KeyError(f"unknown report {name!r} (available: {', '.join(REPORTS)})")
+
+
+def write_table1(engine, out: Path, formats: list[str]) -> tuple[str, list[Path], object]:
+    """Write Table 1 in every format; return (text of the first format, files, frame)."""
+    df = table1.table1_frame(engine)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    for f in formats:
+        path = out / f"table1.{EXT[f]}"
+        path.write_text(TABLE_WRITERS[f](df))
+        files.append(path)
+    return TABLE_WRITERS[formats[0]](df), files, df
 
 
 def render(name: str, engine, out: Path, formats: list[str] | None = None) -> str:
     """Write report ``name`` under ``out``; return what should be printed."""
+    out = Path(out)
+    formats = formats or ["md"]
     if name == "table1":
-        df = table1.table1_frame(engine)
-        formats = formats or ["md"]
-        out.mkdir(parents=True, exist_ok=True)
-        for f in formats:
-            (out / f"table1.{EXT[f]}").write_text(TABLE_WRITERS[f](df))
-        return TABLE_WRITERS[formats[0]](df)
-    raise KeyError(f"unknown report {name!r} (available: table1)")
+        return write_table1(engine, out, formats)[0]
+    if name in FIGURES:
+        return render_figure(name, engine, out).message()
+    if name == "all":
+        from safecli.report.html import write_index
+
+        text, table_files, df = write_table1(engine, out, formats)
+        results = [render_figure(f, engine, out) for f in FIGURES]
+        index = write_index(out, engine, df, table_files, results)
+        lines = [text, "", "table1: wrote " + ", ".join(map(str, table_files))]
+        lines += [r.message() for r in results]
+        lines.append(f"index: wrote {index}")
+        return "\n".join(lines)
+    raise KeyError(f"unknown report {name!r} (available: {', '.join(REPORTS)})")

@@ -15,20 +15,12 @@ import json
 import numpy as np
 import pandas as pd
 
+from safecli.report.select import pick_theta
 from safecli.report.stats import bootstrap_mean_ci, wilson_interval
 from safecli.store.queries import metrics_frame, runs_frame
 
-PAPER_THETA = 0.99
 ALGO_ORDER = ["dqn", "two-dqn", "joint-dqn", "vi-dqn", "tabular-safety"]
 ENV_ORDER = ["subhunt", "continuum", "navigation", "urban", "highway"]
-
-
-def _pick_theta(g: pd.DataFrame) -> pd.DataFrame:
-    thetas = sorted(t for t in g["theta"].dropna().unique())
-    if not thetas:
-        return g
-    chosen = PAPER_THETA if PAPER_THETA in thetas else thetas[-1]
-    return g[g["theta"] == chosen]
 
 
 def table1_frame(engine) -> pd.DataFrame:
@@ -39,7 +31,7 @@ def table1_frame(engine) -> pd.DataFrame:
         return pd.DataFrame()
     rows = []
     for (preset, env, algo), cell_runs in runs.groupby(["preset", "env", "algo"]):
-        cell_runs = _pick_theta(cell_runs)
+        cell_runs = pick_theta(cell_runs)
         cell = finals[finals["run_id"].isin(cell_runs["run_id"])]
         cell = cell[cell["status"] == "finished"]
         expected = _expected_final_episodes(cell_runs)
@@ -48,9 +40,14 @@ def table1_frame(engine) -> pd.DataFrame:
         returns = cell["return_mean"].to_numpy(dtype=float)
         wilson = [
             [round(100 * a, 3), round(100 * b, 3)]
-            for a, b in (wilson_interval(int(u), int(n)) for u, n in zip(cell["unsafe"], n_decided, strict=True))
+            for a, b in (
+                wilson_interval(int(u), int(n))
+                for u, n in zip(cell["unsafe"], n_decided, strict=True)
+            )
         ]
-        partial = len(cell) < len(cell_runs) or (expected is not None and (cell["episodes"] < expected).any())
+        partial = len(cell) < len(cell_runs) or (
+            expected is not None and (cell["episodes"] < expected).any()
+        )
         theta = cell_runs["theta"].dropna().unique()
         rows.append(
             {
@@ -67,6 +64,7 @@ def table1_frame(engine) -> pd.DataFrame:
                 "seeds_planned": int(len(cell_runs)),
                 "episodes": int(cell["episodes"].sum()),
                 "partial": bool(partial),
+                "run_ids": [int(i) for i in cell_runs["run_id"]],
             }
         )
     df = pd.DataFrame(rows)
@@ -80,6 +78,14 @@ def _expected_final_episodes(cell_runs: pd.DataFrame) -> int | None:
         return min(json.loads(c)["train"]["final_episodes"] for c in cell_runs["config_json"])
     except (KeyError, TypeError, ValueError):
         return None
+
+
+def _has(value) -> bool:
+    return value is not None and not (isinstance(value, float) and np.isnan(value))
+
+
+def _num(value, digits: int) -> str:
+    return f"{value:.{digits}f}" if _has(value) else "--"
 
 
 def _fmt(mean, ci, digits: int) -> str:
@@ -105,7 +111,9 @@ def to_markdown(df: pd.DataFrame) -> str:
             by_algo = {r.algo: r for r in g.itertuples()}
             complete = [r for r in by_algo.values() if not r.partial and r.return_mean is not None]
             best_ret = max((r.return_mean for r in complete), default=None)
-            best_uns = min((r.unsafe_pct for r in complete if r.unsafe_pct is not None), default=None)
+            best_uns = min(
+                (r.unsafe_pct for r in complete if r.unsafe_pct is not None), default=None
+            )
             cells_ret, cells_uns = [], []
             for a in algos:
                 r = by_algo.get(a)
@@ -124,6 +132,9 @@ def to_markdown(df: pd.DataFrame) -> str:
                 cells_ret.append(ret + tag + mark)
                 cells_uns.append(uns + mark)
             out.append("| " + " | ".join([env, *cells_ret, *cells_uns]) + " |")
+        thetas = sorted({f"{r.algo} θ = {r.theta:g}" for r in p.itertuples() if _has(r.theta)})
+        if thetas:
+            out.append("\nMasked algorithms at " + "; ".join(thetas) + ".")
         out.append("")
     out.append(
         "Mean over seeds [95 % percentile-bootstrap interval over seeds]; (seeds×episodes "
@@ -133,18 +144,33 @@ def to_markdown(df: pd.DataFrame) -> str:
     return "\n".join(out)
 
 
+JSON_KEYS = [
+    "env",
+    "algo",
+    "return_mean",
+    "return_ci",
+    "unsafe_pct",
+    "unsafe_ci",
+    "seeds",
+    "episodes",
+    "preset",
+    "theta",
+    "partial",
+    "seeds_planned",
+    "unsafe_wilson_per_seed",
+]
+
+
 def to_json(df: pd.DataFrame) -> str:
-    keys = ["env", "algo", "return_mean", "return_ci", "unsafe_pct", "unsafe_ci", "seeds", "episodes",
-            "preset", "theta", "partial", "seeds_planned", "unsafe_wilson_per_seed"]
-    records = [] if df.empty else json.loads(df[keys].to_json(orient="records"))
+    records = [] if df.empty else json.loads(df[JSON_KEYS].to_json(orient="records"))
     return json.dumps(records, indent=2)
 
 
 def to_csv(df: pd.DataFrame) -> str:
     if df.empty:
-        return ""
+        return ",".join(JSON_KEYS) + "\n"  # the header alone: an empty table, still a CSV
     flat = df.copy()
-    for col in ("return_ci", "unsafe_ci", "unsafe_wilson_per_seed"):
+    for col in ("return_ci", "unsafe_ci", "unsafe_wilson_per_seed", "run_ids"):
         flat[col] = flat[col].map(json.dumps)
     return flat.to_csv(index=False)
 
@@ -152,15 +178,20 @@ def to_csv(df: pd.DataFrame) -> str:
 def to_latex(df: pd.DataFrame) -> str:
     if df.empty:
         return "% Table 1: no finished runs"
-    lines = [r"\begin{tabular}{llrrrr}", r"\toprule",
-             r"domain & algorithm & return & 95\% CI & unsafe \% & 95\% CI \\", r"\midrule"]
+    lines = [
+        r"\begin{tabular}{llrrrr}",
+        r"\toprule",
+        r"domain & algorithm & return & 95\% CI & unsafe \% & 95\% CI \\",
+        r"\midrule",
+    ]
     for r in df.itertuples():
-        rc = r.return_ci or [float("nan")] * 2
-        uc = r.unsafe_ci or [float("nan")] * 2
+        rc = r.return_ci or [None] * 2
+        uc = r.unsafe_ci or [None] * 2
         part = r"$^\dagger$" if r.partial else ""
         lines.append(
-            f"{r.env} & {r.algo}{part} & {r.return_mean:.3f} & [{rc[0]:.3f}, {rc[1]:.3f}] & "
-            f"{r.unsafe_pct:.2f} & [{uc[0]:.2f}, {uc[1]:.2f}] \\\\"
+            f"{r.env} & {r.algo}{part} & {_num(r.return_mean, 3)} & "
+            f"[{_num(rc[0], 3)}, {_num(rc[1], 3)}] & {_num(r.unsafe_pct, 2)} & "
+            f"[{_num(uc[0], 2)}, {_num(uc[1], 2)}] \\\\"
         )
     lines += [r"\bottomrule", r"\end{tabular}"]
     return "\n".join(lines)

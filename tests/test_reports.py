@@ -1,0 +1,306 @@
+"""Reports end to end: a real tiny run through the CLI, then every table and figure from it.
+
+One session-scoped database is trained once (Continuum World, DQN, Two-DQN and VI-DQN at
+two θ, two seeds, a few hundred steps); the reports are rendered from it and from an empty
+database beside it (so both share the value-iteration cache).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig7")
+
+REPORT_TOML = """
+[defaults]
+hidden = [32, 32]
+train_steps = 600
+learning_starts = 100
+checkpoint_every = 200
+buffer_size = 2000
+target_update = 100
+eval_episodes = 10
+final_episodes = 100
+seeds = 2
+thetas = [0.99]
+
+[algos.two-dqn]
+stage1_steps = 400
+
+[presets.tiny]
+"""
+
+
+def safecli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """The real console entry point in a subprocess."""
+    env = {k: v for k, v in os.environ.items() if k != "SAFECLI_DB"}
+    env["MPLBACKEND"] = "Agg"
+    return subprocess.run(
+        [sys.executable, "-m", "safecli.cli", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout,
+        cwd=str(REPO),
+    )
+
+
+@pytest.fixture(scope="session")
+def store_dir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("reports-store")
+
+
+@pytest.fixture(scope="session")
+def quick_db(store_dir: Path) -> str:
+    config = store_dir / "experiments.toml"
+    config.write_text(REPORT_TOML)
+    url = f"sqlite:///{store_dir / 'quick.db'}"
+    done = safecli(
+        "run",
+        "--env",
+        "continuum",
+        "--algo",
+        "dqn,two-dqn,vi-dqn",
+        "--theta",
+        "0.9",
+        "--theta",
+        "0.99",
+        "--preset",
+        "tiny",
+        "--seeds",
+        "2",
+        "--db",
+        url,
+        "--config",
+        str(config),
+        "-q",
+    )
+    assert done.returncode == 0, done.stderr
+    return url
+
+
+@pytest.fixture(scope="session")
+def empty_db(store_dir: Path) -> str:
+    from safecli.store.engine import make_engine
+
+    url = f"sqlite:///{store_dir / 'empty.db'}"
+    make_engine(url).dispose()
+    return url
+
+
+@pytest.fixture(scope="session")
+def report_all(quick_db: str, tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    out = tmp_path_factory.mktemp("reports-out")
+    done = safecli(
+        "report", "all", "--db", quick_db, "--out", str(out), "--format", "md", "--format", "json"
+    )
+    assert done.returncode == 0, done.stderr
+    return out, done
+
+
+@pytest.fixture
+def engine(quick_db: str):
+    from safecli.store.engine import make_engine
+
+    e = make_engine(quick_db, create=False)
+    yield e
+    e.dispose()
+
+
+def test_report_all_writes_every_table_and_figure(report_all):
+    out, _ = report_all
+    for name in ("table1.md", "table1.json", "fig5.json", "index.html"):
+        assert (out / name).is_file(), name
+    for fig in FIGURES:
+        for ext in ("png", "pdf"):
+            assert (out / f"{fig}.{ext}").stat().st_size > 5_000, f"{fig}.{ext}"
+
+
+def test_report_pngs_are_real_images(report_all):
+    import matplotlib.image as mpimg
+
+    out, _ = report_all
+    for fig in FIGURES:
+        img = mpimg.imread(out / f"{fig}.png")
+        assert img.ndim == 3 and img.shape[0] > 300 and img.shape[1] > 600
+        assert img[..., :3].std() > 0.02, f"{fig} looks blank"
+
+
+def test_index_embeds_figures_by_relative_path_with_configuration_and_provenance(
+    report_all, engine
+):
+    from safecli.store.queries import runs_frame
+
+    out, _ = report_all
+    page = (out / "index.html").read_text()
+    for fig in FIGURES:
+        assert f"src='{fig}.png'" in page
+    assert str(out) not in page  # relative paths only: the folder can move
+    assert "<details>" in page and "&quot;train_steps&quot;: 600" in page
+    runs = runs_frame(engine)
+    assert runs["git_commit"].iloc[0] in page
+    assert runs["host"].iloc[0] in page
+
+
+def test_table1_json_has_the_documented_keys_and_counts(engine, tmp_path):
+    from safecli.report import render
+
+    render("table1", engine, tmp_path, ["json"])
+    rows = json.loads((tmp_path / "table1.json").read_text())
+    assert {r["algo"] for r in rows} == {"dqn", "two-dqn", "vi-dqn"}
+    for r in rows:
+        assert {
+            "env",
+            "algo",
+            "return_mean",
+            "return_ci",
+            "unsafe_pct",
+            "unsafe_ci",
+            "seeds",
+            "episodes",
+        } <= set(r)
+        assert r["seeds"] == 2 and r["episodes"] == 200
+        assert r["unsafe_ci"][0] - 1e-9 <= r["unsafe_pct"] <= r["unsafe_ci"][1] + 1e-9
+        assert r["theta"] in (None, 0.99)  # masked cells at the paper's θ
+
+
+def test_table1_writes_each_requested_format_and_prints_the_first(quick_db, tmp_path):
+    done = safecli(
+        "report",
+        "table1",
+        "--db",
+        quick_db,
+        "--out",
+        str(tmp_path),
+        "--format",
+        "csv",
+        "--format",
+        "tex",
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("preset,env,algo")
+    assert (tmp_path / "table1.tex").read_text().startswith(r"\begin{tabular}")
+
+
+def test_fig5_mae_is_that_of_the_stored_grids_against_value_iteration(engine, tmp_path):
+    from safecli.report import results_dir
+    from safecli.report.fig_continuum import figure5, outside_discs, value_iteration_grid
+    from safecli.store.queries import runs_frame
+    from safecli.store.runs import get_array
+
+    result = figure5(engine, tmp_path, results_dir(engine))
+    record = json.loads((tmp_path / "fig5.json").read_text())
+    assert record == json.loads(json.dumps(result.data))
+    entry = record["algos"]["two-dqn"]
+    assert entry["seeds"] == [0, 1] and entry["theta"] == 0.99
+    runs = runs_frame(engine).set_index("run_id")
+    grids = [get_array(engine, i, "v_safe_grid_100") for i in entry["run_ids"]]
+    assert sorted(runs.loc[entry["run_ids"], "seed"]) == [0, 1]
+    vi, _ = value_iteration_grid(results_dir(engine))
+    expected = np.abs(np.mean(grids, axis=0) - vi)[outside_discs()].mean()
+    assert entry["mae"] == pytest.approx(expected)
+    assert 0.0 <= entry["mae"] <= 1.0
+
+
+def test_fig7_pools_collisions_per_theta_with_wilson_intervals(engine, tmp_path):
+    from safecli.report.fig_theta import figure7
+    from safecli.report.stats import wilson_interval
+    from safecli.store.queries import metrics_frame
+
+    result = figure7(engine, tmp_path)
+    assert result.data["env"] == "continuum"
+    points = {(p["algo"], p["theta"]): p for p in result.data["points"]}
+    assert {("two-dqn", 0.9), ("two-dqn", 0.99), ("vi-dqn", 0.9), ("vi-dqn", 0.99)} <= set(points)
+    finals = metrics_frame(engine, phase="final")
+    cell = finals[(finals["algo"] == "vi-dqn") & (finals["theta"] == 0.9)]
+    n = int((cell["episodes"] - cell["started_terminal"]).sum())
+    lo, hi = wilson_interval(int(cell["unsafe"].sum()), n)
+    p = points[("vi-dqn", 0.9)]
+    assert p["collision_pct"] == pytest.approx(100 * cell["unsafe"].sum() / n)
+    assert (p["collision_pct_lo"], p["collision_pct_hi"]) == pytest.approx((100 * lo, 100 * hi))
+
+
+def test_training_bands_are_the_mean_over_seeds_per_step(engine):
+    from safecli.report.fig_training import seed_bands, unsafe_points
+    from safecli.store.queries import metrics_frame
+
+    train = unsafe_points(metrics_frame(engine, phase="train"))
+    dqn = train[train["algo"] == "dqn"]
+    bands = seed_bands(dqn, "return_mean").set_index("step")
+    for step, g in dqn.groupby("step"):
+        assert bands.loc[step, "mean"] == pytest.approx(g["return_mean"].mean())
+        assert bands.loc[step, "lo"] <= bands.loc[step, "mean"] <= bands.loc[step, "hi"]
+        assert bands.loc[step, "seeds"] == 2
+
+
+def test_unsafe_percentage_leaves_out_episodes_started_terminal():
+    import pandas as pd
+
+    from safecli.report.fig_training import unsafe_points
+
+    df = pd.DataFrame({"episodes": [10, 4], "started_terminal": [2, 4], "unsafe": [2, 0]})
+    pct = unsafe_points(df)["unsafe_pct"]
+    assert pct.iloc[0] == pytest.approx(25.0)
+    assert np.isnan(pct.iloc[1])
+
+
+def test_every_report_runs_on_an_empty_database(empty_db, tmp_path):
+    done = safecli("report", "all", "--db", empty_db, "--out", str(tmp_path))
+    assert done.returncode == 0, done.stderr
+    assert "no finished runs" in done.stdout
+    assert "no Sub Hunt runs in this database" in done.stdout
+    for fig in FIGURES:
+        assert (tmp_path / f"{fig}.png").is_file()
+    assert json.loads((tmp_path / "fig5.json").read_text())["algos"] == {}
+    assert "No runs." in (tmp_path / "index.html").read_text()
+
+
+def test_unknown_report_name_is_a_usage_error(empty_db, tmp_path):
+    done = safecli("report", "fig6", "--db", empty_db, "--out", str(tmp_path))
+    assert done.returncode == 2
+    assert "unknown report" in done.stderr
+
+
+def test_figure1_p_safe_is_a_fixed_point_of_the_reach_avoid_backup():
+    from safecli.report.fig_mask import grid_world, solve_p_safe
+
+    world = grid_world()
+    p = solve_p_safe(world)
+    kinds = world["kinds"].ravel()
+    goal = np.isin(kinds, ["G", "g"]).astype(float)
+    alive = (~np.isin(kinds, ["G", "g", "X"])).astype(float)
+    v = p.reshape(len(kinds), 4).max(1)
+    again = world["trans"] @ (goal + alive * v)
+    assert np.allclose(again.reshape(p.shape), p, atol=1e-10)
+    assert p.min() >= 0.0 and p.max() <= 1.0 + 1e-12
+
+
+def test_figure1_has_fallback_cells_exactly_where_no_action_reaches_theta(tmp_path):
+    from safecli.report.fig_mask import THETA, figure1, grid_world, solve_p_safe
+
+    world = grid_world()
+    p = solve_p_safe(world)
+    free = ~np.isin(world["kinds"], ["G", "g", "X"])
+    expected = int(((p.max(-1) < THETA) & free).sum())
+    result = figure1(tmp_path)
+    assert result.data["fallback_cells"] == expected > 0
+    assert expected < free.sum()  # some cells keep a real choice
+
+
+def test_figure2_puts_a_placeholder_where_a_domain_is_missing(tmp_path, monkeypatch):
+    import safecli.domains.registry as registry
+    from safecli.report.fig_domains import figure2
+
+    real = registry.available_domains()
+    monkeypatch.setattr(registry, "available_domains", lambda: [d for d in real if d != "urban"])
+    result = figure2(tmp_path)
+    assert any("urban" in n and "not available" in n for n in result.notes)
+    assert (tmp_path / "fig2.png").is_file()
