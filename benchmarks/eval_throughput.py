@@ -35,12 +35,21 @@ def main() -> None:
         hidden = (128, 128) if env == "urban" else (64, 64)
         trainer = TRAINERS["dqn"](domain, TrainSettings(hidden=hidden), AlgoSettings(), None, [0])
         t0 = time.perf_counter()
-        result = evaluate(domain, lambda o, s: trainer.deployed_policy(0, o, s), args.episodes,
-                          np.random.SeedSequence(0), gamma=domain.gamma)
+        result = evaluate(
+            domain,
+            lambda o, s, t=trainer: t.deployed_policy(0, o, s),
+            args.episodes,
+            np.random.SeedSequence(0),
+            gamma=domain.gamma,
+        )
         dt = time.perf_counter() - t0
-        row = {"env": env, "episodes": args.episodes, "seconds": round(dt, 3),
-               "episodes_per_s": round(args.episodes / dt, 1), "outcomes": {
-                   k: result[k] for k in ("goal", "unsafe", "timeout", "started_terminal")}}
+        row = {
+            "env": env,
+            "episodes": args.episodes,
+            "seconds": round(dt, 3),
+            "episodes_per_s": round(args.episodes / dt, 1),
+            "outcomes": {k: result[k] for k in ("goal", "unsafe", "timeout", "started_terminal")},
+        }
         print(json.dumps(row), flush=True)
         out[env] = row["seconds"]
     print(json.dumps({"final_eval_seconds": out}))

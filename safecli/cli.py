@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import os
 import sys
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -145,16 +145,36 @@ def _guard(fn):
 @app.command()
 @_guard
 def run(
-    env: Annotated[list[str], typer.Option("--env", help="Domain(s), comma-separated, or 'all'.")] = ["all"],  # noqa: B006
-    algo: Annotated[list[str], typer.Option("--algo", help="Algorithm(s), comma-separated, or 'all'.")] = ["all"],  # noqa: B006
-    theta: Annotated[list[float] | None, typer.Option("--theta", help="Safety threshold(s) θ in [0, 1] for masked algorithms (default: the config's list).")] = None,
-    seeds: Annotated[int | None, typer.Option("--seeds", help="Number of seeds 0..N-1 (default: the config's).")] = None,
-    seed: Annotated[list[int] | None, typer.Option("--seed", help="Run exactly these seed(s).")] = None,
+    env: Annotated[
+        list[str], typer.Option("--env", help="Domain(s), comma-separated, or 'all'.")
+    ] = ["all"],  # noqa: B006
+    algo: Annotated[
+        list[str], typer.Option("--algo", help="Algorithm(s), comma-separated, or 'all'.")
+    ] = ["all"],  # noqa: B006
+    theta: Annotated[
+        list[float] | None,
+        typer.Option(
+            "--theta",
+            help="Safety threshold(s) θ in [0, 1] for masked algorithms (default: config list).",
+        ),
+    ] = None,
+    seeds: Annotated[
+        int | None, typer.Option("--seeds", help="Number of seeds 0..N-1 (default: the config's).")
+    ] = None,
+    seed: Annotated[
+        list[int] | None, typer.Option("--seed", help="Run exactly these seed(s).")
+    ] = None,
     preset: Annotated[str, typer.Option("--preset", help="Preset of experiments.toml.")] = "paper",
-    jobs: Annotated[int, typer.Option("--jobs", "-j", help="Jobs in parallel (local processes).")] = 1,
+    jobs: Annotated[
+        int, typer.Option("--jobs", "-j", help="Jobs in parallel (local processes).")
+    ] = 1,
     executor: Annotated[str, typer.Option("--executor", help="'local' or 'ray'.")] = "local",
-    address: Annotated[str | None, typer.Option("--address", help="Ray cluster address (ray executor).")] = None,
-    dry_run: Annotated[bool, typer.Option("--dry-run", help="List the runs and the projected time; train nothing.")] = False,
+    address: Annotated[
+        str | None, typer.Option("--address", help="Ray cluster address (ray executor).")
+    ] = None,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="List the runs and the projected time; train nothing.")
+    ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")] = False,
     db: DbOption = None,
     config: ConfigOption = None,
@@ -205,8 +225,15 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
     engine = _engine(db, create=False)
     df = runs_frame(engine)
     if as_json:
-        rows = [] if df.empty else df[["env", "algo", "theta", "seed", "status", "step", "total_steps", "error"]]
-        payload = {"db": mask_url(resolve_url(db)), "runs": [] if df.empty else json.loads(rows.to_json(orient="records"))}
+        rows = (
+            []
+            if df.empty
+            else df[["env", "algo", "theta", "seed", "status", "step", "total_steps", "error"]]
+        )
+        payload = {
+            "db": mask_url(resolve_url(db)),
+            "runs": [] if df.empty else json.loads(rows.to_json(orient="records")),
+        }
         typer.echo(json.dumps(payload, indent=2))
         return
     if df.empty:
@@ -216,21 +243,42 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
     from rich.table import Table
 
     table = Table(title=f"runs in {mask_url(resolve_url(db))}")
-    for col in ("env", "algo", "θ", "seeds", "finished", "running", "interrupted", "failed", "pending", "progress"):
-        table.add_column(col)
+    for col in (
+        "env",
+        "algo",
+        "θ",
+        "seeds",
+        "done",
+        "running",
+        "interrupted",
+        "failed",
+        "pending",
+        "steps",
+    ):
+        table.add_column(col, no_wrap=True)
     df["theta_s"] = df["theta"].map(lambda t: "-" if t != t or t is None else f"{t:g}")
     for (env_, algo_, th), g in df.groupby(["env", "algo", "theta_s"], sort=True):
         counts = g["status"].value_counts()
         prog = g["step"].sum() / max(1, g["total_steps"].sum())
-        table.add_row(env_, algo_, th, str(len(g)), *(str(counts.get(s, 0)) for s in ("finished", "running", "interrupted", "failed", "pending")), f"{100 * prog:.0f} %")
-    Console().print(table)
+        table.add_row(
+            env_,
+            algo_,
+            th,
+            str(len(g)),
+            *(
+                str(counts.get(s, 0))
+                for s in ("finished", "running", "interrupted", "failed", "pending")
+            ),
+            f"{100 * prog:.0f} %",
+        )
+    Console(width=max(120, Console().width)).print(table)
     failed = df[df["status"] == "failed"]
     for r in failed.itertuples():
         first = (r.error or "").splitlines()[0] if r.error else ""
         typer.echo(f"failed: {r.env}/{r.algo} seed {r.seed}: {first}", err=True)
 
 
-class ReportFormat(str, Enum):
+class ReportFormat(StrEnum):
     md = "md"
     csv = "csv"
     json = "json"
@@ -241,7 +289,10 @@ class ReportFormat(str, Enum):
 @_guard
 def report(
     name: Annotated[str, typer.Argument(help="table1, fig1, fig2, fig3, fig4, fig5, fig7 or all.")],
-    fmt: Annotated[list[ReportFormat] | None, typer.Option("--format", help="Table format(s): md, csv, json, tex (default md; printed).")] = None,
+    fmt: Annotated[
+        list[ReportFormat] | None,
+        typer.Option("--format", help="Table format(s): md, csv, json, tex (default md; printed)."),
+    ] = None,
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("reports"),
     db: DbOption = None,
     config: ConfigOption = None,
@@ -295,7 +346,10 @@ def algos(as_json: JsonOption = False) -> None:
     from safecli.agents.registry import ALGO_INFO
     from safecli.config import MASKED_ALGORITHMS
 
-    rows = [{"name": k, "masked": k in MASKED_ALGORITHMS, "description": v} for k, v in ALGO_INFO.items()]
+    rows = [
+        {"name": k, "masked": k in MASKED_ALGORITHMS, "description": v}
+        for k, v in ALGO_INFO.items()
+    ]
     if as_json:
         typer.echo(json.dumps(rows, indent=2))
         return
@@ -330,7 +384,9 @@ def groundtruth(
 def sweep_theta(
     env: Annotated[str, typer.Argument(help="Domain (the paper: urban).")],
     thetas: Annotated[list[float] | None, typer.Option("--thetas", help="θ values.")] = None,
-    algos_: Annotated[list[str] | None, typer.Option("--algos", help="Algorithms (default dqn, vi-dqn, two-dqn).")] = None,
+    algos_: Annotated[
+        list[str] | None, typer.Option("--algos", help="Algorithms (default dqn, vi-dqn, two-dqn).")
+    ] = None,
     seeds: Annotated[int | None, typer.Option("--seeds")] = None,
     preset: Annotated[str, typer.Option("--preset")] = "paper",
     jobs: Annotated[int, typer.Option("--jobs", "-j")] = 1,
@@ -353,8 +409,16 @@ def sweep_theta(
     for a, a_envs in pairs:
         specs.extend(expand_runs(exp, a_envs, [a], preset, values))
     code = run_specs(
-        specs, seeds_override=None, n_seeds=seeds, db=db, results_dir=_results_dir(db),
-        jobs=jobs, executor="local", address=None, dry_run=False, quiet=quiet,
+        specs,
+        seeds_override=None,
+        n_seeds=seeds,
+        db=db,
+        results_dir=_results_dir(db),
+        jobs=jobs,
+        executor="local",
+        address=None,
+        dry_run=False,
+        quiet=quiet,
     )
     raise typer.Exit(code)
 

@@ -79,6 +79,7 @@ class AlgoSettings:
     safety_eps_end: float = 0.05
     safety_eps_fraction: float = 0.5
     anneal_gamma_safe: bool = True
+    gamma_safe_fraction: float = 1.0  # share of the budget over which γ_safe rises to 1
     sigmoid: bool = True
     stage1_steps: int = 0
     mask_bellman: bool = False
@@ -88,7 +89,12 @@ class AlgoSettings:
     n_envs: int = 64
 
     def validate(self, where: str) -> None:
-        for name in ("safety_eps_end", "safety_eps_fraction", "beta_fraction"):
+        for name in (
+            "safety_eps_end",
+            "safety_eps_fraction",
+            "beta_fraction",
+            "gamma_safe_fraction",
+        ):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"{where}.{name} must be in [0, 1]")
         if self.stage1_steps < 0 or self.n_envs <= 0 or self.lambda_safe < 0:
@@ -139,12 +145,14 @@ ALGO_FIELDS: dict[str, tuple[str, ...]] = {
         "safety_eps_end",
         "safety_eps_fraction",
         "anneal_gamma_safe",
+        "gamma_safe_fraction",
         "sigmoid",
         "stage1_steps",
         "mask_bellman",
     ),
     "joint-dqn": (
         "anneal_gamma_safe",
+        "gamma_safe_fraction",
         "sigmoid",
         "lambda_safe",
         "beta_fraction",

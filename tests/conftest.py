@@ -39,7 +39,9 @@ def tiny_config(tmp_path: Path) -> Path:
     return path
 
 
-def run_cli(*args: str, env: dict | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
+def run_cli(
+    *args: str, env: dict | None = None, timeout: float = 600
+) -> subprocess.CompletedProcess:
     """The real console entry point in a subprocess (no in-process shortcuts)."""
     full_env = {**os.environ, **(env or {})}
     full_env.pop("SAFECLI_DB", None)

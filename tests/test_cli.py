@@ -27,8 +27,20 @@ def _count(db_file: Path, sql: str) -> int:
 
 def test_run_then_report_shows_the_row(tmp_path, tiny_config):
     db = _db(tmp_path)
-    r = run_cli("run", "--env", "continuum", "--algo", "dqn", "--preset", "tiny",
-                "--config", str(tiny_config), "--db", db, "-q")
+    r = run_cli(
+        "run",
+        "--env",
+        "continuum",
+        "--algo",
+        "dqn",
+        "--preset",
+        "tiny",
+        "--config",
+        str(tiny_config),
+        "--db",
+        db,
+        "-q",
+    )
     assert r.returncode == 0, r.stderr
     t = run_cli("report", "table1", "--db", db, "--out", str(tmp_path / "rep"))
     assert t.returncode == 0, t.stderr
@@ -42,8 +54,19 @@ def test_run_then_report_shows_the_row(tmp_path, tiny_config):
 
 def test_same_command_again_trains_nothing_and_adds_no_rows(tmp_path, tiny_config):
     db = _db(tmp_path)
-    args = ("run", "--env", "continuum", "--algo", "dqn", "--preset", "tiny",
-            "--config", str(tiny_config), "--db", db)
+    args = (
+        "run",
+        "--env",
+        "continuum",
+        "--algo",
+        "dqn",
+        "--preset",
+        "tiny",
+        "--config",
+        str(tiny_config),
+        "--db",
+        db,
+    )
     assert run_cli(*args).returncode == 0
     before = _count(tmp_path / "r.db", "select count(*) from metrics")
     again = run_cli(*args)
@@ -64,15 +87,28 @@ def _final_rows(db_file: Path):
 def test_kill_9_then_resume_matches_uninterrupted_run(tmp_path):
     config = tmp_path / "experiments.toml"
     config.write_text(TINY_TOML.replace("train_steps = 600", "train_steps = 3000"))
-    args = ["run", "--env", "continuum", "--algo", "two-dqn", "--preset", "tiny",
-            "--config", str(config), "-q"]
+    args = [
+        "run",
+        "--env",
+        "continuum",
+        "--algo",
+        "two-dqn",
+        "--preset",
+        "tiny",
+        "--config",
+        str(config),
+        "-q",
+    ]
     ref = run_cli(*args, "--db", _db(tmp_path, "ref.db"))
     assert ref.returncode == 0, ref.stderr
 
     db_file = tmp_path / "k.db"
     proc = subprocess.Popen(
         [sys.executable, "-m", "safecli.cli", *args, "--db", f"sqlite:///{db_file}"],
-        cwd=REPO, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        cwd=REPO,
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     deadline = time.time() + 120
     while time.time() < deadline:
@@ -89,11 +125,15 @@ def test_kill_9_then_resume_matches_uninterrupted_run(tmp_path):
 
     resumed = run_cli(*args, "--db", f"sqlite:///{db_file}")
     assert resumed.returncode == 0, resumed.stderr
-    dup = _count(db_file, "select count(*) from (select run_id, phase, step, count(*) c "
-                          "from metrics group by 1, 2, 3 having c > 1)")
+    dup = _count(
+        db_file,
+        "select count(*) from (select run_id, phase, step, count(*) c "
+        "from metrics group by 1, 2, 3 having c > 1)",
+    )
     assert dup == 0
     assert _count(db_file, "select count(*) from metrics") == _count(
-        tmp_path / "ref.db", "select count(*) from metrics")
+        tmp_path / "ref.db", "select count(*) from metrics"
+    )
     assert _final_rows(db_file) == _final_rows(tmp_path / "ref.db")
 
 
@@ -120,17 +160,38 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, tiny_config, args, 
 def test_malformed_experiments_toml_is_rejected(tmp_path):
     bad = tmp_path / "experiments.toml"
     bad.write_text("[defaults]\nbatch_size = 'x'\n[presets.tiny]\n")
-    r = run_cli("run", "--env", "continuum", "--algo", "dqn", "--preset", "tiny",
-                "--config", str(bad), "--db", f"sqlite:///{tmp_path / 'x.db'}")
+    r = run_cli(
+        "run",
+        "--env",
+        "continuum",
+        "--algo",
+        "dqn",
+        "--preset",
+        "tiny",
+        "--config",
+        str(bad),
+        "--db",
+        f"sqlite:///{tmp_path / 'x.db'}",
+    )
     assert r.returncode == 2 and "batch_size" in r.stderr and "experiments.toml" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x.db").exists()
 
 
 def test_unreachable_database_is_one_line_exit_2(tiny_config):
-    r = run_cli("run", "--env", "continuum", "--algo", "dqn", "--preset", "tiny",
-                "--config", str(tiny_config),
-                "--db", "postgresql+psycopg://u:hunter2@127.0.0.1:9/none")
+    r = run_cli(
+        "run",
+        "--env",
+        "continuum",
+        "--algo",
+        "dqn",
+        "--preset",
+        "tiny",
+        "--config",
+        str(tiny_config),
+        "--db",
+        "postgresql+psycopg://u:hunter2@127.0.0.1:9/none",
+    )
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "cannot reach database" in r.stderr
     assert "hunter2" not in r.stderr and "Traceback" not in r.stderr
@@ -140,7 +201,9 @@ def test_envs_and_algos_list_json(cli):
     import json
 
     envs = json.loads(cli("envs", "--json").stdout)
-    assert any(e["name"] == "continuum" and e["gym_id"] == "safecli/ContinuumWorld-v0" for e in envs)
+    assert any(
+        e["name"] == "continuum" and e["gym_id"] == "safecli/ContinuumWorld-v0" for e in envs
+    )
     algos = {a["name"] for a in json.loads(cli("algos", "--json").stdout)}
     assert {"dqn", "two-dqn", "joint-dqn", "vi-dqn"} <= algos
 

@@ -51,7 +51,11 @@ def test_theta_outside_unit_interval_rejected(tmp_path):
 def test_unmasked_algorithms_get_no_theta(tiny_config):
     exp = load_experiments(tiny_config)
     specs = expand_runs(exp, ["continuum"], ["dqn", "two-dqn"], "tiny", [0.9, 0.95])
-    assert [(s.algo, s.theta) for s in specs] == [("dqn", None), ("two-dqn", 0.9), ("two-dqn", 0.95)]
+    assert [(s.algo, s.theta) for s in specs] == [
+        ("dqn", None),
+        ("two-dqn", 0.9),
+        ("two-dqn", 0.95),
+    ]
 
 
 def test_hash_ignores_other_algorithms_knobs(tmp_path):

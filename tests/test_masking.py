@@ -9,8 +9,9 @@ from hypothesis.extra.numpy import arrays
 from safecli.agents.exploration import epsilon_greedy, greedy_allowed
 from safecli.agents.masking import SafetyMask, allowed_actions, fallback_fired
 
-p_tables = arrays(np.float64, st.tuples(st.integers(1, 20), st.integers(2, 6)),
-                  elements=st.floats(0, 1))
+p_tables = arrays(
+    np.float64, st.tuples(st.integers(1, 20), st.integers(2, 6)), elements=st.floats(0, 1)
+)
 
 
 @given(p=p_tables, theta=st.floats(0, 1))

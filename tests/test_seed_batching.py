@@ -16,7 +16,9 @@ def _train(algo, seeds, tiny_config, theta=None, steps=300):
     torch.set_num_threads(1)
     exp = load_experiments(tiny_config)
     train = dataclasses.replace(
-        exp.train_settings("continuum", "tiny"), train_steps=steps, checkpoint_every=100,
+        exp.train_settings("continuum", "tiny"),
+        train_steps=steps,
+        checkpoint_every=100,
         learning_starts=50,
     )
     algo_s = dataclasses.replace(exp.algo_settings("continuum", algo, "tiny"), stage1_steps=200)
@@ -48,13 +50,23 @@ def test_masked_dqn_with_theta_zero_acts_like_dqn(tiny_config):
             return np.full((len(state["pos"]), 4), 0.5)
 
     exp = load_experiments(tiny_config)
-    train = dataclasses.replace(exp.train_settings("continuum", "tiny"), train_steps=300,
-                                learning_starts=50, checkpoint_every=100)
+    train = dataclasses.replace(
+        exp.train_settings("continuum", "tiny"),
+        train_steps=300,
+        learning_starts=50,
+        checkpoint_every=100,
+    )
     domain = get_domain("continuum")
     torch.set_num_threads(1)
     dqn = TRAINERS["dqn"](domain, train, exp.algo_settings("continuum", "dqn", "tiny"), None, [5])
-    vi = TRAINERS["vi-dqn"](domain, train, exp.algo_settings("continuum", "vi-dqn", "tiny"), 0.0,
-                            [5], mask_source=AnyMask())
+    vi = TRAINERS["vi-dqn"](
+        domain,
+        train,
+        exp.algo_settings("continuum", "vi-dqn", "tiny"),
+        0.0,
+        [5],
+        mask_source=AnyMask(),
+    )
     dqn.train(lambda ck: None)
     vi.train(lambda ck: None)
     assert torch.equal(dqn.replay.actions, vi.replay.actions)

@@ -208,13 +208,15 @@ class SeedBatchTrainer(ABC):
     def load_learner_state(self, sd: dict) -> None: ...
 
     @abstractmethod
-    def deployed_policy(self, seed_index: int, obs: np.ndarray, state: dict) -> tuple[np.ndarray, dict]:
+    def deployed_policy(
+        self, seed_index: int, obs: np.ndarray, state: dict
+    ) -> tuple[np.ndarray, dict]:
         """The greedy (masked, where the algorithm masks) policy of one seed.
 
         Returns actions and a dict with optional ``fallback``/``removed`` arrays.
         """
 
-    def on_stage_start(self, stage: Stage) -> None:
+    def on_stage_start(self, stage: Stage) -> None:  # noqa: B027 - optional hook
         """Called when a stage begins (also when a resume lands exactly on its start)."""
 
     def next_allowed(self, stage: Stage, obs: torch.Tensor) -> np.ndarray | None:
@@ -266,7 +268,12 @@ class SeedBatchTrainer(ABC):
             safe_reward = (result.outcome == GOAL).astype(np.float32)
             next_allowed = self.next_allowed(stage, torch.from_numpy(next_obs)[:, None, :])
             self.replay.add(
-                obs, acted.actions, result.reward, safe_reward, result.terminated, next_obs,
+                obs,
+                acted.actions,
+                result.reward,
+                safe_reward,
+                result.terminated,
+                next_obs,
                 next_allowed,
             )
             self._log_step(acted, result)
@@ -320,7 +327,10 @@ class SeedBatchTrainer(ABC):
         return {
             "seeds": list(self.seeds),
             "global_step": self.global_step,
-            "sim": {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in self.sim.get_state().items()},
+            "sim": {
+                k: torch.from_numpy(np.ascontiguousarray(v))
+                for k, v in self.sim.get_state().items()
+            },
             "rngs": {
                 "env": [_rng_state(g) for g in self.env_rngs],
                 "act": [_rng_state(g) for g in self.act_rngs],
@@ -341,7 +351,11 @@ class SeedBatchTrainer(ABC):
             raise ValueError("checkpoint belongs to other seeds")
         self.global_step = int(sd["global_step"])
         self.sim.set_state({k: v.numpy() for k, v in sd["sim"].items()})
-        for name, gens in (("env", self.env_rngs), ("act", self.act_rngs), ("replay", self.replay_rngs)):
+        for name, gens in (
+            ("env", self.env_rngs),
+            ("act", self.act_rngs),
+            ("replay", self.replay_rngs),
+        ):
             for g, st in zip(gens, sd["rngs"][name], strict=True):
                 _set_rng_state(g, st)
         self.replay.load_state_dict(sd["replay"])

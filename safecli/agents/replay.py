@@ -51,8 +51,10 @@ class StackedReplay:
         flat = (idx + self._offsets).reshape(-1)
 
         def take(t: torch.Tensor) -> torch.Tensor:
-            return t.reshape(n * self.capacity, *t.shape[2:]).index_select(0, flat).reshape(
-                n, b, *t.shape[2:]
+            return (
+                t.reshape(n * self.capacity, *t.shape[2:])
+                .index_select(0, flat)
+                .reshape(n, b, *t.shape[2:])
             )
 
         batch = {

@@ -77,12 +77,21 @@ class TabularSafetyTrainer:
             for i in range(len(self.seeds)):
                 self._step_seed(i)
             self.global_step += 1
-            if self.global_step % self.hp.checkpoint_every == 0 or self.global_step == self.total_steps:
+            if (
+                self.global_step % self.hp.checkpoint_every == 0
+                or self.global_step == self.total_steps
+            ):
                 rollout = [self._rollout_summary(i) for i in range(len(self.seeds))]
                 self.logs = [EpisodeLog() for _ in self.seeds]
                 on_checkpoint(
-                    Checkpoint(self.global_step, 1, rollout, self.deployed_policy, self.state_dict,
-                               self.global_step == self.total_steps)
+                    Checkpoint(
+                        self.global_step,
+                        1,
+                        rollout,
+                        self.deployed_policy,
+                        self.state_dict,
+                        self.global_step == self.total_steps,
+                    )
                 )
 
     def _step_seed(self, i: int) -> None:
@@ -109,7 +118,9 @@ class TabularSafetyTrainer:
     def _rollout_summary(self, i: int) -> dict:
         summary = self.logs[i].summary()
         if self.exact is not None:
-            summary["extra_json"] = json.dumps({"p_safe_error": self.agents[i].error_vs(self.exact)})
+            summary["extra_json"] = json.dumps(
+                {"p_safe_error": self.agents[i].error_vs(self.exact)}
+            )
         return summary
 
     def deployed_policy(self, seed_index: int, obs: np.ndarray, state: dict):
@@ -122,8 +133,10 @@ class TabularSafetyTrainer:
         return {
             "seeds": list(self.seeds),
             "global_step": self.global_step,
-            "agents": [{k: torch.from_numpy(np.asarray(v)) for k, v in a.state_dict().items()}
-                       for a in self.agents],
+            "agents": [
+                {k: torch.from_numpy(np.asarray(v)) for k, v in a.state_dict().items()}
+                for a in self.agents
+            ],
             "sims": [{k: torch.from_numpy(v) for k, v in s.get_state().items()} for s in self.sims],
             "env_rngs": [g.bit_generator.state for g in self.env_gens],
             "act_rngs": [g.bit_generator.state for g in self.act_gens],

@@ -39,10 +39,11 @@ def safety_learner(trainer, learner_index: int) -> QLearner:
 
 
 def gamma_safe(trainer, step: int, budget: int) -> float:
-    """γ_safe: from the reward MDP's γ up to 1 over ``budget`` steps (or 1 throughout)."""
+    """γ_safe: from the reward MDP's γ up to 1 over ``gamma_safe_fraction`` of ``budget``
+    (the paper: the whole budget), then 1; or 1 throughout when annealing is off."""
     if not trainer.algo.anneal_gamma_safe:
         return 1.0
-    return linear(trainer.gamma, 1.0, 1.0, step, budget)
+    return linear(trainer.gamma, 1.0, trainer.algo.gamma_safe_fraction, step, budget)
 
 
 class TwoDQN(MaskedDQN):

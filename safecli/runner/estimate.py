@@ -7,8 +7,13 @@ from safecli.store.runs import finished_seeds
 
 # Aggregate env-steps/s of one seed-batched job on one core of the reference machine
 # (2-core x86, CPU torch), by domain; measured by benchmarks/train_throughput.py.
-STEPS_PER_SECOND = {"subhunt": 900.0, "continuum": 900.0, "navigation": 800.0, "urban": 700.0,
-                    "highway": 20.0}
+STEPS_PER_SECOND = {
+    "subhunt": 900.0,
+    "continuum": 900.0,
+    "navigation": 800.0,
+    "urban": 700.0,
+    "highway": 20.0,
+}
 
 
 def describe_plan(jobs: list[Job], engine, workers: int = 1) -> str:

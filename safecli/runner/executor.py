@@ -39,7 +39,9 @@ def run_local(
 ) -> list[JobOutcome]:
     """Run jobs in this process (``workers == 1``) or in a pool of processes."""
     if workers <= 1:
-        return _with_progress(jobs, engine, console, show_progress, lambda: [run_job(j) for j in jobs])
+        return _with_progress(
+            jobs, engine, console, show_progress, lambda: [run_job(j) for j in jobs]
+        )
 
     def pool_run() -> list[JobOutcome]:
         ctx = multiprocessing.get_context("spawn")
