@@ -106,10 +106,13 @@ def _resolve_algos(names: list[str], envs: list[str]) -> list[tuple[str, list[st
     for a in names:
         if a not in ALGO_INFO:
             raise UsageError(f"unknown algorithm {a!r} (known: {', '.join(ALGO_INFO)})")
-        bad = [e for e in envs if not possible(a, e)]
-        if bad:
-            raise UsageError(f"algorithm {a!r} cannot run on {', '.join(bad)}")
-        out.append((a, envs))
+        ok = [e for e in envs if possible(a, e)]
+        if not ok:
+            raise UsageError(f"algorithm {a!r} cannot run on {', '.join(envs)}")
+        if len(ok) < len(envs):
+            skipped = ", ".join(e for e in envs if e not in ok)
+            typer.echo(f"safecli: note: {a} skipped on {skipped} (no model)", err=True)
+        out.append((a, ok))
     return out
 
 
