@@ -50,12 +50,15 @@ class TrainSettings:
     seeds: int = 5
     thetas: tuple[float, ...] = (0.99,)
     gamma: float | None = None  # None: the domain's own γ
+    # Rewards are multiplied by this for learning only (returns are reported unscaled):
+    # ±100 rewards under a Huber loss learn slowly, as DQN's reward clipping knew.
+    reward_scale: float = 1.0
     options: dict[str, Any] = field(default_factory=dict)  # domain simulator options
 
     def validate(self, where: str) -> None:
         positive = ["lr", "batch_size", "buffer_size", "train_freq", "target_update"]
         positive += ["train_steps", "checkpoint_every", "eval_episodes", "final_episodes"]
-        positive += ["seeds", "grad_clip"]
+        positive += ["seeds", "grad_clip", "reward_scale"]
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{where}.{name} must be > 0, got {getattr(self, name)}")

@@ -270,7 +270,7 @@ class SeedBatchTrainer(ABC):
             self.replay.add(
                 obs,
                 acted.actions,
-                result.reward,
+                result.reward * self.hp.reward_scale,
                 safe_reward,
                 result.terminated,
                 next_obs,

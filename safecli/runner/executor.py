@@ -29,6 +29,21 @@ def plan_jobs(
     return [Job(spec, tuple(seeds), db_url, str(results_dir)) for spec in specs]
 
 
+def die_with_parent() -> None:
+    """Pool workers end when the command that started them dies (even by SIGKILL), so a
+    killed ``safecli run`` leaves no orphan training on; Linux only, a no-op elsewhere."""
+    import ctypes
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        try:
+            pr_set_pdeathsig = 1
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+        except OSError:
+            pass
+
+
 def run_local(
     jobs: list[Job],
     *,
@@ -46,7 +61,9 @@ def run_local(
     def pool_run() -> list[JobOutcome]:
         ctx = multiprocessing.get_context("spawn")
         out = []
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(
+            max_workers=workers, mp_context=ctx, initializer=die_with_parent
+        ) as pool:
             futures = {pool.submit(run_job, j): j for j in jobs}
             for f in as_completed(futures):
                 try:
