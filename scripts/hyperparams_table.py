@@ -1,0 +1,42 @@
+"""Print the paper preset's per-domain hyperparameters as a Markdown table (for the docs).
+
+    python scripts/hyperparams_table.py > docs/HYPERPARAMETERS.md
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from safecli.config import ALGO_FIELDS, default_config_path, load_experiments
+
+DOMAINS = ["subhunt", "continuum", "navigation", "urban"]
+
+
+def main() -> None:
+    exp = load_experiments(default_config_path())
+    rows = {d: dataclasses.asdict(exp.train_settings(d, "paper")) for d in DOMAINS}
+    print("# Hyperparameters of the `paper` preset\n")
+    print("Generated from `experiments.toml` by `scripts/hyperparams_table.py`; the file is")
+    print("the source of truth. Steps are environment steps; one gradient step per env step")
+    print("after `learning_starts`; Two-DQN spends `train_steps` on each of its two stages.\n")
+    keys = [k for k in rows[DOMAINS[0]] if k != "options"]
+    print("| setting | " + " | ".join(DOMAINS) + " |")
+    print("|---|" + "---|" * len(DOMAINS))
+    for k in keys:
+        vals = []
+        for d in DOMAINS:
+            v = rows[d][k]
+            v = "domain's" if v is None else ", ".join(map(str, v)) if isinstance(v, tuple) else v
+            vals.append(str(v))
+        print(f"| `{k}` | " + " | ".join(vals) + " |")
+    print("\n## Algorithm knobs (same on every domain)\n")
+    print("| algorithm | settings |")
+    print("|---|---|")
+    for algo, fields in ALGO_FIELDS.items():
+        s = exp.algo_settings("continuum", algo, "paper")
+        text = ", ".join(f"`{f}` = {getattr(s, f)}" for f in fields) or "—"
+        print(f"| {algo} | {text} |")
+
+
+if __name__ == "__main__":
+    main()
