@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from sqlalchemy.exc import SQLAlchemyError
 
 from safecli.agents.loop import Checkpoint
 from safecli.config import ALGO_FIELDS, RunSpec
@@ -27,7 +28,7 @@ from safecli.domains import get_domain
 from safecli.runner import checkpoints, provenance
 from safecli.runner.evaluation import evaluate
 from safecli.store import runs as store
-from safecli.store.engine import make_engine
+from safecli.store.engine import StoreError, make_engine
 from safecli.store.schema import FINAL, ROLLOUT, TRAIN, Metric
 
 
@@ -54,7 +55,18 @@ class JobOutcome:
 
 
 def run_job(job: Job) -> JobOutcome:
-    """Run a job in this process; any error is recorded on its runs and returned."""
+    """Run a job in this process; any error is recorded on its runs and returned.
+
+    A store failure where no run can record it (opening the store, claiming, or recording
+    a failure while the database is away) is returned as the job's error, in one line."""
+    try:
+        return _run_job(job)
+    except (StoreError, SQLAlchemyError) as e:
+        first = (str(e).strip().splitlines() or [""])[0]
+        return JobOutcome(job.label, [], [], f"{type(e).__name__}: {first}")
+
+
+def _run_job(job: Job) -> JobOutcome:
     torch.set_num_threads(1)  # one core per job: parallelism comes from --jobs
     t0 = time.time()
     spec = job.spec

@@ -60,7 +60,10 @@ def make_engine(url: str | None = None, *, create: bool = True) -> Engine:
             if database and database != ":memory:":
                 if not create and not Path(database).exists():
                     raise StoreError(f"no database at {shown}")
-                Path(database).parent.mkdir(parents=True, exist_ok=True)
+                try:
+                    Path(database).parent.mkdir(parents=True, exist_ok=True)
+                except OSError as e:
+                    raise StoreError(f"cannot create database {shown}: {e.strerror}") from None
             engine = create_engine(
                 parsed, connect_args={"timeout": SQLITE_BUSY_TIMEOUT_MS / 1000}
             )
@@ -86,7 +89,10 @@ def make_engine(url: str | None = None, *, create: bool = True) -> Engine:
 def _connect_args(parsed) -> dict:
     # Fail fast on an unreachable server instead of hanging on the OS default.
     if parsed.get_backend_name() == "postgresql":
-        return {"connect_timeout": 10}
+        # TCP keepalives: a server that vanishes from the network (no reset) is noticed in
+        # about 25 s instead of the OS's two hours, so the job's retry or failure can follow.
+        return {"connect_timeout": 10, "keepalives": 1, "keepalives_idle": 10,
+                "keepalives_interval": 5, "keepalives_count": 3}
     return {}
 
 
@@ -95,11 +101,26 @@ def _first_line(e: BaseException) -> str:
     return str(orig).strip().splitlines()[0] if str(orig).strip() else type(e).__name__
 
 
+# Any fixed 64-bit number: the PostgreSQL advisory lock that serialises schema creation.
+_SCHEMA_LOCK_KEY = 0x5AFEC11
+
+
+def _create_tables(engine: Engine) -> None:
+    """Create missing tables in one locked transaction, so that workers starting together on
+    a fresh database do not race each other's CREATE TABLE (a duplicate-table error)."""
+    with engine.begin() as conn:
+        if engine.dialect.name == "postgresql":
+            conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": _SCHEMA_LOCK_KEY})
+        elif engine.dialect.name == "sqlite":
+            conn.exec_driver_sql("BEGIN IMMEDIATE")  # the write lock, waiting on busy_timeout
+        Base.metadata.create_all(conn, checkfirst=True)
+
+
 def ensure_schema(engine: Engine, *, create: bool = True) -> None:
     """Create missing tables (idempotent) and refuse a database of another schema version."""
     try:
         if create:
-            Base.metadata.create_all(engine, checkfirst=True)
+            _create_tables(engine)
         with Session(engine) as s:
             row = s.get(SchemaInfo, "schema_version")
             if row is None:

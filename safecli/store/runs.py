@@ -19,6 +19,7 @@ import numpy as np
 from sqlalchemy import Engine, select, update
 from sqlalchemy.orm import Session
 
+from safecli.store.retry import retrying
 from safecli.store.schema import FAILED, FINISHED, PENDING, RUNNING, Metric, Run, RunArray
 
 # A running run whose heartbeat is older than this is "interrupted" and may be re-claimed.
@@ -44,6 +45,7 @@ def _insert(engine: Engine):
     return insert
 
 
+@retrying
 def register_runs(
     engine: Engine,
     *,
@@ -115,6 +117,7 @@ def is_interrupted(run: Run, now: datetime | None = None) -> bool:
     return stale or _owner_is_dead(run.owner)
 
 
+@retrying
 def claim_runs(engine: Engine, run_ids: Iterable[int], owner: str | None = None) -> list[int]:
     """Take the unfinished, unowned (or interrupted) runs among ``run_ids``; return them."""
     owner = owner or owner_id()
@@ -123,6 +126,9 @@ def claim_runs(engine: Engine, run_ids: Iterable[int], owner: str | None = None)
         return []
     now = utcnow()
     with Session(engine) as s, s.begin():
+        if engine.dialect.name == "sqlite":
+            # Take the write lock before reading, so two claimers cannot both see a run free.
+            s.connection().exec_driver_sql("BEGIN IMMEDIATE")
         query = select(Run).where(Run.id.in_(run_ids), Run.status != FINISHED).order_by(Run.id)
         if engine.dialect.name == "postgresql":
             query = query.with_for_update(skip_locked=True)
@@ -136,6 +142,7 @@ def claim_runs(engine: Engine, run_ids: Iterable[int], owner: str | None = None)
     return claimed
 
 
+@retrying
 def heartbeat(engine: Engine, progress: dict[int, int]) -> None:
     """Refresh the heartbeat and progress (env steps done) of ``{run_id: step}``."""
     now = utcnow()
@@ -144,6 +151,7 @@ def heartbeat(engine: Engine, progress: dict[int, int]) -> None:
             s.execute(update(Run).where(Run.id == run_id).values(heartbeat=now, step=step))
 
 
+@retrying
 def finish_runs(engine: Engine, run_ids: Iterable[int], wall_seconds: float) -> None:
     now = utcnow()
     with Session(engine) as s, s.begin():
@@ -155,6 +163,7 @@ def finish_runs(engine: Engine, run_ids: Iterable[int], wall_seconds: float) -> 
         )
 
 
+@retrying
 def fail_runs(engine: Engine, run_ids: Iterable[int], error: str) -> None:
     now = utcnow()
     with Session(engine) as s, s.begin():
@@ -165,6 +174,7 @@ def fail_runs(engine: Engine, run_ids: Iterable[int], error: str) -> None:
         )
 
 
+@retrying
 def release_runs(engine: Engine, run_ids: Iterable[int]) -> None:
     """Give runs back (e.g. on Ctrl-C) so the next command resumes them at once."""
     with Session(engine) as s, s.begin():
@@ -193,6 +203,7 @@ METRIC_FIELDS = (
 )
 
 
+@retrying
 def upsert_metrics(engine: Engine, rows: list[dict[str, Any]]) -> None:
     """Insert or overwrite metric points keyed by ``(run_id, phase, step)``."""
     if not rows:
@@ -208,6 +219,7 @@ def upsert_metrics(engine: Engine, rows: list[dict[str, Any]]) -> None:
         s.execute(stmt, clean)
 
 
+@retrying
 def put_array(engine: Engine, run_id: int, name: str, array: np.ndarray) -> None:
     insert = _insert(engine)
     array = np.ascontiguousarray(array)
@@ -246,6 +258,7 @@ def _plain(v: Any) -> Any:
     return v
 
 
+@retrying
 def finished_seeds(engine: Engine, config_hash: str) -> set[int]:
     with Session(engine) as s:
         return set(

@@ -1,0 +1,144 @@
+"""Running jobs as Ray tasks (``safecli run --executor ray [--address ADDR]``).
+
+Each task calls `run_job` on a Ray worker: the worker opens its own database engine from
+the job's URL and writes its results straight to the store, so nothing but the small
+`JobOutcome` travels back. Progress is read from the database, as with the local executor.
+
+Choices the issue leaves open:
+
+* Without ``--address`` a private local Ray instance is started with
+  ``$SAFECLI_RAY_NUM_CPUS`` CPUs (default: all of this machine's), no dashboard and no
+  usage reporting, and shut down at the end. (Ray itself binds its services to the
+  machine's primary address even when asked for 127.0.0.1; nothing is downloaded.)
+  With an address, the command connects to that cluster and only disconnects at the end.
+* An address is probed with a plain TCP connection first: Ray's own client retries an
+  unreachable address forever, which would look like a hang.
+* A task whose worker process dies (a SIGKILL, an out-of-memory kill) is retried by Ray
+  up to ``TASK_RETRIES`` times. A retry is safe: the dead worker's runs count as
+  interrupted (see `safecli.store.runs.is_interrupted`), so the retry claims them again and
+  resumes from the last checkpoint; every write is an upsert on a natural key.
+* Worker output is not forwarded to this terminal (it would tear the progress bars);
+  errors come back as each job's outcome instead.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+from typing import Any
+
+from rich.console import Console
+from sqlalchemy import Engine
+
+from safecli.config import ConfigError
+from safecli.runner.executor import _with_progress
+from safecli.runner.job import Job, JobOutcome, run_job
+
+# Retries of a task whose worker process died; application errors are not retried
+# (run_job records them on the runs and returns them).
+TASK_RETRIES = 3
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError(
+            "--executor ray needs Ray: pip install -e '.[ray]' (or pip install 'ray>=2.30')"
+        ) from None
+    return ray
+
+
+def _local_cpus() -> int:
+    raw = os.environ.get("SAFECLI_RAY_NUM_CPUS")
+    if raw is None:
+        return os.cpu_count() or 1
+    try:
+        value = int(raw)
+    except ValueError:
+        raise ConfigError(f"SAFECLI_RAY_NUM_CPUS must be a whole number, got {raw!r}") from None
+    if value < 1:
+        raise ConfigError("SAFECLI_RAY_NUM_CPUS must be >= 1")
+    return value
+
+
+def probe_address(address: str, timeout_s: float = 5.0) -> None:
+    """Raise `ConfigError` unless something listens at ``host:port`` (or ``ray://host:port``).
+
+    Other forms (``auto``, ``local``) are left to Ray to resolve."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        return
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as e:
+        raise ConfigError(f"cannot reach Ray at {address}: {e.strerror or e}") from None
+
+
+def start_ray(address: str | None) -> Any:
+    """Connect to the cluster at ``address`` or start a local instance; return the module."""
+    ray = _import_ray()
+    # No usage reporting to Ray's servers unless the user's environment asks for it.
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    common = dict(log_to_driver=False, configure_logging=False, ignore_reinit_error=True)
+    try:
+        if address:
+            probe_address(address)
+            ray.init(address=address, **common)
+        else:
+            # "local": a private instance, never a cluster that `ray start` left running.
+            ray.init(address="local", num_cpus=_local_cpus(), include_dashboard=False, **common)
+    except ConfigError:
+        raise
+    except Exception as e:  # ConnectionError, TimeoutError, RuntimeError… all mean the same
+        where = f"at {address}" if address else "locally"
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ConfigError(f"cannot start or reach Ray {where}: {first}") from None
+    return ray
+
+
+def _remote_run_job(ray):
+    # Defined here, not at import time, so that importing this module never needs Ray.
+    return ray.remote(num_cpus=1, max_retries=TASK_RETRIES, retry_exceptions=False)(run_job)
+
+
+def _error_text(e: BaseException) -> str:
+    """One line for a failed task: the job's own error when there is one."""
+    cause = getattr(e, "cause", None)
+    if isinstance(cause, BaseException) and not isinstance(cause, type(e)):
+        e = cause
+    text = str(e).strip()
+    first = text.splitlines()[0] if text else ""
+    return f"{type(e).__name__}: {first}" if first else type(e).__name__
+
+
+def run_ray(
+    jobs: list[Job],
+    *,
+    address: str | None,
+    engine: Engine,
+    console: Console | None = None,
+    show_progress: bool = True,
+) -> list[JobOutcome]:
+    """Run every job as a Ray task; return their outcomes (a lost task is a failed job)."""
+    ray = start_ray(address)
+
+    def body() -> list[JobOutcome]:
+        task = _remote_run_job(ray)
+        pending = {task.remote(job): job for job in jobs}
+        out: list[JobOutcome] = []
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                job = pending.pop(ref)
+                try:
+                    out.append(ray.get(ref))
+                except Exception as e:  # the task died for good, or Ray itself failed
+                    out.append(JobOutcome(job.label, [], [], _error_text(e)))
+        return out
+
+    try:
+        return _with_progress(jobs, engine, console, show_progress, body)
+    finally:
+        ray.shutdown()
