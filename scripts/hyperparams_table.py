@@ -1,6 +1,6 @@
 """Print the paper preset's per-domain hyperparameters as a Markdown table (for the docs).
 
-    python scripts/hyperparams_table.py > docs/HYPERPARAMETERS.md
+python scripts/hyperparams_table.py > docs/HYPERPARAMETERS.md
 """
 
 from __future__ import annotations

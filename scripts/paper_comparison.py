@@ -1,6 +1,6 @@
 """Table 1 of the paper beside ours (for reports/REPRODUCTION.md).
 
-    python scripts/paper_comparison.py reports/table1.json
+python scripts/paper_comparison.py reports/table1.json
 """
 
 from __future__ import annotations
@@ -12,11 +12,19 @@ import sys
 PAPER = {
     "subhunt": {"dqn": (83.308, 0.350), "two-dqn": (83.782, 0.000), "joint-dqn": (82.500, 0.000)},
     "continuum": {"dqn": (6.218, 0.870), "two-dqn": (5.674, 0.070), "joint-dqn": (6.052, 0.220)},
-    "navigation": {"dqn": (32.507, 9.770), "two-dqn": (39.090, 0.540), "joint-dqn": (40.030, 0.640)},
+    "navigation": {
+        "dqn": (32.507, 9.770),
+        "two-dqn": (39.090, 0.540),
+        "joint-dqn": (40.030, 0.640),
+    },
     "urban": {"dqn": (0.498, 0.510), "two-dqn": (0.408, 0.070), "joint-dqn": (0.501, 0.310)},
 }
-TITLES = {"subhunt": "Sub Hunt", "continuum": "Continuum World", "navigation": "Navigation",
-          "urban": "Urban Driving"}
+TITLES = {
+    "subhunt": "Sub Hunt",
+    "continuum": "Continuum World",
+    "navigation": "Navigation",
+    "urban": "Urban Driving",
+}
 
 
 def _ci(ci, digits):
@@ -24,9 +32,13 @@ def _ci(ci, digits):
 
 
 def main(path: str) -> None:
-    rows = {(r["env"], r["algo"]): r for r in json.load(open(path)) if r.get("preset") == "paper"}
-    print("| domain | algorithm | paper return | our return [95 % CI] | paper unsafe % "
-          "| our unsafe % [95 % CI] | seeds × episodes |")
+    with open(path) as f:
+        records = json.load(f)
+    rows = {(r["env"], r["algo"]): r for r in records if r.get("preset") == "paper"}
+    print(
+        "| domain | algorithm | paper return | our return [95 % CI] | paper unsafe % "
+        "| our unsafe % [95 % CI] | seeds × episodes |"
+    )
     print("|---|---|---|---|---|---|---|")
     for env, algos in PAPER.items():
         for algo in [*algos, "vi-dqn"]:

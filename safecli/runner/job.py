@@ -8,6 +8,7 @@ the same rows with the same numbers, so nothing is lost or duplicated.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -127,10 +128,9 @@ class _Heartbeat(threading.Thread):
 
     def run(self) -> None:
         while not self._stop_event.wait(store.HEARTBEAT_EVERY_S):
-            try:
+            # A missed beat is harmless; the next one retries.
+            with contextlib.suppress(Exception):
                 store.heartbeat(self.engine, dict(self.progress))
-            except Exception:  # a missed beat is harmless; the next one retries
-                pass
 
     def stop(self) -> None:
         self._stop_event.set()
@@ -220,7 +220,9 @@ def _train_and_record(job: Job, engine, seeds: list[int], ids: list[int], beat: 
             gamma=trainer.gamma,
             options=spec.train.options,
         )
-        final_rows.append(_row(run_id, trainer.global_step, FINAL, trainer.stages()[-1].number, result, t_start))
+        final_rows.append(
+            _row(run_id, trainer.global_step, FINAL, trainer.stages()[-1].number, result, t_start)
+        )
         for name, array in _report_arrays(spec, trainer, i).items():
             store.put_array(engine, run_id, name, array)
     store.upsert_metrics(engine, final_rows)

@@ -64,9 +64,7 @@ def make_engine(url: str | None = None, *, create: bool = True) -> Engine:
                     Path(database).parent.mkdir(parents=True, exist_ok=True)
                 except OSError as e:
                     raise StoreError(f"cannot create database {shown}: {e.strerror}") from None
-            engine = create_engine(
-                parsed, connect_args={"timeout": SQLITE_BUSY_TIMEOUT_MS / 1000}
-            )
+            engine = create_engine(parsed, connect_args={"timeout": SQLITE_BUSY_TIMEOUT_MS / 1000})
             event.listen(engine, "connect", _sqlite_pragmas)
         else:
             engine = create_engine(parsed, pool_pre_ping=True, connect_args=_connect_args(parsed))
@@ -91,8 +89,13 @@ def _connect_args(parsed) -> dict:
     if parsed.get_backend_name() == "postgresql":
         # TCP keepalives: a server that vanishes from the network (no reset) is noticed in
         # about 25 s instead of the OS's two hours, so the job's retry or failure can follow.
-        return {"connect_timeout": 10, "keepalives": 1, "keepalives_idle": 10,
-                "keepalives_interval": 5, "keepalives_count": 3}
+        return {
+            "connect_timeout": 10,
+            "keepalives": 1,
+            "keepalives_idle": 10,
+            "keepalives_interval": 5,
+            "keepalives_count": 3,
+        }
     return {}
 
 
@@ -136,7 +139,9 @@ def ensure_schema(engine: Engine, *, create: bool = True) -> None:
                 ).scalar_one()
             found = int(row.value)
     except OperationalError as e:
-        raise StoreError(f"cannot use database {mask_url(str(engine.url))}: {_first_line(e)}") from None
+        raise StoreError(
+            f"cannot use database {mask_url(str(engine.url))}: {_first_line(e)}"
+        ) from None
     if found != SCHEMA_VERSION:
         newer = "newer" if found > SCHEMA_VERSION else "older"
         raise StoreError(

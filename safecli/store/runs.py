@@ -85,7 +85,9 @@ def register_runs(
     ]
     with Session(engine) as s, s.begin():
         if rows:
-            s.execute(insert(Run).on_conflict_do_nothing(index_elements=["config_hash", "seed"]), rows)
+            s.execute(
+                insert(Run).on_conflict_do_nothing(index_elements=["config_hash", "seed"]), rows
+            )
         found = s.execute(
             select(Run.seed, Run.id).where(Run.config_hash == config_hash, Run.seed.in_(seeds))
         ).all()
@@ -158,8 +160,14 @@ def finish_runs(engine: Engine, run_ids: Iterable[int], wall_seconds: float) -> 
         s.execute(
             update(Run)
             .where(Run.id.in_(list(run_ids)))
-            .values(status=FINISHED, finished_at=now, heartbeat=now, wall_seconds=wall_seconds,
-                    error=None, step=Run.total_steps)
+            .values(
+                status=FINISHED,
+                finished_at=now,
+                heartbeat=now,
+                wall_seconds=wall_seconds,
+                error=None,
+                step=Run.total_steps,
+            )
         )
 
 
