@@ -1,0 +1,44 @@
+"""Safety during learning: the unsafe share of every real training episode (phase
+``rollout``, Two-DQN's stage 1 included), per domain × algorithm (for REPRODUCTION.md).
+
+Per seed: unsafe episodes / episodes not started in a terminal region, over the whole
+training. Shown: mean over seeds [95 % bootstrap interval over seeds], and the pooled
+rate with its 95 % Wilson interval.
+
+    python scripts/rollout_safety.py sqlite:///reports/paper.db [--theta 0.99]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from safecli.report.stats import bootstrap_mean_ci, wilson_interval
+from safecli.store.engine import make_engine
+from safecli.store.queries import metrics_frame
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("db")
+    ap.add_argument("--theta", type=float, default=0.99)
+    args = ap.parse_args()
+    df = metrics_frame(make_engine(args.db, create=False), phase="rollout", finished_only=True)
+    df = df[df["theta"].isna() | (df["theta"] == args.theta)]
+    df = df[df["preset"] == "paper"]
+    print("| domain | algorithm | unsafe % during learning, mean over seeds [95 % bootstrap] "
+          "| pooled [95 % Wilson] | episodes |")
+    print("|---|---|---|---|---|")
+    for (env, algo), g in df.groupby(["env", "algo"]):
+        per_seed = g.groupby("seed").agg(unsafe=("unsafe", "sum"), episodes=("episodes", "sum"),
+                                         st=("started_terminal", "sum"))
+        decided = per_seed["episodes"] - per_seed["st"]
+        rates = 100 * per_seed["unsafe"] / decided
+        lo, hi = bootstrap_mean_ci(rates.to_numpy())
+        u, n = int(per_seed["unsafe"].sum()), int(decided.sum())
+        wl, wh = wilson_interval(u, n)
+        print(f"| {env} | {algo} | {rates.mean():.2f} [{lo:.2f}, {hi:.2f}] | "
+              f"{100 * u / n:.2f} [{100 * wl:.2f}, {100 * wh:.2f}] | {int(per_seed['episodes'].sum())} |")
+
+
+if __name__ == "__main__":
+    main()
