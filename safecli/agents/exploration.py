@@ -36,10 +36,10 @@ def epsilon_greedy(
     """
     greedy = greedy_allowed(values, allowed).numpy()
     n_actions = values.shape[-1]
-    if allowed is None:
-        allowed_np = np.ones((len(greedy), n_actions), dtype=bool)
-    else:
-        allowed_np = allowed.numpy()
+    if allowed is None:  # every action allowed: the kth allowed action is action k
+        random_pick = np.minimum((u_pick * n_actions).astype(np.int64), n_actions - 1)
+        return np.where(u_explore < epsilon, random_pick, greedy).astype(np.int64)
+    allowed_np = allowed.numpy()
     counts = allowed_np.sum(-1)
     kth = np.minimum((u_pick * counts).astype(np.int64), counts - 1)
     # index of the kth True in each row

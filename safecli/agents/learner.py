@@ -60,7 +60,8 @@ class QLearner:
             if next_allowed is not None:
                 next_q = next_q.masked_fill(~next_allowed, float("-inf"))
             best = next_q.max(-1).values
-            best = torch.where(torch.isfinite(best), best, torch.zeros_like(best))
+            if next_allowed is not None:  # a row with nothing allowed bootstraps 0
+                best = torch.where(torch.isfinite(best), best, torch.zeros_like(best))
             y = batch[self.reward_key] + gamma * (1.0 - batch["terminals"]) * best
         return F.smooth_l1_loss(q, y, reduction="none").mean(-1)
 
