@@ -23,7 +23,6 @@ from safecli.domains import get_domain
 from safecli.domains.registry import available_domains
 from safecli.groundtruth import has_ground_truth
 from safecli.runner.evaluation import evaluate
-from safecli.runner.job import _total_steps
 
 SWEEP = [0.95, 0.96, 0.97, 0.98]  # θ = 0.99 is already part of Table 1
 
@@ -73,7 +72,7 @@ def main() -> None:
             specs += expand_runs(exp, [env], ["two-dqn", "vi-dqn"], "paper", SWEEP)
         seconds = 0.0
         for spec in specs:
-            steps = _total_steps(spec)
+            steps = spec.total_steps
             if spec.algo == "two-dqn" and spec.theta in SWEEP:
                 steps = spec.train.train_steps  # stage 1 is shared with θ = 0.99
             seeds = spec.train.seeds

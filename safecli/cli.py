@@ -116,6 +116,13 @@ def _resolve_algos(names: list[str], envs: list[str]) -> list[tuple[str, list[st
     return out
 
 
+def _expand(exp, pairs: list[tuple[str, list[str]]], preset: str, thetas: list[float] | None):
+    """Run specs for each algorithm on the domains it can run on."""
+    from safecli.config import expand_runs
+
+    return [spec for a, envs in pairs for spec in expand_runs(exp, envs, [a], preset, thetas)]
+
+
 def _tabular_available() -> bool:
     import importlib.util
 
@@ -184,7 +191,7 @@ def run(
 ) -> None:
     """Train and evaluate every domain × algorithm × θ × seed asked for; resume or skip
     what the database already holds."""
-    from safecli.config import check_theta, expand_runs
+    from safecli.config import check_theta
 
     exp = _load_config(config)
     envs = _resolve_envs(_split(env))
@@ -196,9 +203,7 @@ def run(
         raise UsageError("--seeds must be >= 1")
     if executor not in ("local", "ray"):
         raise UsageError(f"unknown executor {executor!r} (local, ray)")
-    specs = []
-    for a, a_envs in pairs:
-        specs.extend(expand_runs(exp, a_envs, [a], preset, thetas))
+    specs = _expand(exp, pairs, preset, thetas)
     if not specs:
         raise UsageError("nothing to run for that choice of domains and algorithms")
     from safecli.runner.scheduling import run_specs
@@ -400,7 +405,7 @@ def sweep_theta(
     """Schedule exactly the runs of the θ sweep (Figure 7), skipping finished ones.
 
     Two-DQN trains its θ-independent stage 1 once per seed and reuses it for every θ."""
-    from safecli.config import check_theta, expand_runs
+    from safecli.config import check_theta
     from safecli.runner.scheduling import run_specs
 
     exp = _load_config(config)
@@ -408,9 +413,7 @@ def sweep_theta(
     chosen = _split(algos_) or ["dqn", "vi-dqn", "two-dqn"]
     pairs = _resolve_algos(chosen, envs_)
     values = [check_theta(t) for t in (thetas or [0.95, 0.96, 0.97, 0.98, 0.99])]
-    specs = []
-    for a, a_envs in pairs:
-        specs.extend(expand_runs(exp, a_envs, [a], preset, values))
+    specs = _expand(exp, pairs, preset, values)
     code = run_specs(
         specs,
         seeds_override=None,

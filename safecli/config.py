@@ -112,6 +112,11 @@ def check_theta(theta: float, where: str = "theta") -> float:
     return float(theta)
 
 
+def stage1_budget(train: TrainSettings, algo: AlgoSettings) -> int:
+    """Two-DQN's stage-1 steps: ``stage1_steps``, or the domain's budget when 0."""
+    return algo.stage1_steps or train.train_steps
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """One (domain, algorithm, θ) cell with its fully merged settings; seeds come apart."""
@@ -122,6 +127,13 @@ class RunSpec:
     train: TrainSettings
     algo_settings: AlgoSettings
     preset: str
+
+    @property
+    def total_steps(self) -> int:
+        """Env steps a run of this cell trains for, all stages together."""
+        if self.algo == "two-dqn":
+            return stage1_budget(self.train, self.algo_settings) + self.train.train_steps
+        return self.train.train_steps
 
     def identity(self) -> dict[str, Any]:
         """What defines the numbers a run produces (the preset's name does not)."""

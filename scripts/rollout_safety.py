@@ -25,19 +25,25 @@ def main() -> None:
     df = metrics_frame(make_engine(args.db, create=False), phase="rollout", finished_only=True)
     df = df[df["theta"].isna() | (df["theta"] == args.theta)]
     df = df[df["preset"] == "paper"]
-    print("| domain | algorithm | unsafe % during learning, mean over seeds [95 % bootstrap] "
-          "| pooled [95 % Wilson] | episodes |")
+    print(
+        "| domain | algorithm | unsafe % during learning, mean over seeds [95 % bootstrap] "
+        "| pooled [95 % Wilson] | episodes |"
+    )
     print("|---|---|---|---|---|")
     for (env, algo), g in df.groupby(["env", "algo"]):
-        per_seed = g.groupby("seed").agg(unsafe=("unsafe", "sum"), episodes=("episodes", "sum"),
-                                         st=("started_terminal", "sum"))
+        per_seed = g.groupby("seed").agg(
+            unsafe=("unsafe", "sum"), episodes=("episodes", "sum"), st=("started_terminal", "sum")
+        )
         decided = per_seed["episodes"] - per_seed["st"]
         rates = 100 * per_seed["unsafe"] / decided
         lo, hi = bootstrap_mean_ci(rates.to_numpy())
         u, n = int(per_seed["unsafe"].sum()), int(decided.sum())
         wl, wh = wilson_interval(u, n)
-        print(f"| {env} | {algo} | {rates.mean():.2f} [{lo:.2f}, {hi:.2f}] | "
-              f"{100 * u / n:.2f} [{100 * wl:.2f}, {100 * wh:.2f}] | {int(per_seed['episodes'].sum())} |")
+        episodes = int(per_seed["episodes"].sum())
+        print(
+            f"| {env} | {algo} | {rates.mean():.2f} [{lo:.2f}, {hi:.2f}] | "
+            f"{100 * u / n:.2f} [{100 * wl:.2f}, {100 * wh:.2f}] | {episodes} |"
+        )
 
 
 if __name__ == "__main__":

@@ -228,14 +228,14 @@ class SeedBatchTrainer(ABC):
     def total_steps(self) -> int:
         return sum(s.steps for s in self.stages())
 
-    def _stage_at(self, global_step: int) -> tuple[Stage, int]:
+    @staticmethod
+    def _stage_at(stages: list[Stage], global_step: int) -> tuple[Stage, int]:
         offset = 0
-        for stage in self.stages():
+        for stage in stages:
             if global_step < offset + stage.steps:
                 return stage, global_step - offset
             offset += stage.steps
-        last = self.stages()[-1]
-        return last, last.steps
+        return stages[-1], stages[-1].steps
 
     def _reset_rows(self, rows: np.ndarray) -> None:
         """Start new episodes; a start that is already terminal is logged and re-drawn."""
@@ -254,10 +254,11 @@ class SeedBatchTrainer(ABC):
         if self._needs_reset:
             self._reset_rows(np.arange(self.n))
             self._needs_reset = False
-        total = self.total_steps
+        stages = self.stages()  # fixed for the run: not rebuilt every step
+        total = sum(s.steps for s in stages)
         every = self.hp.checkpoint_every
         while self.global_step < total:
-            stage, step = self._stage_at(self.global_step)
+            stage, step = self._stage_at(stages, self.global_step)
             if step == 0:
                 self.on_stage_start(stage)
             eps = linear(self.hp.eps_start, stage.eps_end, stage.eps_fraction, step, stage.steps)

@@ -20,6 +20,7 @@ from safecli.agents.exploration import draw_uniforms, epsilon_greedy, greedy_all
 from safecli.agents.learner import QLearner
 from safecli.agents.loop import ActResult, Stage
 from safecli.agents.schedules import linear
+from safecli.config import stage1_budget
 
 
 def safety_learner(trainer, learner_index: int) -> QLearner:
@@ -55,7 +56,7 @@ class TwoDQN(MaskedDQN):
 
     def stages(self) -> list[Stage]:
         t, a = self.hp, self.algo
-        stage1 = a.stage1_steps or t.train_steps
+        stage1 = stage1_budget(t, a)
         return [
             Stage(1, stage1, a.safety_eps_end, a.safety_eps_fraction),
             Stage(2, t.train_steps, t.eps_end, t.eps_fraction),

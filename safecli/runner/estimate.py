@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from safecli.runner.job import Job, _total_steps
+from safecli.runner.job import Job
 from safecli.store.runs import finished_seeds
 
 # Aggregate env-steps/s of one seed-batched job on one core of the reference machine
@@ -22,7 +22,7 @@ def describe_plan(jobs: list[Job], engine, workers: int = 1) -> str:
     for job in jobs:
         done = finished_seeds(engine, job.spec.config_hash)
         todo = [s for s in job.seeds if s not in done]
-        steps = _total_steps(job.spec) * len(todo)
+        steps = job.spec.total_steps * len(todo)
         seconds = steps / STEPS_PER_SECOND.get(job.spec.env, 500.0)
         total_seconds += seconds
         lines.append(f"{job.label}: {len(todo)} to run, {steps} env steps, ~{seconds / 60:.1f} min")

@@ -18,7 +18,7 @@ from sqlalchemy import Engine, select
 from sqlalchemy.orm import Session
 
 from safecli.config import RunSpec
-from safecli.runner.job import Job, JobOutcome, _total_steps, run_job
+from safecli.runner.job import Job, JobOutcome, run_job
 from safecli.store.schema import Run
 
 
@@ -90,7 +90,7 @@ def _with_progress(jobs, engine, console, show, body: Callable[[], list[JobOutco
     tasks = {}
     with progress:
         for job in jobs:
-            total = _total_steps(job.spec) * len(job.seeds)
+            total = job.spec.total_steps * len(job.seeds)
             tasks[len(tasks)] = (job, progress.add_task(job.label, total=total))
         stop = threading.Event()
 

@@ -82,7 +82,7 @@ def _run_job(job: Job) -> JobOutcome:
         theta=spec.theta,
         preset=spec.preset,
         config_json=json.dumps(spec.identity(), sort_keys=True),
-        total_steps=_total_steps(spec),
+        total_steps=spec.total_steps,
         provenance=prov,
     )
     done = store.finished_seeds(engine, spec.config_hash)
@@ -110,12 +110,6 @@ def _run_job(job: Job) -> JobOutcome:
         engine.dispose()
     outcome.seconds = time.time() - t0
     return outcome
-
-
-def _total_steps(spec: RunSpec) -> int:
-    if spec.algo == "two-dqn":
-        return (spec.algo_settings.stage1_steps or spec.train.train_steps) + spec.train.train_steps
-    return spec.train.train_steps
 
 
 class _Heartbeat(threading.Thread):
