@@ -69,5 +69,5 @@ def test_masked_dqn_with_theta_zero_acts_like_dqn(tiny_config):
     )
     dqn.train(lambda ck: None)
     vi.train(lambda ck: None)
-    assert torch.equal(dqn.replay.actions, vi.replay.actions)
-    assert torch.equal(dqn.replay.obs, vi.replay.obs)
+    assert torch.equal(dqn.replay.field("actions"), vi.replay.field("actions"))
+    assert torch.equal(dqn.replay.field("obs"), vi.replay.field("obs"))

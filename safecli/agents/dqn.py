@@ -88,7 +88,7 @@ class DQN(SeedBatchTrainer):
     def learn(self, stage: Stage, step: int) -> None:
         batch = self.sample()
         next_allowed = batch.get("next_allowed") if self.algo.mask_bellman else None
-        self.q.step(self.q.td_loss(batch, self.gamma, next_allowed))
+        self.q.update(batch, self.gamma, next_allowed)
 
     def sync_targets(self, stage: Stage) -> None:
         self.q.sync_target()

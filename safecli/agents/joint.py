@@ -45,14 +45,13 @@ class JointDQN(MaskedDQN):
     def learn(self, stage: Stage, step: int) -> None:
         batch = self.sample()
         next_allowed = batch.get("next_allowed") if self.algo.mask_bellman else None
-        loss_q = self.q.td_loss(batch, self.gamma, next_allowed)
-        loss_p = self.p.td_loss(batch, gamma_safe(self, step, stage.steps))
-        total = (self.algo.lambda_safe * loss_p + loss_q).sum()
-        self.q.optimizer.zero_grad(set_to_none=True)
-        self.p.optimizer.zero_grad(set_to_none=True)
-        total.backward()
-        self.q.clip_and_step()
-        self.p.clip_and_step()
+        # λ·L_P + L_Q: the two networks share no parameters, so each gets its own term's
+        # gradient (the P_safe one weighted by λ) and its own clipped Adam step.
+        grad_q = self.q.td_gradient(batch, self.gamma, next_allowed)
+        gamma_p = gamma_safe(self, step, stage.steps)
+        grad_p = self.p.td_gradient(batch, gamma_p, weight=self.algo.lambda_safe)
+        self.q.apply(grad_q)
+        self.p.apply(grad_p)
 
     def sync_targets(self, stage: Stage) -> None:
         self.q.sync_target()

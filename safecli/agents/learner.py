@@ -7,12 +7,10 @@ the paper's point is that P_safe *is* a Q-function of a modified MDP.
 
 from __future__ import annotations
 
-import copy
-
 import torch
-import torch.nn.functional as F
 
-from safecli.agents.networks import StackedMLP, per_model_grad_clip_
+from safecli.agents.networks import StackedMLP, clip_per_model_
+from safecli.agents.optim import StackedAdam
 
 
 class QLearner:
@@ -30,50 +28,58 @@ class QLearner:
         grad_clip: float = 10.0,
     ):
         self.online = StackedMLP(n, obs_dim, hidden, n_actions, seeds=init_seeds, sigmoid=sigmoid)
-        self.target = copy.deepcopy(self.online)
-        for p in self.target.parameters():
-            p.requires_grad_(False)
-        # Fused Adam on the one aligned parameter tensor: fast and still per-seed exact.
-        self.optimizer = torch.optim.Adam([self.online.flat], lr=lr, fused=True)
+        self.target = self.online.twin()
+        self.optimizer = StackedAdam(self.online.flat, lr=lr)
         self.reward_key = reward_key
         self.grad_clip = grad_clip
 
-    @torch.no_grad()
     def values(self, obs: torch.Tensor, models: slice | None = None) -> torch.Tensor:
         """``obs[N, B, d] → [N, B, A]`` from the online network."""
         return self.online(obs, models)
 
-    def td_loss(
+    def td_gradient(
         self,
         batch: dict[str, torch.Tensor],
         gamma: float,
         next_allowed: torch.Tensor | None = None,
+        weight: float = 1.0,
     ) -> torch.Tensor:
-        """Per-seed mean Huber TD loss, shape ``[N]``.
+        """``[N, P]``: the gradient w.r.t. ``online.flat`` of ``weight · Σ_seeds L_seed``, where
+        ``L_seed`` is the mean Huber loss of ``Q(s, a)`` against ``r + γ·max_a' Q_target(s', a')``.
 
         Terminal transitions (goal/unsafe) do not bootstrap; time-limit cuts do.
         ``next_allowed`` restricts the target's max to the mask's allowed next actions.
+        The gradient is computed by hand (see `StackedMLP.backward`), equal to autograd's.
         """
-        q = self.online(batch["obs"]).gather(-1, batch["actions"][..., None]).squeeze(-1)
-        with torch.no_grad():
-            next_q = self.target(batch["next_obs"])
-            if next_allowed is not None:
-                next_q = next_q.masked_fill(~next_allowed, float("-inf"))
-            best = next_q.max(-1).values
-            if next_allowed is not None:  # a row with nothing allowed bootstraps 0
-                best = torch.where(torch.isfinite(best), best, torch.zeros_like(best))
-            y = batch[self.reward_key] + gamma * (1.0 - batch["terminals"]) * best
-        return F.smooth_l1_loss(q, y, reduction="none").mean(-1)
+        out, inputs = self.online.forward_train(batch["obs"])
+        actions = batch["actions"][..., None]
+        q = out.gather(-1, actions).squeeze(-1)
+        next_q = self.target(batch["next_obs"])
+        if next_allowed is not None:
+            next_q = next_q.masked_fill(~next_allowed, float("-inf"))
+        best = next_q.max(-1).values
+        if next_allowed is not None:  # a row with nothing allowed bootstraps 0
+            best = torch.where(torch.isfinite(best), best, torch.zeros_like(best))
+        y = batch[self.reward_key] + gamma * (1.0 - batch["terminals"]) * best
+        # d Huber(q - y) / dq = clamp(q - y, -1, 1); the mean over the batch divides by B.
+        coef = torch.tensor(weight, dtype=q.dtype) / q.shape[-1]
+        d_q = (q - y).clamp_(-1.0, 1.0).mul_(coef)
+        d_out = torch.zeros_like(out).scatter_(-1, actions, d_q[..., None])
+        return self.online.backward(inputs, d_out)
 
-    def step(self, loss_per_seed: torch.Tensor) -> None:
-        """One Adam step on the sum of per-seed losses (seeds do not interact)."""
-        self.optimizer.zero_grad(set_to_none=True)
-        loss_per_seed.sum().backward()
-        self.clip_and_step()
+    def update(
+        self,
+        batch: dict[str, torch.Tensor],
+        gamma: float,
+        next_allowed: torch.Tensor | None = None,
+    ) -> None:
+        """One TD step for every seed: gradient, per-seed clipping, Adam."""
+        self.apply(self.td_gradient(batch, gamma, next_allowed))
 
-    def clip_and_step(self) -> None:
-        per_model_grad_clip_(self.online.flat, self.grad_clip)
-        self.optimizer.step()
+    def apply(self, grad: torch.Tensor) -> None:
+        """Clip each seed's gradient (rows of ``grad``, in place), then one Adam step."""
+        clip_per_model_(grad, self.grad_clip)
+        self.optimizer.step(grad)
 
     def sync_target(self) -> None:
         self.target.load_state_dict(self.online.state_dict())

@@ -6,6 +6,12 @@ and bias are views into it. One tensor means one optimiser call and one norm per
 ``P`` to a multiple of 64 keeps every seed's slice aligned the same way whatever N is, so
 vectorised kernels treat each seed's numbers identically: training N seeds stacked gives
 each seed exactly the numbers it would get trained alone (checked in the tests).
+
+Training does not go through autograd: `forward_train` keeps each layer's input and
+`backward` writes the gradient of all N networks into one ``[N, P]`` tensor with the same
+kernels autograd would call (batched matmuls, ``threshold_backward``,
+``sigmoid_backward``), so the numbers are autograd's bit for bit (tested) at a fraction
+of its bookkeeping, which at widths of 64–128 costs more than the arithmetic.
 """
 
 from __future__ import annotations
@@ -46,18 +52,38 @@ class StackedMLP(nn.Module):
             offset += fan_in * fan_out + fan_out
         self.n_params = offset
         padded = ALIGN * math.ceil(offset / ALIGN)
-        self.flat = nn.Parameter(torch.zeros(n_models, padded))
+        # Never differentiated by autograd (see `backward`), so no gradient tracking at all.
+        self.flat = nn.Parameter(torch.zeros(n_models, padded), requires_grad=False)
+        # The whole stack's layer views, made once: every update writes ``flat`` in place.
+        self._views = self._layer_views(self.flat)
         self.reset_parameters(seeds)
 
-    def layers(self, models: slice | None = None):
-        """(W[N, in, out], b[N, 1, out]) views of each layer, for ``models`` of the stack."""
-        flat = self.flat if models is None else self.flat[models]
+    def twin(self) -> StackedMLP:
+        """A copy with its own parameters (a target network)."""
+        twin = StackedMLP(
+            self.n_models,
+            self.in_dim,
+            self.hidden,
+            self.out_dim,
+            seeds=[0] * self.n_models,
+            sigmoid=self.sigmoid,
+        )
+        twin.load_state_dict(self.state_dict())
+        return twin
+
+    def _layer_views(self, flat: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor]]:
         n = flat.shape[0]
-        for (fan_in, fan_out), (w0, b0) in zip(self.shapes, self.offsets, strict=True):
-            yield (
+        return [
+            (
                 flat[:, w0 : w0 + fan_in * fan_out].view(n, fan_in, fan_out),
                 flat[:, b0 : b0 + fan_out].view(n, 1, fan_out),
             )
+            for (fan_in, fan_out), (w0, b0) in zip(self.shapes, self.offsets, strict=True)
+        ]
+
+    def layers(self, models: slice | None = None) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """(W[N, in, out], b[N, 1, out]) views of each layer, for ``models`` of the stack."""
+        return self._views if models is None else self._layer_views(self.flat[models])
 
     @torch.no_grad()
     def reset_parameters(self, seeds: list[int]) -> None:
@@ -78,14 +104,47 @@ class StackedMLP(nn.Module):
                 x = torch.relu(x)
         return torch.sigmoid(x) if self.sigmoid else x
 
+    def forward_train(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """The whole stack's output and what `backward` needs: each layer's input."""
+        inputs = []
+        last = len(self.shapes) - 1
+        for k, (w, b) in enumerate(self._views):
+            inputs.append(x)
+            x = torch.baddbmm(b, x, w)
+            if k < last:
+                x = torch.relu(x)
+        if self.sigmoid:
+            x = torch.sigmoid(x)
+        inputs.append(x)  # the output, for the sigmoid's derivative
+        return x, inputs
 
-def per_model_grad_clip_(flat: torch.Tensor, max_norm: float) -> torch.Tensor:
-    """Clip each model's gradient (row of ``flat.grad``) to L2 norm ``max_norm``.
+    def backward(self, inputs: list[torch.Tensor], d_out: torch.Tensor) -> torch.Tensor:
+        """``d loss / d flat`` ``[N, P]`` from ``d loss / d output`` ``[N, B, out]``.
+
+        ``inputs`` comes from `forward_train`. A layer's input is the previous layer's
+        ReLU output, so it also gives the ReLU's derivative.
+        """
+        dz = torch.ops.aten.sigmoid_backward(d_out, inputs[-1]) if self.sigmoid else d_out
+        grads: list[list[torch.Tensor]] = [[] for _ in self.shapes]
+        for k in range(len(self.shapes) - 1, -1, -1):
+            x = inputs[k]
+            grads[k] = [torch.bmm(x.transpose(1, 2), dz).flatten(1), dz.sum(1)]
+            if k > 0:
+                dx = torch.bmm(dz, self._views[k][0].transpose(1, 2))
+                dz = torch.ops.aten.threshold_backward(dx, x, 0)
+        pieces = [g for layer in grads for g in layer]  # flat's order: W, b per layer
+        pad = self.flat.shape[1] - self.n_params
+        if pad:
+            pieces.append(dz.new_zeros(dz.shape[0], pad))
+        return torch.cat(pieces, dim=1)
+
+
+def clip_per_model_(grad: torch.Tensor, max_norm: float) -> torch.Tensor:
+    """Clip each model's gradient (row of ``grad[N, P]``, in place) to L2 norm ``max_norm``.
 
     Same rule as ``torch.nn.utils.clip_grad_norm_`` applied to each seed on its own.
     Returns the per-model norms before clipping.
     """
-    grad = flat.grad
     norms = torch.linalg.vector_norm(grad, dim=1)
     coef = (max_norm / (norms + 1e-6)).clamp(max=1.0)
     grad.mul_(coef[:, None])

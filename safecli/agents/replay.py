@@ -1,7 +1,10 @@
-"""A replay buffer per seed, stored stacked: ``[N, capacity, …]`` tensors.
+"""A replay buffer per seed, stored stacked: one ``[N, capacity, F]`` float tensor.
 
 All seeds step in lockstep (one env each), so they share the write pointer; each seed
-samples its own minibatch indices from its own generator.
+samples its own minibatch indices from its own generator. A transition's fields sit side
+by side in one row (``COLUMNS``), so storing is one write and sampling one
+``index_select``: per-call overhead, not bytes, is what a small-network step pays for.
+Actions are stored as floats (exact for any action count below 2²⁴).
 """
 
 from __future__ import annotations
@@ -12,13 +15,18 @@ import torch
 
 class StackedReplay:
     def __init__(self, n: int, capacity: int, obs_dim: int, n_actions: int, *, store_mask: bool):
-        self.n, self.capacity = n, capacity
-        self.obs = torch.zeros(n, capacity, obs_dim)
-        self.next_obs = torch.zeros(n, capacity, obs_dim)
-        self.actions = torch.zeros(n, capacity, dtype=torch.int64)
-        self.rewards = torch.zeros(n, capacity)
-        self.safe_rewards = torch.zeros(n, capacity)  # 1 on reaching a goal, else 0
-        self.terminals = torch.zeros(n, capacity)  # 1 at goal/unsafe; 0 at time-limit cuts
+        self.n, self.capacity, self.obs_dim = n, capacity, obs_dim
+        d = obs_dim
+        # Column ranges of each field in a row.
+        self.columns = {
+            "obs": slice(0, d),
+            "next_obs": slice(d, 2 * d),
+            "actions": slice(2 * d, 2 * d + 1),
+            "rewards": slice(2 * d + 1, 2 * d + 2),
+            "safe_rewards": slice(2 * d + 2, 2 * d + 3),  # 1 on reaching a goal, else 0
+            "terminals": slice(2 * d + 3, 2 * d + 4),  # 1 at goal/unsafe; 0 at time-limit cuts
+        }
+        self.data = torch.zeros(n, capacity, 2 * d + 4)
         # The next state's allowed actions, for a mask-restricted Bellman target (optional).
         self.next_allowed = (
             torch.ones(n, capacity, n_actions, dtype=torch.bool) if store_mask else None
@@ -27,17 +35,24 @@ class StackedReplay:
         self.size = 0
         self._offsets = torch.arange(n)[:, None] * capacity
 
+    def field(self, name: str) -> torch.Tensor:
+        """A view ``[N, capacity, …]`` of one field (obs/next_obs keep their last axis)."""
+        view = self.data[..., self.columns[name]]
+        return view if name in ("obs", "next_obs") else view[..., 0]
+
     def add(self, obs, actions, rewards, safe_rewards, terminals, next_obs, next_allowed=None):
         """Append one transition per seed (arrays with leading dim N)."""
-        i = self.ptr
-        self.obs[:, i] = torch.as_tensor(obs)
-        self.next_obs[:, i] = torch.as_tensor(next_obs)
-        self.actions[:, i] = torch.as_tensor(actions)
-        self.rewards[:, i] = torch.as_tensor(rewards, dtype=torch.float32)
-        self.safe_rewards[:, i] = torch.as_tensor(safe_rewards, dtype=torch.float32)
-        self.terminals[:, i] = torch.as_tensor(terminals, dtype=torch.float32)
+        row = np.concatenate(
+            [
+                np.asarray(obs, dtype=np.float32).reshape(self.n, -1),
+                np.asarray(next_obs, dtype=np.float32).reshape(self.n, -1),
+                np.stack([actions, rewards, safe_rewards, terminals], axis=-1).astype(np.float32),
+            ],
+            axis=1,
+        )
+        self.data[:, self.ptr] = torch.from_numpy(row)
         if self.next_allowed is not None and next_allowed is not None:
-            self.next_allowed[:, i] = torch.as_tensor(next_allowed)
+            self.next_allowed[:, self.ptr] = torch.as_tensor(next_allowed)
         self.ptr = (self.ptr + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
@@ -46,48 +61,33 @@ class StackedReplay:
         return torch.from_numpy(idx)
 
     def gather(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
-        # One flat index_select per field is much cheaper than 2-D fancy indexing.
+        """The rows ``idx[N, B]`` of each seed's buffer, split into named fields."""
         n, b = idx.shape
         flat = (idx + self._offsets).reshape(-1)
-
-        def take(t: torch.Tensor) -> torch.Tensor:
-            return (
-                t.reshape(n * self.capacity, *t.shape[2:])
-                .index_select(0, flat)
-                .reshape(n, b, *t.shape[2:])
-            )
-
+        rows = self.data.view(n * self.capacity, -1).index_select(0, flat).view(n, b, -1)
+        c = self.columns
         batch = {
-            "obs": take(self.obs),
-            "next_obs": take(self.next_obs),
-            "actions": take(self.actions),
-            "rewards": take(self.rewards),
-            "safe_rewards": take(self.safe_rewards),
-            "terminals": take(self.terminals),
+            "obs": rows[..., c["obs"]],
+            "next_obs": rows[..., c["next_obs"]],
+            "actions": rows[..., c["actions"]][..., 0].long(),
+            "rewards": rows[..., c["rewards"]][..., 0],
+            "safe_rewards": rows[..., c["safe_rewards"]][..., 0],
+            "terminals": rows[..., c["terminals"]][..., 0],
         }
         if self.next_allowed is not None:
-            batch["next_allowed"] = take(self.next_allowed)
+            masks = self.next_allowed.view(n * self.capacity, -1).index_select(0, flat)
+            batch["next_allowed"] = masks.view(n, b, -1)
         return batch
 
     # ---- checkpoints: everything is a tensor or an int (safe for weights_only loads) ----
     def state_dict(self) -> dict:
-        sd = {
-            "obs": self.obs,
-            "next_obs": self.next_obs,
-            "actions": self.actions,
-            "rewards": self.rewards,
-            "safe_rewards": self.safe_rewards,
-            "terminals": self.terminals,
-            "ptr": self.ptr,
-            "size": self.size,
-        }
+        sd = {"data": self.data, "ptr": self.ptr, "size": self.size}
         if self.next_allowed is not None:
             sd["next_allowed"] = self.next_allowed
         return sd
 
     def load_state_dict(self, sd: dict) -> None:
-        for k in ("obs", "next_obs", "actions", "rewards", "safe_rewards", "terminals"):
-            getattr(self, k).copy_(sd[k])
+        self.data.copy_(sd["data"])
         if self.next_allowed is not None and "next_allowed" in sd:
             self.next_allowed.copy_(sd["next_allowed"])
         self.ptr, self.size = int(sd["ptr"]), int(sd["size"])

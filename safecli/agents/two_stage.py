@@ -81,7 +81,7 @@ class TwoDQN(MaskedDQN):
         if stage.number == 2:
             return super().learn(stage, step)
         batch = self.sample()
-        self.p.step(self.p.td_loss(batch, gamma_safe(self, step, stage.steps)))
+        self.p.update(batch, gamma_safe(self, step, stage.steps))
 
     def sync_targets(self, stage: Stage) -> None:
         (self.p if stage.number == 1 else self.q).sync_target()

@@ -1,0 +1,164 @@
+"""The hand-written learner pieces equal what PyTorch's own would compute, bit for bit:
+the TD gradient (vs autograd on the Huber loss), the Adam step (vs torch.optim.Adam), and
+the packed replay buffer (gives back what was stored)."""
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from safecli.agents.learner import QLearner
+from safecli.agents.networks import StackedMLP
+from safecli.agents.optim import StackedAdam
+from safecli.agents.replay import StackedReplay
+
+
+def _batch(n, b, d, a, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return {
+        "obs": torch.randn(n, b, d, generator=g),
+        "next_obs": torch.randn(n, b, d, generator=g),
+        "actions": torch.randint(0, a, (n, b), generator=g),
+        "rewards": torch.randn(n, b, generator=g) * 3,  # some TD errors beyond Huber's ±1
+        "safe_rewards": (torch.rand(n, b, generator=g) < 0.3).float(),
+        "terminals": (torch.rand(n, b, generator=g) < 0.2).float(),
+    }
+
+
+def _autograd_gradient(learner, batch, gamma, next_allowed, weight):
+    """The reference: autograd through a differentiable copy of the online network."""
+    net = learner.online
+    flat = net.flat.detach().clone().requires_grad_(True)
+    x = batch["obs"]
+    n = flat.shape[0]
+    for k, ((fan_in, fan_out), (w0, b0)) in enumerate(zip(net.shapes, net.offsets, strict=True)):
+        w = flat[:, w0 : w0 + fan_in * fan_out].view(n, fan_in, fan_out)
+        b = flat[:, b0 : b0 + fan_out].view(n, 1, fan_out)
+        x = torch.baddbmm(b, x, w)
+        if k < len(net.shapes) - 1:
+            x = torch.relu(x)
+    if net.sigmoid:
+        x = torch.sigmoid(x)
+    q = x.gather(-1, batch["actions"][..., None]).squeeze(-1)
+    with torch.no_grad():
+        next_q = learner.target(batch["next_obs"])
+        if next_allowed is not None:
+            next_q = next_q.masked_fill(~next_allowed, float("-inf"))
+        best = next_q.max(-1).values
+        best = torch.where(torch.isfinite(best), best, torch.zeros_like(best))
+        y = batch[learner.reward_key] + gamma * (1.0 - batch["terminals"]) * best
+    loss = weight * F.smooth_l1_loss(q, y, reduction="none").mean(-1)
+    loss.sum().backward()
+    return flat.grad
+
+
+@pytest.mark.parametrize("sigmoid", [False, True])
+@pytest.mark.parametrize("masked", [False, True])
+@pytest.mark.parametrize("batch_size", [64, 37])
+def test_td_gradient_equals_autograd(sigmoid, masked, batch_size):
+    n, d, a = 3, 5, 4
+    learner = QLearner(
+        n,
+        d,
+        a,
+        (16, 8),
+        lr=1e-3,
+        init_seeds=[1, 2, 3],
+        reward_key="safe_rewards" if sigmoid else "rewards",
+        sigmoid=sigmoid,
+    )
+    learner.target.flat.add_(0.05)  # target ≠ online, as between two syncs
+    batch = _batch(n, batch_size, d, a)
+    next_allowed = None
+    if masked:
+        g = torch.Generator().manual_seed(1)
+        next_allowed = torch.rand(n, batch_size, a, generator=g) < 0.5
+        next_allowed[0, 0] = False  # a row with nothing allowed bootstraps 0
+    weight = 1.0
+    ours = learner.td_gradient(batch, 0.97, next_allowed, weight=weight)
+    ref = _autograd_gradient(learner, batch, 0.97, next_allowed, weight)
+    assert ours.shape == learner.online.flat.shape
+    assert torch.equal(ours, ref)
+    assert ours.abs().sum() > 0
+
+
+def test_td_gradient_is_linear_in_the_weight():
+    learner = QLearner(2, 3, 2, (8,), lr=1e-3, init_seeds=[0, 1])
+    batch = _batch(2, 16, 3, 2)
+    g1 = learner.td_gradient(batch, 0.9)
+    g3 = learner.td_gradient(batch, 0.9, weight=3.0)
+    torch.testing.assert_close(g3, 3.0 * g1)
+
+
+def test_stacked_adam_equals_torch_fused_adam():
+    torch.manual_seed(0)
+    start = torch.randn(2, 128)
+    ours_p = start.clone()
+    ours = StackedAdam(ours_p, lr=1e-3)
+    ref_p = torch.nn.Parameter(start.clone())
+    ref = torch.optim.Adam([ref_p], lr=1e-3, fused=True)
+    for _ in range(5):
+        grad = torch.randn(2, 128)
+        ours.step(grad)
+        ref_p.grad = grad.clone()
+        ref.step()
+    assert torch.equal(ours_p, ref_p.detach())
+    # and its state survives a save/load round trip
+    again = StackedAdam(ours_p.clone(), lr=1e-3)
+    again.load_state_dict(ours.state_dict())
+    grad = torch.randn(2, 128)
+    p_before = ours_p.clone()
+    ours.step(grad)
+    again.step(grad)
+    assert torch.equal(ours_p, again.param) and not torch.equal(ours_p, p_before)
+
+
+def test_twin_has_its_own_parameters():
+    net = StackedMLP(2, 3, (4,), 2, seeds=[0, 1])
+    twin = net.twin()
+    assert torch.equal(net.flat, twin.flat)
+    net.flat.add_(1.0)
+    assert not torch.equal(net.flat, twin.flat)
+    x = torch.randn(2, 5, 3)
+    # cached layer views follow the in-place update
+    assert not torch.equal(net(x), twin(x))
+
+
+def test_replay_gives_back_what_was_stored():
+    n, d, a = 2, 3, 4
+    replay = StackedReplay(n, 10, d, a, store_mask=True)
+    rng = np.random.default_rng(0)
+    stored = []
+    for _ in range(4):
+        t = {
+            "obs": rng.normal(size=(n, d)).astype(np.float32),
+            "actions": rng.integers(0, a, n),
+            "rewards": rng.normal(size=n),
+            "safe_rewards": rng.integers(0, 2, n).astype(np.float32),
+            "terminals": rng.integers(0, 2, n).astype(bool),
+            "next_obs": rng.normal(size=(n, d)).astype(np.float32),
+            "next_allowed": rng.random((n, a)) < 0.5,
+        }
+        replay.add(
+            t["obs"],
+            t["actions"],
+            t["rewards"],
+            t["safe_rewards"],
+            t["terminals"],
+            t["next_obs"],
+            t["next_allowed"],
+        )
+        stored.append(t)
+    idx = torch.tensor([[3, 0, 2], [1, 1, 3]])
+    batch = replay.gather(idx)
+    for i in range(n):
+        for j in range(3):
+            t = stored[int(idx[i, j])]
+            assert torch.equal(batch["obs"][i, j], torch.from_numpy(t["obs"][i]))
+            assert torch.equal(batch["next_obs"][i, j], torch.from_numpy(t["next_obs"][i]))
+            assert batch["actions"][i, j].item() == t["actions"][i]
+            assert batch["actions"].dtype == torch.int64
+            assert batch["rewards"][i, j].item() == np.float32(t["rewards"][i])
+            assert batch["safe_rewards"][i, j].item() == t["safe_rewards"][i]
+            assert batch["terminals"][i, j].item() == float(t["terminals"][i])
+            assert torch.equal(batch["next_allowed"][i, j], torch.from_numpy(t["next_allowed"][i]))
