@@ -1,6 +1,7 @@
-"""The hand-written learner pieces equal what PyTorch's own would compute, bit for bit:
-the TD gradient (vs autograd on the Huber loss), the Adam step (vs torch.optim.Adam), and
-the packed replay buffer (gives back what was stored)."""
+"""The hand-written learner pieces equal what PyTorch's own would compute: the TD
+gradient (vs autograd on the Huber loss, up to float rounding: narrow layers use another
+GEMM layout), the Adam step (vs torch.optim.Adam, bit for bit), and the packed replay
+buffer (gives back exactly what was stored)."""
 
 import numpy as np
 import pytest
@@ -78,7 +79,7 @@ def test_td_gradient_equals_autograd(sigmoid, masked, batch_size):
     ours = learner.td_gradient(batch, 0.97, next_allowed, weight=weight)
     ref = _autograd_gradient(learner, batch, 0.97, next_allowed, weight)
     assert ours.shape == learner.online.flat.shape
-    assert torch.equal(ours, ref)
+    torch.testing.assert_close(ours, ref, rtol=1e-5, atol=1e-7)
     assert ours.abs().sum() > 0
 
 

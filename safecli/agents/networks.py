@@ -8,9 +8,9 @@ vectorised kernels treat each seed's numbers identically: training N seeds stack
 each seed exactly the numbers it would get trained alone (checked in the tests).
 
 Training does not go through autograd: `forward_train` keeps each layer's input and
-`backward` writes the gradient of all N networks into one ``[N, P]`` tensor with the same
+`backward` writes the gradient of all N networks into one ``[N, P]`` tensor with the
 kernels autograd would call (batched matmuls, ``threshold_backward``,
-``sigmoid_backward``), so the numbers are autograd's bit for bit (tested) at a fraction
+``sigmoid_backward``): autograd's gradient up to float rounding (tested), at a fraction
 of its bookkeeping, which at widths of 64–128 costs more than the arithmetic.
 """
 
@@ -22,6 +22,7 @@ import torch
 from torch import nn
 
 ALIGN = 64  # floats; a multiple of any SIMD width, so per-seed slices line up identically
+NARROW = 16  # results with fewer columns than this (and more rows) use the transposed GEMM
 
 
 class StackedMLP(nn.Module):
@@ -99,7 +100,7 @@ class StackedMLP(nn.Module):
         """``x[N, B, in] → [N, B, out]``; ``models`` evaluates a slice of the stack only."""
         last = len(self.shapes) - 1
         for k, (w, b) in enumerate(self.layers(models)):
-            x = torch.baddbmm(b, x, w)
+            x = affine(x, w, b)
             if k < last:
                 x = torch.relu(x)
         return torch.sigmoid(x) if self.sigmoid else x
@@ -110,7 +111,7 @@ class StackedMLP(nn.Module):
         last = len(self.shapes) - 1
         for k, (w, b) in enumerate(self._views):
             inputs.append(x)
-            x = torch.baddbmm(b, x, w)
+            x = affine(x, w, b)
             if k < last:
                 x = torch.relu(x)
         if self.sigmoid:
@@ -128,15 +129,35 @@ class StackedMLP(nn.Module):
         grads: list[list[torch.Tensor]] = [[] for _ in self.shapes]
         for k in range(len(self.shapes) - 1, -1, -1):
             x = inputs[k]
-            grads[k] = [torch.bmm(x.transpose(1, 2), dz).flatten(1), dz.sum(1)]
+            grads[k] = [matmul(x.transpose(1, 2), dz).reshape(dz.shape[0], -1), dz.sum(1)]
             if k > 0:
-                dx = torch.bmm(dz, self._views[k][0].transpose(1, 2))
+                dx = matmul(dz, self._views[k][0].transpose(1, 2))
                 dz = torch.ops.aten.threshold_backward(dx, x, 0)
         pieces = [g for layer in grads for g in layer]  # flat's order: W, b per layer
         pad = self.flat.shape[1] - self.n_params
         if pad:
             pieces.append(dz.new_zeros(dz.shape[0], pad))
         return torch.cat(pieces, dim=1)
+
+
+def matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``a[N, M, K] @ b[N, K, O]`` by batched GEMM, choosing the faster of two layouts.
+
+    MKL's batched GEMM is slow for a narrow result (few columns, many rows: a Q-head's
+    4–6 actions over a minibatch of 64): there computing the transpose, ``(bᵀ aᵀ)ᵀ``, is
+    3–4× faster at 8 seeds (benchmarks/README.md). Either way each seed's product is
+    computed alone, so stacking stays per-seed exact.
+    """
+    if b.shape[-1] < NARROW and a.shape[-2] > NARROW:
+        return torch.bmm(b.transpose(1, 2), a.transpose(1, 2)).transpose(1, 2)
+    return torch.bmm(a, b)
+
+
+def affine(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``x @ w + b`` for a stack: one fused GEMM, or `matmul`'s layout for narrow results."""
+    if w.shape[-1] < NARROW and x.shape[-2] > NARROW:
+        return matmul(x, w) + b
+    return torch.baddbmm(b, x, w)
 
 
 def clip_per_model_(grad: torch.Tensor, max_norm: float) -> torch.Tensor:
