@@ -304,3 +304,23 @@ def test_figure2_puts_a_placeholder_where_a_domain_is_missing(tmp_path, monkeypa
     result = figure2(tmp_path)
     assert any("urban" in n and "not available" in n for n in result.notes)
     assert (tmp_path / "fig2.png").is_file()
+
+
+def test_a_cell_shows_only_its_newest_configuration():
+    import pandas as pd
+
+    from safecli.report.select import pick_theta
+
+    rows = [
+        # run_id, config_hash, algo, theta, seed: an old and a new config of two-dqn θ 0.99
+        (1, "old", "two-dqn", 0.99, 0),
+        (2, "old", "two-dqn", 0.99, 1),
+        (7, "new", "two-dqn", 0.99, 0),
+        (8, "new", "two-dqn", 0.99, 1),
+        (3, "dqn1", "dqn", None, 0),
+        (4, "x", "joint-dqn", 0.95, 0),  # only θ 0.95 for joint: its largest θ is kept
+    ]
+    df = pd.DataFrame(rows, columns=["run_id", "config_hash", "algo", "theta", "seed"])
+    df["env"], df["preset"] = "subhunt", "paper"
+    kept = pick_theta(df)
+    assert sorted(kept["run_id"]) == [3, 4, 7, 8]

@@ -33,7 +33,7 @@ from safecli.report.plotting import (
     no_data,
     save,
 )
-from safecli.report.select import pick_preset
+from safecli.report.select import latest_config, pick_preset
 from safecli.report.stats import bootstrap_mean_ci, wilson_interval
 from safecli.store.queries import metrics_frame
 from safecli.store.schema import FINAL
@@ -112,7 +112,7 @@ def figure7(engine, out: Path) -> FigureResult:
         return FigureResult("fig7", save(fig, out, "fig7"), CAPTION, notes=[note])
     sub = finals[(finals["env"] == env) & finals["algo"].isin(SWEEP_ALGOS)]
     preset = pick_preset(sub)
-    sub = sub[sub["preset"] == preset]
+    sub = latest_config(sub[sub["preset"] == preset])
     points = theta_points(sub)
     thetas = sorted(points["theta"].dropna().unique())
     for ax, (col, label) in zip(axes[0], VALUES, strict=True):

@@ -3,7 +3,10 @@
 A database can hold several presets (e.g. ``quick`` and ``paper``) and several θ per masked
 algorithm. A figure of one domain shows one preset — ``paper`` when it has data, else the
 preset with the most runs — and, outside the θ sweep, θ = 0.99 (the paper's) when present,
-else the largest θ there is. Unmasked algorithms (θ = None) are always kept.
+else the largest θ there is. Unmasked algorithms (θ = None) are always kept. When a cell
+(domain, algorithm, θ, preset) holds runs of several configurations — experiments.toml
+changed between runs, which gives the new runs a new config hash — only the newest
+configuration's runs are shown, never a mix.
 """
 
 from __future__ import annotations
@@ -23,10 +26,23 @@ def pick_preset(df: pd.DataFrame) -> str | None:
     return PAPER_PRESET if PAPER_PRESET in presets.index else str(presets.index[0])
 
 
+def latest_config(df: pd.DataFrame) -> pd.DataFrame:
+    """Per (preset, env, algo, θ): only the rows of the configuration run last."""
+    if df.empty or "config_hash" not in df.columns:
+        return df
+    keys = [df["preset"], df["env"], df["algo"], df["theta"].fillna(-1.0)]
+    newest_id = df.groupby(keys)["run_id"].transform("max")
+    newest_hash = df.set_index("run_id")["config_hash"]
+    newest_hash = newest_hash[~newest_hash.index.duplicated()]
+    return df[df["config_hash"].to_numpy() == newest_hash.loc[newest_id].to_numpy()]
+
+
 def pick_theta(df: pd.DataFrame) -> pd.DataFrame:
-    """Keep, per algorithm, θ = 0.99 if present else its largest θ (θ = None rows stay)."""
+    """Keep, per algorithm, θ = 0.99 if present else its largest θ (θ = None rows stay),
+    and per cell the newest configuration only (`latest_config`)."""
     if df.empty:
         return df
+    df = latest_config(df)
     keep = []
     for _, g in df.groupby("algo", sort=False):
         thetas = sorted(t for t in g["theta"].dropna().unique())
