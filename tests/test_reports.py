@@ -324,3 +324,17 @@ def test_a_cell_shows_only_its_newest_configuration():
     df["env"], df["preset"] = "subhunt", "paper"
     kept = pick_theta(df)
     assert sorted(kept["run_id"]) == [3, 4, 7, 8]
+
+
+def test_dry_run_rates_come_from_the_database_when_it_has_runs(engine, empty_db):
+    from safecli.runner.estimate import DEFAULT_STEPS_PER_SECOND, measured_rates
+    from safecli.store.engine import make_engine
+
+    rates = measured_rates(engine)
+    assert set(rates) == {"continuum"}
+    rate, n_jobs = rates["continuum"]
+    assert rate > 0 and n_jobs == 5  # dqn, vi-dqn ×2 θ, two-dqn ×2 θ: one job each
+    empty = make_engine(empty_db, create=False)
+    assert measured_rates(empty) == {}
+    empty.dispose()
+    assert DEFAULT_STEPS_PER_SECOND["continuum"] > 0

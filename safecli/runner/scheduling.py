@@ -61,7 +61,7 @@ def run_specs(
     if dry_run:
         from safecli.runner.estimate import describe_plan
 
-        typer.echo(describe_plan(planned, engine))
+        typer.echo(describe_plan(planned, engine, workers=jobs))
         return 0
     if not quiet:
         console.print(f"[bold]safecli[/]: {len(planned)} job(s) → {mask_url(url)}")
