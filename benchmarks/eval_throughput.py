@@ -1,8 +1,11 @@
 """Final-evaluation throughput: episodes/s of a batched evaluation per domain.
 
 Runs ``--episodes`` episodes (default 10 000, as in the paper's Table 1) of a freshly
-initialised DQN policy (one network call per step over every live episode) and, for
-masked algorithms, of the same policy behind a mask. Prints JSON; never asserts.
+initialised DQN policy (one network call per step over every live episode). An untrained
+policy often ends its episodes early, so each domain also gets an upper bound: the same
+batch stepped for the longest possible episode (the evaluation time limit; Sub Hunt's
+19 steps) with finished rows restarted, so all ``--episodes`` rows stay live and are
+acted for by one network call per step throughout. Prints JSON; never asserts.
 """
 
 from __future__ import annotations
@@ -17,8 +20,26 @@ import torch
 from safecli.agents.registry import TRAINERS
 from safecli.config import AlgoSettings, TrainSettings
 from safecli.domains import get_domain
+from safecli.domains.base import RowRNG
 from safecli.domains.registry import available_domains
 from safecli.runner.evaluation import evaluate
+
+LONGEST_EPISODE = {"subhunt": 19}  # domains with no time limit: their longest episode
+
+
+def upper_bound_seconds(domain, trainer, episodes: int) -> tuple[float, int]:
+    """Seconds to act and step ``episodes`` live rows for the longest episode length."""
+    steps = domain.eval_max_steps or LONGEST_EPISODE[domain.name]
+    sim = domain.make_sim(episodes, evaluation=True)
+    rng = RowRNG(np.random.default_rng(0), episodes)
+    sim.reset(rng)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        actions, _ = trainer.deployed_policy(0, sim.observe(), sim.state)
+        done = sim.step(actions, rng).done
+        if done.any():
+            sim.reset(rng, np.flatnonzero(done))
+    return time.perf_counter() - t0, steps
 
 
 def main() -> None:
@@ -27,7 +48,7 @@ def main() -> None:
     ap.add_argument("--envs", default="subhunt,continuum,navigation,urban")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    out = {}
+    out, bounds = {}, {}
     for env in args.envs.split(","):
         if env not in available_domains():
             continue
@@ -43,16 +64,20 @@ def main() -> None:
             gamma=domain.gamma,
         )
         dt = time.perf_counter() - t0
+        bound, steps = upper_bound_seconds(domain, trainer, args.episodes)
         row = {
             "env": env,
             "episodes": args.episodes,
             "seconds": round(dt, 3),
             "episodes_per_s": round(args.episodes / dt, 1),
             "outcomes": {k: result[k] for k in ("goal", "unsafe", "timeout", "started_terminal")},
+            "upper_bound_seconds": round(bound, 3),
+            "upper_bound_steps": steps,
         }
         print(json.dumps(row), flush=True)
         out[env] = row["seconds"]
-    print(json.dumps({"final_eval_seconds": out}))
+        bounds[env] = row["upper_bound_seconds"]
+    print(json.dumps({"final_eval_seconds": out, "final_eval_upper_bound_seconds": bounds}))
 
 
 if __name__ == "__main__":
