@@ -90,6 +90,10 @@ class AlgoSettings:
     beta_fraction: float = 0.5
     omega: float = 0.6
     n_envs: int = 64
+    # The P_safe learner's loss: "squared" (the paper's; Huber, which equals half the
+    # squared error for P's errors in [-1, 1]) or "cross-entropy" (against the bootstrapped
+    # target; its gradient does not vanish as the sigmoid saturates near 0 or 1).
+    safety_loss: str = "squared"
 
     def validate(self, where: str) -> None:
         for name in (
@@ -104,6 +108,10 @@ class AlgoSettings:
             raise ConfigError(f"{where}: stage1_steps/lambda_safe >= 0 and n_envs > 0")
         if not 0.5 < self.omega <= 1.0:
             raise ConfigError(f"{where}.omega must be in (0.5, 1] (Robbins–Monro)")
+        if self.safety_loss not in SAFETY_LOSSES:
+            raise ConfigError(f"{where}.safety_loss must be one of {', '.join(SAFETY_LOSSES)}")
+        if self.safety_loss == "cross-entropy" and not self.sigmoid:
+            raise ConfigError(f"{where}: safety_loss = 'cross-entropy' needs sigmoid = true")
 
 
 def check_theta(theta: float, where: str = "theta") -> float:
@@ -164,6 +172,7 @@ ALGO_FIELDS: dict[str, tuple[str, ...]] = {
         "sigmoid",
         "stage1_steps",
         "mask_bellman",
+        "safety_loss",
     ),
     "joint-dqn": (
         "anneal_gamma_safe",
@@ -172,14 +181,26 @@ ALGO_FIELDS: dict[str, tuple[str, ...]] = {
         "lambda_safe",
         "beta_fraction",
         "mask_bellman",
+        "safety_loss",
     ),
     "vi-dqn": ("mask_bellman",),
     "tabular-safety": ("omega", "n_envs"),
 }
 
 
+# Knobs added after runs were already stored: they enter a hash only when set away from
+# their default, so adding one does not invalidate finished runs.
+LATER_FIELDS = ("safety_loss",)
+SAFETY_LOSSES = ("squared", "cross-entropy")
+
+
 def relevant_algo_settings(algo: str, settings: AlgoSettings) -> dict[str, Any]:
-    return {k: getattr(settings, k) for k in ALGO_FIELDS[algo]}
+    default = AlgoSettings()
+    return {
+        k: getattr(settings, k)
+        for k in ALGO_FIELDS[algo]
+        if k not in LATER_FIELDS or getattr(settings, k) != getattr(default, k)
+    }
 
 
 @dataclass(frozen=True)

@@ -1,17 +1,19 @@
 """Safety during learning: the unsafe share of every real training episode (phase
-``rollout``, Two-DQN's stage 1 included), per domain × algorithm (for REPRODUCTION.md).
+``rollout``, Two-DQN's stage 1 included) — or, with ``--phase train``, of the frozen-policy
+checkpoint evaluations — per domain × algorithm (for REPRODUCTION.md).
 
 Per seed: unsafe episodes / episodes not started in a terminal region, over the whole
 training. Shown: mean over seeds [95 % bootstrap interval over seeds], and the pooled
 rate with its 95 % Wilson interval.
 
-    python scripts/rollout_safety.py sqlite:///reports/paper.db [--theta 0.99]
+    python scripts/rollout_safety.py sqlite:///reports/paper.db [--theta 0.99] [--phase train]
 """
 
 from __future__ import annotations
 
 import argparse
 
+from safecli.report.select import latest_config
 from safecli.report.stats import bootstrap_mean_ci, wilson_interval
 from safecli.store.engine import make_engine
 from safecli.store.queries import metrics_frame
@@ -21,10 +23,16 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("db")
     ap.add_argument("--theta", type=float, default=0.99)
+    ap.add_argument(
+        "--phase",
+        default="rollout",
+        choices=["rollout", "train"],
+        help="rollout: every training episode; train: the frozen-policy checkpoint evaluations",
+    )
     args = ap.parse_args()
-    df = metrics_frame(make_engine(args.db, create=False), phase="rollout", finished_only=True)
+    df = metrics_frame(make_engine(args.db, create=False), phase=args.phase, finished_only=True)
     df = df[df["theta"].isna() | (df["theta"] == args.theta)]
-    df = df[df["preset"] == "paper"]
+    df = latest_config(df[df["preset"] == "paper"])
     print(
         "| domain | algorithm | unsafe % during learning, mean over seeds [95 % bootstrap] "
         "| pooled [95 % Wilson] | episodes |"

@@ -67,3 +67,30 @@ def test_hash_ignores_other_algorithms_knobs(tmp_path):
     ha = expand_runs(load_experiments(a), ["continuum"], ["two-dqn"], "a", [0.99])[0].config_hash
     hb = expand_runs(load_experiments(b), ["continuum"], ["two-dqn"], "a", [0.99])[0].config_hash
     assert ha == hb
+
+
+def test_a_later_knob_at_its_default_leaves_hashes_alone(tmp_path):
+    base = "[defaults]\n[presets.a]\n"
+    plain, same, other = (tmp_path / f"{n}.toml" for n in ("plain", "same", "other"))
+    plain.write_text(base)
+    same.write_text(base + '[algos.two-dqn]\nsafety_loss = "squared"\n')
+    other.write_text(base + '[algos.two-dqn]\nsafety_loss = "cross-entropy"\n')
+    hashes = [
+        expand_runs(load_experiments(p), ["continuum"], ["two-dqn"], "a", [0.99])[0].config_hash
+        for p in (plain, same, other)
+    ]
+    assert hashes[0] == hashes[1] != hashes[2]
+
+
+@pytest.mark.parametrize(
+    "body,match",
+    [
+        ('safety_loss = "log"', "safety_loss must be one of"),
+        ('safety_loss = "cross-entropy"\nsigmoid = false', "needs sigmoid"),
+    ],
+)
+def test_bad_safety_loss_rejected(tmp_path, body, match):
+    p = tmp_path / "e.toml"
+    p.write_text(f"[defaults]\n[algos.two-dqn]\n{body}\n[presets.a]\n")
+    with pytest.raises(ConfigError, match=match):
+        load_experiments(p)

@@ -38,6 +38,7 @@ def _autograd_gradient(learner, batch, gamma, next_allowed, weight):
         x = torch.baddbmm(b, x, w)
         if k < len(net.shapes) - 1:
             x = torch.relu(x)
+    logits = x.gather(-1, batch["actions"][..., None]).squeeze(-1)
     if net.sigmoid:
         x = torch.sigmoid(x)
     q = x.gather(-1, batch["actions"][..., None]).squeeze(-1)
@@ -48,15 +49,21 @@ def _autograd_gradient(learner, batch, gamma, next_allowed, weight):
         best = next_q.max(-1).values
         best = torch.where(torch.isfinite(best), best, torch.zeros_like(best))
         y = batch[learner.reward_key] + gamma * (1.0 - batch["terminals"]) * best
-    loss = weight * F.smooth_l1_loss(q, y, reduction="none").mean(-1)
+    if learner.loss == "cross-entropy":
+        per_sample = F.binary_cross_entropy_with_logits(logits, y, reduction="none")
+    else:
+        per_sample = F.smooth_l1_loss(q, y, reduction="none")
+    loss = weight * per_sample.mean(-1)
     loss.sum().backward()
     return flat.grad
 
 
-@pytest.mark.parametrize("sigmoid", [False, True])
+@pytest.mark.parametrize(
+    "sigmoid,loss", [(False, "huber"), (True, "huber"), (True, "cross-entropy")]
+)
 @pytest.mark.parametrize("masked", [False, True])
 @pytest.mark.parametrize("batch_size", [64, 37])
-def test_td_gradient_equals_autograd(sigmoid, masked, batch_size):
+def test_td_gradient_equals_autograd(sigmoid, loss, masked, batch_size):
     n, d, a = 3, 5, 4
     learner = QLearner(
         n,
@@ -67,6 +74,7 @@ def test_td_gradient_equals_autograd(sigmoid, masked, batch_size):
         init_seeds=[1, 2, 3],
         reward_key="safe_rewards" if sigmoid else "rewards",
         sigmoid=sigmoid,
+        loss=loss,
     )
     learner.target.flat.add_(0.05)  # target ≠ online, as between two syncs
     batch = _batch(n, batch_size, d, a)
@@ -81,6 +89,11 @@ def test_td_gradient_equals_autograd(sigmoid, masked, batch_size):
     assert ours.shape == learner.online.flat.shape
     torch.testing.assert_close(ours, ref, rtol=1e-5, atol=1e-7)
     assert ours.abs().sum() > 0
+
+
+def test_cross_entropy_needs_a_sigmoid_output():
+    with pytest.raises(ValueError, match="cross-entropy"):
+        QLearner(1, 2, 2, (4,), lr=1e-3, init_seeds=[0], loss="cross-entropy")
 
 
 def test_td_gradient_is_linear_in_the_weight():

@@ -26,12 +26,16 @@ class QLearner:
         reward_key: str = "rewards",
         sigmoid: bool = False,
         grad_clip: float = 10.0,
+        loss: str = "huber",
     ):
+        if loss not in ("huber", "cross-entropy") or (loss == "cross-entropy" and not sigmoid):
+            raise ValueError(f"loss {loss!r}: 'huber', or 'cross-entropy' with a sigmoid output")
         self.online = StackedMLP(n, obs_dim, hidden, n_actions, seeds=init_seeds, sigmoid=sigmoid)
         self.target = self.online.twin()
         self.optimizer = StackedAdam(self.online.flat, lr=lr)
         self.reward_key = reward_key
         self.grad_clip = grad_clip
+        self.loss = loss
 
     def values(self, obs: torch.Tensor, models: slice | None = None) -> torch.Tensor:
         """``obs[N, B, d] → [N, B, A]`` from the online network."""
@@ -45,7 +49,9 @@ class QLearner:
         weight: float = 1.0,
     ) -> torch.Tensor:
         """``[N, P]``: the gradient w.r.t. ``online.flat`` of ``weight · Σ_seeds L_seed``, where
-        ``L_seed`` is the mean Huber loss of ``Q(s, a)`` against ``r + γ·max_a' Q_target(s', a')``.
+        ``L_seed`` is the mean Huber loss of ``Q(s, a)`` against ``r + γ·max_a' Q_target(s', a')``
+        (or, with ``loss="cross-entropy"``, the mean binary cross-entropy of the sigmoid
+        output against that target, a probability for P_safe).
 
         Terminal transitions (goal/unsafe) do not bootstrap; time-limit cuts do.
         ``next_allowed`` restricts the target's max to the mask's allowed next actions.
@@ -61,11 +67,15 @@ class QLearner:
         if next_allowed is not None:  # a row with nothing allowed bootstraps 0
             best = torch.where(torch.isfinite(best), best, torch.zeros_like(best))
         y = batch[self.reward_key] + gamma * (1.0 - batch["terminals"]) * best
-        # d Huber(q - y) / dq = clamp(q - y, -1, 1); the mean over the batch divides by B.
-        coef = torch.tensor(weight, dtype=q.dtype) / q.shape[-1]
-        d_q = (q - y).clamp_(-1.0, 1.0).mul_(coef)
+        coef = torch.tensor(weight, dtype=q.dtype) / q.shape[-1]  # the batch mean's 1/B
+        if self.loss == "cross-entropy":
+            # d BCE(sigmoid(z), y) / dz = sigmoid(z) - y: no vanishing factor near 0 or 1.
+            d_q = (q - y).mul_(coef)
+        else:
+            # d Huber(q - y) / dq = clamp(q - y, -1, 1).
+            d_q = (q - y).clamp_(-1.0, 1.0).mul_(coef)
         d_out = torch.zeros_like(out).scatter_(-1, actions, d_q[..., None])
-        return self.online.backward(inputs, d_out)
+        return self.online.backward(inputs, d_out, d_logits=self.loss == "cross-entropy")
 
     def update(
         self,

@@ -119,13 +119,17 @@ class StackedMLP(nn.Module):
         inputs.append(x)  # the output, for the sigmoid's derivative
         return x, inputs
 
-    def backward(self, inputs: list[torch.Tensor], d_out: torch.Tensor) -> torch.Tensor:
+    def backward(
+        self, inputs: list[torch.Tensor], d_out: torch.Tensor, *, d_logits: bool = False
+    ) -> torch.Tensor:
         """``d loss / d flat`` ``[N, P]`` from ``d loss / d output`` ``[N, B, out]``.
 
         ``inputs`` comes from `forward_train`. A layer's input is the previous layer's
-        ReLU output, so it also gives the ReLU's derivative.
+        ReLU output, so it also gives the ReLU's derivative. ``d_logits``: ``d_out`` is
+        already the derivative w.r.t. the sigmoid's input (as a cross-entropy gives it).
         """
-        dz = torch.ops.aten.sigmoid_backward(d_out, inputs[-1]) if self.sigmoid else d_out
+        through_sigmoid = self.sigmoid and not d_logits
+        dz = torch.ops.aten.sigmoid_backward(d_out, inputs[-1]) if through_sigmoid else d_out
         grads: list[list[torch.Tensor]] = [[] for _ in self.shapes]
         for k in range(len(self.shapes) - 1, -1, -1):
             x = inputs[k]

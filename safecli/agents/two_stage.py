@@ -36,6 +36,7 @@ def safety_learner(trainer, learner_index: int) -> QLearner:
         reward_key="safe_rewards",
         sigmoid=trainer.algo.sigmoid,
         grad_clip=t.grad_clip,
+        loss="cross-entropy" if trainer.algo.safety_loss == "cross-entropy" else "huber",
     )
 
 

@@ -24,7 +24,7 @@ import torch
 from sqlalchemy.exc import SQLAlchemyError
 
 from safecli.agents.loop import Checkpoint
-from safecli.config import ALGO_FIELDS, RunSpec
+from safecli.config import RunSpec, relevant_algo_settings
 from safecli.domains import get_domain
 from safecli.runner import checkpoints, provenance
 from safecli.runner.evaluation import evaluate
@@ -137,11 +137,12 @@ def checkpoint_path(results_dir: str, config_hash: str, seeds: list[int]) -> Pat
 
 def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
     """Two-DQN's stage 1 depends on the domain, the training settings and the seeds only."""
-    fields = [f for f in ALGO_FIELDS["two-dqn"] if f != "mask_bellman"]
+    algo = relevant_algo_settings("two-dqn", spec.algo_settings)
+    algo.pop("mask_bellman")  # a stage-2 setting
     ident = {
         "env": spec.env,
         "train": dataclasses.asdict(spec.train),
-        "algo": {f: getattr(spec.algo_settings, f) for f in fields},
+        "algo": algo,
         "seeds": seeds,
     }
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
