@@ -29,13 +29,24 @@ def main() -> None:
             v = "domain's" if v is None else ", ".join(map(str, v)) if isinstance(v, tuple) else v
             vals.append(str(v))
         print(f"| `{k}` | " + " | ".join(vals) + " |")
-    print("\n## Algorithm knobs (same on every domain)\n")
+    print("\n## Algorithm knobs (every domain, unless overridden below)\n")
     print("| algorithm | settings |")
     print("|---|---|")
+    base = {algo: exp.algo_settings("__none__", algo, "paper") for algo in ALGO_FIELDS}
     for algo, fields in ALGO_FIELDS.items():
-        s = exp.algo_settings("continuum", algo, "paper")
-        text = ", ".join(f"`{f}` = {getattr(s, f)}" for f in fields) or "—"
+        text = ", ".join(f"`{f}` = {getattr(base[algo], f)}" for f in fields) or "—"
         print(f"| {algo} | {text} |")
+    print("\n## Per-domain overrides of the algorithm knobs\n")
+    print("Reasons and measurements: comments in `experiments.toml`, `reports/REPRODUCTION.md`.\n")
+    print("| domain | algorithm | settings |")
+    print("|---|---|---|")
+    for d in DOMAINS:
+        for algo, fields in ALGO_FIELDS.items():
+            s = exp.algo_settings(d, algo, "paper")
+            changed = [f for f in fields if getattr(s, f) != getattr(base[algo], f)]
+            if changed:
+                text = ", ".join(f"`{f}` = {getattr(s, f)}" for f in changed)
+                print(f"| {d} | {algo} | {text} |")
 
 
 if __name__ == "__main__":
