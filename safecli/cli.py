@@ -236,7 +236,20 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
         rows = (
             []
             if df.empty
-            else df[["env", "algo", "theta", "seed", "status", "step", "total_steps", "error"]]
+            else df[
+                [
+                    "env",
+                    "algo",
+                    "theta",
+                    "seed",
+                    "preset",
+                    "config_hash",
+                    "status",
+                    "step",
+                    "total_steps",
+                    "error",
+                ]
+            ]
         )
         payload = {
             "db": mask_url(resolve_url(db)),
@@ -255,6 +268,8 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
         "env",
         "algo",
         "θ",
+        "preset",
+        "configs",
         "seeds",
         "done",
         "running",
@@ -265,13 +280,18 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
     ):
         table.add_column(col, no_wrap=True)
     df["theta_s"] = df["theta"].map(lambda t: "-" if t != t or t is None else f"{t:g}")
-    for (env_, algo_, th), g in df.groupby(["env", "algo", "theta_s"], sort=True):
+    # "configs" > 1: experiments.toml changed between runs of a cell (reports show the newest).
+    for (env_, algo_, th, preset_), g in df.groupby(
+        ["env", "algo", "theta_s", "preset"], sort=True
+    ):
         counts = g["status"].value_counts()
         prog = g["step"].sum() / max(1, g["total_steps"].sum())
         table.add_row(
             env_,
             algo_,
             th,
+            preset_,
+            str(g["config_hash"].nunique()),
             str(len(g)),
             *(
                 str(counts.get(s, 0))
