@@ -9,12 +9,10 @@ finished run yet fall back to fixed rates measured on the reference machine.
 
 from __future__ import annotations
 
-import pandas as pd
-from sqlalchemy import select
-
 from safecli.runner.job import Job
+from safecli.store.queries import runs_frame
 from safecli.store.runs import finished_seeds
-from safecli.store.schema import FINISHED, Run
+from safecli.store.schema import FINISHED
 
 # Aggregate env-steps/s of one seed-batched job (5 seeds, paper preset) on one core of
 # the reference machine (2-core x86, CPU torch), training plus evaluations, by domain.
@@ -30,13 +28,10 @@ FALLBACK_STEPS_PER_SECOND = 500.0  # a domain neither measured nor listed above
 
 def measured_rates(engine) -> dict[str, tuple[float, int]]:
     """Per domain: (median aggregate env-steps/s over finished jobs, number of jobs)."""
-    query = select(Run.env, Run.config_hash, Run.total_steps, Run.wall_seconds).where(
-        Run.status == FINISHED, Run.wall_seconds > 0
-    )
-    with engine.connect() as conn:
-        df = pd.read_sql(query, conn)
+    df = runs_frame(engine)
     if df.empty:
         return {}
+    df = df[(df["status"] == FINISHED) & (df["wall_seconds"] > 0)]
     # Seeds of one configuration share a job (and its wall time).
     jobs = df.groupby(["env", "config_hash"]).agg(
         steps=("total_steps", "sum"), wall=("wall_seconds", "max")
