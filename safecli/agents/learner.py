@@ -55,7 +55,7 @@ class QLearner:
 
         Terminal transitions (goal/unsafe) do not bootstrap; time-limit cuts do.
         ``next_allowed`` restricts the target's max to the mask's allowed next actions.
-        The gradient is computed by hand (see `StackedMLP.backward`), equal to autograd's.
+        The gradient is computed by hand (see `StackedMLP.backward`): autograd's up to rounding.
         """
         out, inputs = self.online.forward_train(batch["obs"])
         actions = batch["actions"][..., None]

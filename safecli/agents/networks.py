@@ -98,26 +98,25 @@ class StackedMLP(nn.Module):
 
     def forward(self, x: torch.Tensor, models: slice | None = None) -> torch.Tensor:
         """``x[N, B, in] → [N, B, out]``; ``models`` evaluates a slice of the stack only."""
-        last = len(self.shapes) - 1
-        for k, (w, b) in enumerate(self.layers(models)):
+        return self._pass(x, self.layers(models), None)
+
+    def forward_train(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """The whole stack's output and what `backward` needs: each layer's input, then the
+        output (for the sigmoid's derivative)."""
+        inputs: list[torch.Tensor] = []
+        out = self._pass(x, self._views, inputs)
+        inputs.append(out)
+        return out, inputs
+
+    def _pass(self, x, layers, inputs: list[torch.Tensor] | None) -> torch.Tensor:
+        last = len(layers) - 1
+        for k, (w, b) in enumerate(layers):
+            if inputs is not None:
+                inputs.append(x)
             x = affine(x, w, b)
             if k < last:
                 x = torch.relu(x)
         return torch.sigmoid(x) if self.sigmoid else x
-
-    def forward_train(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """The whole stack's output and what `backward` needs: each layer's input."""
-        inputs = []
-        last = len(self.shapes) - 1
-        for k, (w, b) in enumerate(self._views):
-            inputs.append(x)
-            x = affine(x, w, b)
-            if k < last:
-                x = torch.relu(x)
-        if self.sigmoid:
-            x = torch.sigmoid(x)
-        inputs.append(x)  # the output, for the sigmoid's derivative
-        return x, inputs
 
     def backward(
         self, inputs: list[torch.Tensor], d_out: torch.Tensor, *, d_logits: bool = False
@@ -144,22 +143,24 @@ class StackedMLP(nn.Module):
         return torch.cat(pieces, dim=1)
 
 
-def matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``a[N, M, K] @ b[N, K, O]`` by batched GEMM, choosing the faster of two layouts.
+def _narrow(rows: int, cols: int) -> bool:
+    """A result MKL's batched GEMM is slow for: few columns, many rows (a Q-head's 4–6
+    actions over a minibatch of 64). Its transpose, ``(bᵀ aᵀ)ᵀ``, is 3–4× faster at 8
+    seeds (benchmarks/README.md)."""
+    return cols < NARROW and rows > NARROW
 
-    MKL's batched GEMM is slow for a narrow result (few columns, many rows: a Q-head's
-    4–6 actions over a minibatch of 64): there computing the transpose, ``(bᵀ aᵀ)ᵀ``, is
-    3–4× faster at 8 seeds (benchmarks/README.md). Either way each seed's product is
-    computed alone, so stacking stays per-seed exact.
-    """
-    if b.shape[-1] < NARROW and a.shape[-2] > NARROW:
+
+def matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``a[N, M, K] @ b[N, K, O]`` by batched GEMM, in the faster of two layouts (`_narrow`).
+    Either way each seed's product is computed alone, so stacking stays per-seed exact."""
+    if _narrow(a.shape[-2], b.shape[-1]):
         return torch.bmm(b.transpose(1, 2), a.transpose(1, 2)).transpose(1, 2)
     return torch.bmm(a, b)
 
 
 def affine(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """``x @ w + b`` for a stack: one fused GEMM, or `matmul`'s layout for narrow results."""
-    if w.shape[-1] < NARROW and x.shape[-2] > NARROW:
+    if _narrow(x.shape[-2], w.shape[-1]):
         return matmul(x, w) + b
     return torch.baddbmm(b, x, w)
 
