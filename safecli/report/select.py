@@ -31,10 +31,9 @@ def latest_config(df: pd.DataFrame) -> pd.DataFrame:
     if df.empty or "config_hash" not in df.columns:
         return df
     keys = [df["preset"], df["env"], df["algo"], df["theta"].fillna(-1.0)]
-    newest_id = df.groupby(keys)["run_id"].transform("max")
-    newest_hash = df.set_index("run_id")["config_hash"]
-    newest_hash = newest_hash[~newest_hash.index.duplicated()]
-    return df[df["config_hash"].to_numpy() == newest_hash.loc[newest_id].to_numpy()]
+    by_age = df["run_id"].sort_values().index
+    newest = df.loc[by_age].groupby([k.loc[by_age] for k in keys])["config_hash"].transform("last")
+    return df[df["config_hash"] == newest.reindex(df.index)]
 
 
 def pick_theta(df: pd.DataFrame) -> pd.DataFrame:
