@@ -8,49 +8,24 @@ database beside it (so both share the value-iteration cache).
 from __future__ import annotations
 
 import json
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+from tests.conftest import TINY_TOML, run_cli
+
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig7")
 
-REPORT_TOML = """
-[defaults]
-hidden = [32, 32]
-train_steps = 600
-learning_starts = 100
-checkpoint_every = 200
-buffer_size = 2000
-target_update = 100
-eval_episodes = 10
-final_episodes = 100
-seeds = 2
-thetas = [0.99]
-
-[algos.two-dqn]
-stage1_steps = 400
-
-[presets.tiny]
-"""
+# The shared tiny config, with the masked runs at the paper's θ.
+REPORT_TOML = TINY_TOML.replace("thetas = [0.9]", "thetas = [0.99]")
+assert REPORT_TOML != TINY_TOML
 
 
 def safecli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    """The real console entry point in a subprocess."""
-    env = {k: v for k, v in os.environ.items() if k != "SAFECLI_DB"}
-    env["MPLBACKEND"] = "Agg"
-    return subprocess.run(
-        [sys.executable, "-m", "safecli.cli", *args],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=timeout,
-        cwd=str(REPO),
-    )
+    """The real console entry point in a subprocess, without a display for matplotlib."""
+    return run_cli(*args, env={"MPLBACKEND": "Agg"}, timeout=timeout)
 
 
 @pytest.fixture(scope="session")
