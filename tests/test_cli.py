@@ -20,6 +20,21 @@ def _db(tmp_path: Path, name: str = "r.db") -> str:
     return f"sqlite:///{tmp_path / name}"
 
 
+def _tiny_run(config: Path, algo: str) -> tuple[str, ...]:
+    """``run`` of one algorithm on Continuum World with the ``tiny`` preset of ``config``."""
+    return (
+        "run",
+        "--env",
+        "continuum",
+        "--preset",
+        "tiny",
+        "--algo",
+        algo,
+        "--config",
+        f"{config}",
+    )
+
+
 def _count(db_file: Path, sql: str) -> int:
     with sqlite3.connect(db_file) as c:
         return c.execute(sql).fetchone()[0]
@@ -27,20 +42,7 @@ def _count(db_file: Path, sql: str) -> int:
 
 def test_run_then_report_shows_the_row(tmp_path, tiny_config):
     db = _db(tmp_path)
-    r = run_cli(
-        "run",
-        "--env",
-        "continuum",
-        "--algo",
-        "dqn",
-        "--preset",
-        "tiny",
-        "--config",
-        str(tiny_config),
-        "--db",
-        db,
-        "-q",
-    )
+    r = run_cli(*_tiny_run(tiny_config, "dqn"), "--db", db, "-q")
     assert r.returncode == 0, r.stderr
     t = run_cli("report", "table1", "--db", db, "--out", str(tmp_path / "rep"))
     assert t.returncode == 0, t.stderr
@@ -54,19 +56,7 @@ def test_run_then_report_shows_the_row(tmp_path, tiny_config):
 
 def test_same_command_again_trains_nothing_and_adds_no_rows(tmp_path, tiny_config):
     db = _db(tmp_path)
-    args = (
-        "run",
-        "--env",
-        "continuum",
-        "--algo",
-        "dqn",
-        "--preset",
-        "tiny",
-        "--config",
-        str(tiny_config),
-        "--db",
-        db,
-    )
+    args = (*_tiny_run(tiny_config, "dqn"), "--db", db)
     assert run_cli(*args).returncode == 0
     before = _count(tmp_path / "r.db", "select count(*) from metrics")
     again = run_cli(*args)
@@ -87,18 +77,7 @@ def _final_rows(db_file: Path):
 def test_kill_9_then_resume_matches_uninterrupted_run(tmp_path):
     config = tmp_path / "experiments.toml"
     config.write_text(TINY_TOML.replace("train_steps = 600", "train_steps = 3000"))
-    args = [
-        "run",
-        "--env",
-        "continuum",
-        "--algo",
-        "two-dqn",
-        "--preset",
-        "tiny",
-        "--config",
-        str(config),
-        "-q",
-    ]
+    args = [*_tiny_run(config, "two-dqn"), "-q"]
     ref = run_cli(*args, "--db", _db(tmp_path, "ref.db"))
     assert ref.returncode == 0, ref.stderr
 
@@ -160,19 +139,7 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, tiny_config, args, 
 def test_malformed_experiments_toml_is_rejected(tmp_path):
     bad = tmp_path / "experiments.toml"
     bad.write_text("[defaults]\nbatch_size = 'x'\n[presets.tiny]\n")
-    r = run_cli(
-        "run",
-        "--env",
-        "continuum",
-        "--algo",
-        "dqn",
-        "--preset",
-        "tiny",
-        "--config",
-        str(bad),
-        "--db",
-        f"sqlite:///{tmp_path / 'x.db'}",
-    )
+    r = run_cli(*_tiny_run(bad, "dqn"), "--db", f"sqlite:///{tmp_path / 'x.db'}")
     assert r.returncode == 2 and "batch_size" in r.stderr and "experiments.toml" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x.db").exists()
@@ -180,17 +147,7 @@ def test_malformed_experiments_toml_is_rejected(tmp_path):
 
 def test_unreachable_database_is_one_line_exit_2(tiny_config):
     r = run_cli(
-        "run",
-        "--env",
-        "continuum",
-        "--algo",
-        "dqn",
-        "--preset",
-        "tiny",
-        "--config",
-        str(tiny_config),
-        "--db",
-        "postgresql+psycopg://u:hunter2@127.0.0.1:9/none",
+        *_tiny_run(tiny_config, "dqn"), "--db", "postgresql+psycopg://u:hunter2@127.0.0.1:9/none"
     )
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "cannot reach database" in r.stderr
