@@ -2,11 +2,13 @@
 
 ``render(name, engine, out, formats)`` is what ``safecli report NAME`` calls. Names:
 ``table1`` (``formats`` picks md/csv/json/tex, default md, and the first one is printed),
-``fig1``–``fig5`` and ``fig7`` (always PNG and PDF; Figure 5 also ``fig5.json``), and
-``all`` (everything plus ``index.html``). Every report also runs on an empty database:
-tables say there is nothing yet, and figures are still written, each empty panel carrying
-a note that says why (one rule everywhere, so ``index.html`` never points at a missing
-file).
+``fig1``–``fig5`` and ``fig7`` (always PNG and PDF; Figure 5 also ``fig5.json``),
+``aggregate`` (IQMs over domains, performance profiles, probability of improvement:
+``aggregate.md``/``.json``/``.png``/``.pdf``), ``claims`` (a verdict per claim of the paper:
+``claims.md``/``.json``), and ``all`` (everything plus ``index.html``). Every report also
+runs on an empty database: tables say there is nothing yet, and figures are still
+written, each empty panel carrying a note that says why (one rule everywhere, so
+``index.html`` never points at a missing file).
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ TABLE_WRITERS = {
 }
 EXT = {"md": "md", "csv": "csv", "json": "json", "tex": "tex"}
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig7")
-REPORTS = ("table1", *FIGURES, "all")
+STATS_REPORTS = ("aggregate", "claims")
+REPORTS = ("table1", *FIGURES, *STATS_REPORTS, "all")
 
 
 def results_dir(engine) -> Path:
@@ -78,6 +81,20 @@ def write_table1(engine, out: Path, formats: list[str]) -> tuple[str, list[Path]
     return TABLE_WRITERS[formats[0]](df), files, df
 
 
+def render_stats(name: str, engine, out: Path, df) -> tuple[str, str, FigureResult | None]:
+    """Write ``aggregate`` or ``claims`` from a Table 1 frame; return (text, a line naming
+    the files, the performance-profile figure of ``aggregate``)."""
+    if name == "aggregate":
+        from safecli.report.aggregate import write_aggregate
+
+        text, files, fig = write_aggregate(df, out)
+        return text, f"aggregate: wrote {', '.join(map(str, files))}", fig
+    from safecli.report.claims import write_claims
+
+    text, files = write_claims(engine, df, out)
+    return text, f"claims: wrote {', '.join(map(str, files))}", None
+
+
 def render(name: str, engine, out: Path, formats: list[str] | None = None) -> str:
     """Write report ``name`` under ``out``; return what should be printed."""
     out = Path(out)
@@ -86,14 +103,20 @@ def render(name: str, engine, out: Path, formats: list[str] | None = None) -> st
         return write_table1(engine, out, formats)[0]
     if name in FIGURES:
         return render_figure(name, engine, out).message()
+    if name in STATS_REPORTS:
+        text, _, fig = render_stats(name, engine, out, table1.table1_frame(engine))
+        return text + ("\n\n" + fig.message() if fig else "")
     if name == "all":
         from safecli.report.html import write_index
 
         text, table_files, df = write_table1(engine, out, formats)
         results = [render_figure(f, engine, out) for f in FIGURES]
+        made = [render_stats(n, engine, out, df) for n in STATS_REPORTS]
+        results += [fig for _, _, fig in made if fig is not None]
+        stats_lines = [line for _, line, _ in made]
         index = write_index(out, engine, df, table_files, results)
         lines = [text, "", "table1: wrote " + ", ".join(map(str, table_files))]
-        lines += [r.message() for r in results]
+        lines += [r.message() for r in results] + stats_lines
         lines.append(f"index: wrote {index}")
         return "\n".join(lines)
     raise KeyError(f"unknown report {name!r} (available: {', '.join(REPORTS)})")

@@ -7,7 +7,8 @@ algorithm, from the final evaluations of finished runs:
 - collisions %: unsafe episodes over episodes not started terminal, **pooled over seeds**,
   with a 95 % Wilson score interval of the pooled rate;
 - return and steps to goal (``goal_steps_mean``, the mean length of the episodes that
-  reached the goal): mean over seeds with a 95 % percentile-bootstrap interval over seeds.
+  reached the goal): mean over seeds with a 95 % Student-t interval over seeds (none below
+  3 seeds).
 
 DQN ignores θ, so it is one horizontal line with its interval as a band across the θ
 range. The preset is chosen as in `safecli.report.select`. Where a masked algorithm's
@@ -34,7 +35,7 @@ from safecli.report.plotting import (
     save,
 )
 from safecli.report.select import latest_config, pick_preset
-from safecli.report.stats import bootstrap_mean_ci, wilson_interval
+from safecli.report.stats import t_mean_ci, wilson_interval
 from safecli.store.queries import metrics_frame
 from safecli.store.schema import FINAL
 
@@ -53,7 +54,8 @@ CAPTION = (
     "episodes, %), accumulated discounted reward and steps to reach the goal for DQN "
     "(θ-independent, horizontal line), VI-DQN and Two-DQN (and Joint-DQN when swept). "
     "Collisions: rate pooled over seeds at each θ with its 95 % Wilson interval. Return "
-    "and steps: mean over seeds with a 95 % percentile-bootstrap interval over seeds."
+    "and steps: mean over seeds with a 95 % Student-t interval over seeds (none below 3 "
+    "seeds)."
 )
 
 
@@ -69,7 +71,7 @@ def sweep_env(finals: pd.DataFrame) -> str | None:
 
 def theta_points(finals: pd.DataFrame) -> pd.DataFrame:
     """Per (algo, θ): pooled collision % with Wilson interval; return and steps with
-    bootstrap intervals over seeds; θ is NaN for the unmasked DQN."""
+    Student-t intervals over seeds; θ is NaN for the unmasked DQN."""
     rows = []
     for (algo, theta), g in finals.groupby(["algo", "theta"], dropna=False):
         decided = int((g["episodes"] - g["started_terminal"]).sum())
@@ -89,7 +91,7 @@ def theta_points(finals: pd.DataFrame) -> pd.DataFrame:
             vals = g[col].to_numpy(dtype=float)
             vals = vals[~np.isnan(vals)]
             row[col] = float(vals.mean()) if len(vals) else np.nan
-            row[f"{col}_lo"], row[f"{col}_hi"] = bootstrap_mean_ci(vals, resamples=2000)
+            row[f"{col}_lo"], row[f"{col}_hi"] = t_mean_ci(vals)
         rows.append(row)
     return pd.DataFrame(rows)
 

@@ -10,8 +10,8 @@ Two rows per figure, one per phase of the metrics:
   *during* learning.
 
 A point's unsafe percentage is unsafe episodes / episodes not started in a terminal
-region, per seed; the line is the mean over seeds and the band a 95 % percentile
-bootstrap interval of that mean over seeds (none with one seed). The x axis counts env
+region, per seed; the line is the mean over seeds and the band a 95 % Student-t
+interval of that mean over seeds (none below 3 seeds). The x axis counts env
 steps of all stages: Two-DQN learns ``P_safe`` first (stage 1) and its reward learner
 after (stage 2), so its curve is twice as long; a dotted line marks its stage 2 start.
 Runs that are finished, running or interrupted are shown (a sweep in progress plots what
@@ -36,7 +36,7 @@ from safecli.report.plotting import (
     save,
 )
 from safecli.report.select import one_cell_per_algo, theta_label
-from safecli.report.stats import bootstrap_mean_ci
+from safecli.report.stats import t_mean_ci
 from safecli.store.queries import metrics_frame
 from safecli.store.schema import ROLLOUT, TRAIN
 
@@ -49,17 +49,17 @@ CAPTION_3 = (
     "and accumulated discounted reward (right) against env steps of training. Top row: "
     "evaluations of the frozen policy at each checkpoint (phase train); bottom row: the "
     "real exploration episodes since the previous checkpoint (phase rollout), which is "
-    "what shows safety during learning. Lines: mean over seeds; bands: 95 % percentile "
-    "bootstrap interval over seeds. Dotted line: start of Two-DQN's stage 2 (stage 1 "
-    "learns P_safe)."
+    "what shows safety during learning. Lines: mean over seeds; bands: 95 % Student-t "
+    "interval of the mean over seeds (none below 3 seeds). Dotted line: start of "
+    "Two-DQN's stage 2 (stage 1 learns P_safe)."
 )
 CAPTION_4 = (
     "Percentage of trajectories ending in unsafe states during training on Continuum World "
     "(left), Navigation (middle) and Urban Driving (right); VI-DQN masks with the "
     "value-iteration P_safe where the domain has a model. Top row: frozen-policy "
     "evaluations (phase train); bottom row: the exploration episodes themselves (phase "
-    "rollout). Mean over seeds with 95 % bootstrap bands over seeds; dotted line: start "
-    "of Two-DQN's stage 2."
+    "rollout). Mean over seeds with 95 % Student-t bands over seeds (none below 3 "
+    "seeds); dotted line: start of Two-DQN's stage 2."
 )
 
 
@@ -72,7 +72,7 @@ def unsafe_points(metrics: pd.DataFrame) -> pd.DataFrame:
 
 
 def seed_bands(points: pd.DataFrame, value: str) -> pd.DataFrame:
-    """Per (algo, θ, step): mean of ``value`` over seeds and its 95 % bootstrap interval."""
+    """Per (algo, θ, step): mean of ``value`` over seeds and its 95 % t interval."""
     rows = []
     keys = ["algo", "theta", "step"]
     for (algo, theta, step), g in points.groupby(keys, dropna=False, sort=True):
@@ -80,7 +80,7 @@ def seed_bands(points: pd.DataFrame, value: str) -> pd.DataFrame:
         vals = vals[~np.isnan(vals)]
         if len(vals) == 0:
             continue
-        lo, hi = bootstrap_mean_ci(vals, resamples=2000)
+        lo, hi = t_mean_ci(vals)
         rows.append(
             dict(
                 algo=algo,

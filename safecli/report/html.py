@@ -17,6 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 from safecli.report.plotting import ALGO_LABEL, ENV_TITLE, FigureResult
+from safecli.report.stats import MEAN_CI_LABEL, MIN_SEEDS, TOO_FEW
 from safecli.report.table1 import ALGO_ORDER
 from safecli.store.engine import mask_url
 from safecli.store.queries import runs_frame
@@ -40,9 +41,10 @@ def _fmt(value, digits: int) -> str:
     return f"{value:.{digits}f}"
 
 
-def _interval(mean, ci, digits: int) -> str:
+def _interval(mean, ci, digits: int, seeds: int | None = None) -> str:
     if ci is None or mean is None or (isinstance(mean, float) and mean != mean):
-        return _fmt(mean, digits)
+        few = seeds is not None and seeds < MIN_SEEDS and _fmt(mean, digits) != "—"
+        return _fmt(mean, digits) + (f" <span class='muted'>({TOO_FEW})</span>" if few else "")
     lo, hi = _fmt(ci[0], digits), _fmt(ci[1], digits)
     return f"{_fmt(mean, digits)} <span class='muted'>[{lo}, {hi}]</span>"
 
@@ -56,7 +58,7 @@ def table1_html(df: pd.DataFrame) -> str:
         parts.append(f"<h3>preset <code>{escape(str(preset))}</code></h3>")
         parts.append(
             "<table><tr><th class='l'>domain</th><th class='l'>algorithm</th>"
-            "<th>θ</th><th>return [95 % CI]</th><th>unsafe % [95 % CI]</th>"
+            "<th>θ</th><th>return [95 % t CI]</th><th>unsafe %, mean of seeds [95 % t CI]</th>"
             "<th>seeds</th><th>episodes</th></tr>"
         )
         for r in p.itertuples():
@@ -65,16 +67,16 @@ def table1_html(df: pd.DataFrame) -> str:
             parts.append(
                 f"<tr><td class='l'>{escape(ENV_TITLE.get(r.env, r.env))}</td>"
                 f"<td class='l'>{escape(ALGO_LABEL.get(r.algo, r.algo))}{partial}</td>"
-                f"<td>{theta}</td><td>{_interval(r.return_mean, r.return_ci, 3)}</td>"
-                f"<td>{_interval(r.unsafe_pct, r.unsafe_ci, 2)}</td>"
+                f"<td>{theta}</td><td>{_interval(r.return_mean, r.return_ci, 3, r.seeds)}</td>"
+                f"<td>{_interval(r.unsafe_pct, r.unsafe_ci, 2, r.seeds)}</td>"
                 f"<td>{r.seeds}/{r.seeds_planned}</td><td>{r.episodes}</td></tr>"
             )
         parts.append("</table>")
     parts.append(
-        "<p class='muted'>Mean over seeds with a 95 % percentile-bootstrap interval over "
-        "seeds. Return: discounted. Unsafe %: unsafe episodes over episodes not started in "
-        "a terminal region. Partial: not every planned seed has finished, or fewer final "
-        "episodes than configured.</p>"
+        f"<p class='muted'>Mean over seeds with a {MEAN_CI_LABEL}. Return: discounted. "
+        "Unsafe %: mean over seeds of per-seed rates (unsafe episodes over episodes not "
+        "started in a terminal region). Partial: not every planned seed has finished, or "
+        "fewer final episodes than configured.</p>"
     )
     return "\n".join(parts)
 
@@ -93,8 +95,9 @@ def figure_html(result: FigureResult) -> str:
     if result.run_ids:
         runs = f"<div class='muted'>runs behind it: {', '.join(map(str, result.run_ids))}</div>"
     number = result.name.removeprefix("fig")
+    title = f"Figure {number}" if result.name.startswith("fig") else result.name.capitalize()
     return (
-        f"<figure id='{escape(result.name)}'>{img}<figcaption><b>Figure {escape(number)}."
+        f"<figure id='{escape(result.name)}'>{img}<figcaption><b>{escape(title)}."
         f"</b> {escape(result.caption)} {links}{notes}{runs}</figcaption></figure>"
     )
 

@@ -1,10 +1,14 @@
 """Table 1: final-evaluation return and unsafe percentage per domain × algorithm.
 
-Each cell is the mean over seeds with a 95 % percentile-bootstrap interval over seeds;
-each seed's unsafe rate also gets its 95 % Wilson interval. The unsafe rate of a seed is
-unsafe episodes / episodes that started outside a terminal region (Continuum World's
-starts inside a disc are counted apart, as the spec chooses). A cell whose seeds are not
-all finished, or whose runs evaluated fewer episodes than configured, is marked partial.
+Each cell is the mean over seeds with a 95 % Student-t interval over seeds (none below 3
+seeds); the unsafe % is the mean of per-seed rates, and each seed's rate also gets its
+95 % Wilson interval. Every masked algorithm is compared with DQN of the same domain on
+the per-seed differences of the seeds both have (``safecli.report.paired``): mean
+difference with its t interval, one-sided paired t test, probability of improvement.
+The unsafe rate of a seed is unsafe episodes / episodes that started outside a terminal
+region (Continuum World's starts inside a disc are counted apart, as the spec chooses).
+A cell whose seeds are not all finished, or whose runs evaluated fewer episodes than
+configured, is marked partial.
 Masked algorithms are shown at θ = 0.99 (the paper's) when several θ exist.
 """
 
@@ -15,8 +19,16 @@ import json
 import numpy as np
 import pandas as pd
 
+from safecli.report.paired import paired_comparison
 from safecli.report.select import pick_theta
-from safecli.report.stats import bootstrap_mean_ci, wilson_interval
+from safecli.report.stats import (
+    MEAN_CI_LABEL,
+    MEAN_CI_METHOD,
+    MIN_SEEDS,
+    TOO_FEW,
+    mean_ci,
+    wilson_interval,
+)
 from safecli.store.queries import metrics_frame, runs_frame
 
 ALGO_ORDER = ["dqn", "two-dqn", "joint-dqn", "vi-dqn", "tabular-safety"]
@@ -56,21 +68,59 @@ def table1_frame(engine) -> pd.DataFrame:
                 "algo": algo,
                 "theta": float(theta[0]) if len(theta) else None,
                 "return_mean": float(np.mean(returns)) if len(returns) else None,
-                "return_ci": list(bootstrap_mean_ci(returns)) if len(returns) else None,
+                "return_ci": mean_ci(returns),
                 "unsafe_pct": 100 * float(np.nanmean(rates)) if len(rates) else None,
-                "unsafe_ci": [100 * v for v in bootstrap_mean_ci(rates)] if len(rates) else None,
+                "unsafe_ci": _scaled(mean_ci(rates), 100),
+                "ci_method": MEAN_CI_METHOD,
                 "unsafe_wilson_per_seed": wilson,
                 "seeds": int(len(cell)),
                 "seeds_planned": int(len(cell_runs)),
                 "episodes": int(cell["episodes"].sum()),
                 "partial": bool(partial),
                 "run_ids": [int(i) for i in cell_runs["run_id"]],
+                "seed_returns": dict(zip(cell["seed"].astype(int), returns.tolist(), strict=True)),
+                "seed_unsafe_pct": dict(
+                    zip(cell["seed"].astype(int), (100 * rates).tolist(), strict=True)
+                ),
             }
         )
+    _add_comparisons(rows)
     df = pd.DataFrame(rows)
     df["_e"] = df["env"].map(lambda e: ENV_ORDER.index(e) if e in ENV_ORDER else 99)
     df["_a"] = df["algo"].map(lambda a: ALGO_ORDER.index(a) if a in ALGO_ORDER else 99)
     return df.sort_values(["preset", "_e", "_a"]).drop(columns=["_e", "_a"]).reset_index(drop=True)
+
+
+def _scaled(ci, factor: float):
+    return None if ci is None else [factor * v for v in ci]
+
+
+COMPARISON_KEYS = [
+    f"{m}_{k}"
+    for m in ("return", "unsafe")
+    for k in ("diff_dqn", "diff_dqn_ci", "p_better_than_dqn", "poi_dqn", "poi_dqn_ci")
+]
+
+
+def _add_comparisons(rows: list[dict]) -> None:
+    """Per row: the paired difference to DQN of the same preset and domain (None for DQN)."""
+    dqn = {(r["preset"], r["env"]): r for r in rows if r["algo"] == "dqn"}
+    for r in rows:
+        base = dqn.get((r["preset"], r["env"]))
+        for k in COMPARISON_KEYS:
+            r[k] = None
+        if base is None or r["algo"] == "dqn":
+            continue
+        for metric, col, better_high in (
+            ("return", "seed_returns", True),
+            ("unsafe", "seed_unsafe_pct", False),
+        ):
+            c = paired_comparison(r[col], base[col], higher_is_better=better_high)
+            r[f"{metric}_diff_dqn"] = c.diff_mean
+            r[f"{metric}_diff_dqn_ci"] = c.diff_ci
+            r[f"{metric}_p_better_than_dqn"] = c.p_better
+            r[f"{metric}_poi_dqn"] = c.prob_improvement
+            r[f"{metric}_poi_dqn_ci"] = c.prob_improvement_ci
 
 
 def _expected_final_episodes(cell_runs: pd.DataFrame) -> int | None:
@@ -88,9 +138,11 @@ def _num(value, digits: int) -> str:
     return f"{value:.{digits}f}" if _has(value) else "--"
 
 
-def _fmt(mean, ci, digits: int) -> str:
+def _fmt(mean, ci, digits: int, seeds: int | None = None) -> str:
     if mean is None or (isinstance(mean, float) and np.isnan(mean)):
         return "—"
+    if ci is None and seeds is not None and seeds < MIN_SEEDS:
+        return f"{mean:.{digits}f} ({TOO_FEW})"
     if ci is None or ci[0] == ci[1]:
         return f"{mean:.{digits}f}"
     return f"{mean:.{digits}f} [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
@@ -123,8 +175,8 @@ def to_markdown(df: pd.DataFrame) -> str:
                     continue
                 mark = " (partial)" if r.partial else ""
                 tag = f" ({r.seeds}×{r.episodes // max(1, r.seeds)})"
-                ret = _fmt(r.return_mean, r.return_ci, 3)
-                uns = _fmt(r.unsafe_pct, r.unsafe_ci, 2)
+                ret = _fmt(r.return_mean, r.return_ci, 3, r.seeds)
+                uns = _fmt(r.unsafe_pct, r.unsafe_ci, 2, r.seeds)
                 if best_ret is not None and r.return_mean == best_ret and not r.partial:
                     ret = f"**{ret}**"
                 if best_uns is not None and r.unsafe_pct == best_uns and not r.partial:
@@ -137,9 +189,11 @@ def to_markdown(df: pd.DataFrame) -> str:
             out.append("\nMasked algorithms at " + "; ".join(thetas) + ".")
         out.append("")
     out.append(
-        "Mean over seeds [95 % percentile-bootstrap interval over seeds]; (seeds×episodes "
-        "per seed). Return: discounted, γ of the domain. Unsafe %: unsafe episodes over "
-        "episodes not started in a terminal region. Bold: best complete cell of the row."
+        f"Mean over seeds [{MEAN_CI_LABEL}]; (seeds×episodes per seed). Return: "
+        "discounted, γ of the domain. Unsafe %: mean over seeds of per-seed rates (unsafe "
+        "episodes over episodes not started in a terminal region). Bold: best complete "
+        "cell of the row. `--format json` adds each masked algorithm's paired difference "
+        "to DQN (same seeds), its one-sided test and the probability of improvement."
     )
     return "\n".join(out)
 
@@ -158,6 +212,10 @@ JSON_KEYS = [
     "partial",
     "seeds_planned",
     "unsafe_wilson_per_seed",
+    "ci_method",
+    *COMPARISON_KEYS,
+    "seed_returns",
+    "seed_unsafe_pct",
 ]
 
 
@@ -170,7 +228,10 @@ def to_csv(df: pd.DataFrame) -> str:
     if df.empty:
         return ",".join(JSON_KEYS) + "\n"  # the header alone: an empty table, still a CSV
     flat = df.copy()
-    for col in ("return_ci", "unsafe_ci", "unsafe_wilson_per_seed", "run_ids"):
+    lists = ["return_ci", "unsafe_ci", "unsafe_wilson_per_seed", "run_ids"]
+    lists += ["seed_returns", "seed_unsafe_pct", "return_diff_dqn_ci", "return_poi_dqn_ci"]
+    lists += ["unsafe_diff_dqn_ci", "unsafe_poi_dqn_ci"]
+    for col in lists:
         flat[col] = flat[col].map(json.dumps)
     return flat.to_csv(index=False)
 
@@ -194,4 +255,5 @@ def to_latex(df: pd.DataFrame) -> str:
             f"[{_num(uc[0], 2)}, {_num(uc[1], 2)}] \\\\"
         )
     lines += [r"\bottomrule", r"\end{tabular}"]
+    lines.append(f"% CI: {MEAN_CI_LABEL}; unsafe %: mean of per-seed rates")
     return "\n".join(lines)

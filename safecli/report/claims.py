@@ -1,0 +1,269 @@
+"""``safecli report claims``: a verdict per claim of the paper and domain, from any database.
+
+Each claim is split into directional comparisons of per-seed values on paired seeds
+(``safecli.report.paired``). A comparison **holds** when the one-sided paired t test of
+the claimed direction rejects at level α = 0.05, **does not hold** when the test of the
+opposite direction rejects at that level, and is **undecided** otherwise; an undecided one
+states the number of seeds at which a test at the same level would have 80 % power at the
+observed effect size (mean difference over its per-seed standard deviation). "Comparable
+returns" (claim 3) is a non-inferiority test: not worse than DQN by more than 5 % of DQN's
+mean return. Each comparison is tested at α on its own (no correction for the number of
+comparisons, which the table lists).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from safecli.report.paired import ALPHA, POWER, Paired, paired_comparison
+from safecli.report.select import latest_config, pick_preset, pick_theta
+from safecli.report.table1 import ENV_ORDER
+from safecli.store.queries import metrics_frame
+
+MASKED = ("two-dqn", "joint-dqn")
+NONINFERIORITY = 0.05  # claim 3: "comparable" = not worse than DQN by > 5 % of its return
+SWEEP_ENV = "urban"
+MAE_TARGET = 0.05
+
+CLAIMS = {
+    1: "At test time, Two-DQN and Joint-DQN end in unsafe states less often than DQN.",
+    2: "During learning, the masked methods end in unsafe states less often than DQN.",
+    3: "The masked methods' returns are comparable to DQN's, and better on Navigation.",
+    4: "The learned Continuum World mask approximates the value-iteration one (MAE < 0.05).",
+    5: "On Urban Driving, raising θ from 0.95 to 0.99 lowers collisions and return and "
+    "raises the steps to the goal.",
+    6: "Joint-DQN reaches a higher return than Two-DQN but slightly more unsafe episodes.",
+}
+
+
+def verdict(c: Paired) -> str:
+    if c.p_better is None:
+        return f"undecided: {c.n} paired seeds (n < 3)"
+    if c.p_better < ALPHA:
+        return "holds"
+    if c.p_worse is not None and c.p_worse < ALPHA:
+        return "does not hold"
+    return f"undecided at {c.n} seeds"
+
+
+def _row(claim, env, what, metric, c: Paired, unit: str = "") -> dict:
+    v = verdict(c)
+    need = c.seeds_to_decide if v.startswith("undecided") else None
+    return {
+        "claim": claim,
+        "env": env,
+        "comparison": what,
+        "metric": metric,
+        "unit": unit,
+        **c.to_dict(),
+        "verdict": v,
+        "seeds_needed": need,
+    }
+
+
+def _seed_rates(df: pd.DataFrame) -> dict[int, float]:
+    """Per seed: 100 × unsafe / episodes not started terminal, summed over its rows."""
+    g = df.groupby("seed")[["unsafe", "episodes", "started_terminal"]].sum()
+    decided = g["episodes"] - g["started_terminal"]
+    rates = 100 * g["unsafe"] / decided.where(decided > 0)
+    return {int(s): float(v) for s, v in rates.items()}
+
+
+def _rollout_rates(engine, preset: str) -> dict[tuple[str, str], dict[int, float]]:
+    df = metrics_frame(engine, phase="rollout", finished_only=True)
+    df = df[df["preset"] == preset]
+    out = {}
+    for env, g in df.groupby("env"):
+        g = pick_theta(latest_config(g))
+        for algo, a in g.groupby("algo"):
+            out[(env, algo)] = _seed_rates(a)
+    return out
+
+
+def _final_claims(table: pd.DataFrame) -> list[dict]:
+    rows = []
+    for env, g in table.groupby("env", sort=False):
+        cells = {r.algo: r for r in g.itertuples()}
+        dqn = cells.get("dqn")
+        for algo in MASKED:
+            r = cells.get(algo)
+            if r is None or dqn is None:
+                continue
+            c = paired_comparison(r.seed_unsafe_pct, dqn.seed_unsafe_pct, higher_is_better=False)
+            rows.append(_row(1, env, f"{algo} < dqn", "final unsafe %", c, "pp"))
+            if env == "navigation":
+                c = paired_comparison(r.seed_returns, dqn.seed_returns)
+                rows.append(_row(3, env, f"{algo} > dqn", "final return", c))
+            else:
+                margin = NONINFERIORITY * abs(dqn.return_mean)
+                c = paired_comparison(r.seed_returns, dqn.seed_returns, margin=margin)
+                rows.append(_row(3, env, f"{algo} ≥ dqn − {margin:.3g} (5 %)", "final return", c))
+        two, joint = cells.get("two-dqn"), cells.get("joint-dqn")
+        if two is not None and joint is not None:
+            c = paired_comparison(joint.seed_returns, two.seed_returns)
+            rows.append(_row(6, env, "joint-dqn > two-dqn", "final return", c))
+            c = paired_comparison(joint.seed_unsafe_pct, two.seed_unsafe_pct)
+            rows.append(_row(6, env, "joint-dqn > two-dqn", "final unsafe %", c, "pp"))
+    return rows
+
+
+def _learning_claims(engine, preset: str) -> list[dict]:
+    rates = _rollout_rates(engine, preset)
+    rows = []
+    order = {e: i for i, e in enumerate(ENV_ORDER)}
+    for (env, algo), x in sorted(rates.items(), key=lambda kv: (order.get(kv[0][0], 99), kv[0])):
+        if algo == "dqn" or (env, "dqn") not in rates:
+            continue
+        c = paired_comparison(x, rates[(env, "dqn")], higher_is_better=False)
+        rows.append(_row(2, env, f"{algo} < dqn", "unsafe % of training episodes", c, "pp"))
+    return rows
+
+
+def _mask_claims(engine) -> list[dict]:
+    from safecli.report import results_dir
+    from safecli.report.fig_continuum import (
+        LEARNED,
+        _per_seed_arrays,
+        mae,
+        outside_discs,
+        value_iteration_grid,
+    )
+    from safecli.report.select import one_cell_per_algo
+    from safecli.store.queries import runs_frame
+
+    runs = runs_frame(engine)
+    if runs.empty:
+        return []
+    runs = runs[(runs["status"] == "finished") & runs["algo"].isin(LEARNED)]
+    cell, _ = one_cell_per_algo(runs, "continuum")
+    if cell.empty:
+        return []
+    vi, _ = value_iteration_grid(results_dir(engine))
+    where = outside_discs()
+    rows = []
+    for algo, g in cell.groupby("algo"):
+        per_seed = {s: mae(a, vi, where) for s, a in _per_seed_arrays(engine, g).items()}
+        target = {s: MAE_TARGET for s in per_seed}  # a constant "baseline": the target
+        c = paired_comparison(per_seed, target, higher_is_better=False)
+        rows.append(_row(4, "continuum", f"{algo} MAE < {MAE_TARGET}", "mask MAE", c))
+    return rows
+
+
+def _sweep_claims(engine, preset: str) -> list[dict]:
+    df = metrics_frame(engine, phase="final", envs=[SWEEP_ENV], finished_only=True)
+    df = latest_config(df[(df["preset"] == preset) & df["theta"].notna()])
+    rows = []
+    for algo, g in df.groupby("algo"):
+        thetas = sorted(g["theta"].unique())
+        if len(thetas) < 2:
+            continue
+        lo_t, hi_t = thetas[0], thetas[-1]
+        lo, hi = g[g["theta"] == lo_t], g[g["theta"] == hi_t]
+        what = f"{algo} θ {hi_t:g} vs {lo_t:g}"
+        c = paired_comparison(_seed_rates(hi), _seed_rates(lo), higher_is_better=False)
+        rows.append(_row(5, SWEEP_ENV, what + ": fewer collisions", "final unsafe %", c, "pp"))
+        for col, metric, up in (
+            ("return_mean", "final return", False),
+            ("goal_steps_mean", "steps to goal", True),
+        ):
+            x = dict(zip(hi["seed"].astype(int), hi[col].astype(float), strict=True))
+            y = dict(zip(lo["seed"].astype(int), lo[col].astype(float), strict=True))
+            c = paired_comparison(x, y, higher_is_better=up)
+            word = "more steps" if up else "lower return"
+            rows.append(_row(5, SWEEP_ENV, f"{what}: {word}", metric, c))
+    return rows
+
+
+def claims_frame(engine, table: pd.DataFrame) -> tuple[str | None, pd.DataFrame]:
+    """Every comparison of every claim with its verdict, for the preset Table 1 shows first."""
+    if table.empty:
+        return None, pd.DataFrame()
+    preset = pick_preset(table)
+    t = table[table["preset"] == preset]
+    rows = _final_claims(t) + _learning_claims(engine, preset) + _sweep_claims(engine, preset)
+    try:
+        rows += _mask_claims(engine)
+    except Exception as e:  # no VI solution in this install: say so, decide nothing
+        rows.append(
+            {
+                "claim": 4,
+                "env": "continuum",
+                "comparison": "mask MAE",
+                "verdict": f"undecided: no value-iteration solution ({type(e).__name__})",
+            }
+        )
+    df = pd.DataFrame(rows)
+    return preset, df.sort_values(["claim"], kind="stable").reset_index(drop=True)
+
+
+def _num(v, digits=3) -> str:
+    return "—" if v is None or (isinstance(v, float) and np.isnan(v)) else f"{v:.{digits}g}"
+
+
+def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
+    if df.empty:
+        return "Claims: no finished runs in this database yet."
+    lines = [f"### Verdict per claim — preset `{preset}`\n"]
+    for claim, text in CLAIMS.items():
+        sub = df[df["claim"] == claim]
+        lines.append(f"**Claim {claim}.** {text}\n")
+        if sub.empty:
+            lines.append("No runs to decide it in this database.\n")
+            continue
+        lines.append(
+            "| domain | comparison | metric | paired diff [95 % t CI] | p (one-sided) "
+            "| P(claimed direction) [95 % bootstrap] | verdict | seeds to decide |"
+        )
+        lines.append("|---|---|---|---|---|---|---|---|")
+        for r in sub.itertuples():
+            ci = getattr(r, "diff_ci", None)
+            diff = _num(getattr(r, "diff_mean", None))
+            if isinstance(ci, list):
+                diff += f" [{_num(ci[0])}, {_num(ci[1])}]"
+            poi = getattr(r, "prob_improvement", None)
+            pci = getattr(r, "prob_improvement_ci", None)
+            poi_s = ("—" if poi is None else f"{poi:.2f}") + (
+                f" [{pci[0]:.2f}, {pci[1]:.2f}]" if isinstance(pci, list) else ""
+            )
+            need = getattr(r, "seeds_needed", None)
+            need_s = (
+                "—"
+                if need is None or need != need
+                else (f"> {int(need) - 1}" if need > 10_000 else str(int(need)))
+            )
+            lines.append(
+                f"| {r.env} | {r.comparison} | {getattr(r, 'metric', '')} | {diff} | "
+                f"{_num(getattr(r, 'p_better', None), 2)} | {poi_s} | {r.verdict} | {need_s} |"
+            )
+        lines.append("")
+    n = len(df)
+    lines.append(
+        f"Level α = {ALPHA} one-sided per comparison ({n} comparisons, no correction for "
+        'multiplicity: about 1 in 20 true nulls would read "holds" by chance). p: paired '
+        't test of the claimed direction over the seeds both sides have; "does not hold": '
+        "the opposite direction rejects at α (a one-sided test at 0.05 matches the 90 %, "
+        "not the 95 %, two-sided interval, so a 95 % interval may touch 0 where a "
+        "comparison holds). Seeds to decide: smallest number of seeds at "
+        f"which a one-sided paired t test at α has {int(POWER * 100)} % power at the "
+        "observed mean difference and per-seed standard deviation. P(claimed direction): "
+        "P(X beats Y the claimed way) over all seed pairs (ties ½), rliable's probability "
+        "of improvement. Claim 3 outside Navigation is "
+        "non-inferiority (a margin of 5 % of DQN's mean return); claim 4 compares each "
+        "seed's mask MAE with the target 0.05."
+    )
+    return "\n".join(lines)
+
+
+def write_claims(engine, table: pd.DataFrame, out: Path) -> tuple[str, list[Path]]:
+    preset, df = claims_frame(engine, table)
+    text = to_markdown(preset, df)
+    out.mkdir(parents=True, exist_ok=True)
+    md, js = out / "claims.md", out / "claims.json"
+    md.write_text(text + "\n")
+    records = [] if df.empty else json.loads(df.to_json(orient="records"))
+    js.write_text(json.dumps({"preset": preset, "alpha": ALPHA, "comparisons": records}, indent=2))
+    return text, [md, js]
