@@ -27,8 +27,10 @@ TITLES = {
 }
 
 
-def _ci(ci, digits):
-    return "" if not ci else f" [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
+def _ci(ci, digits, seeds):
+    if not ci:
+        return " (n < 3)" if seeds < 3 else ""
+    return f" [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
 
 
 def main(path: str) -> None:
@@ -36,10 +38,11 @@ def main(path: str) -> None:
         records = json.load(f)
     rows = {(r["env"], r["algo"]): r for r in records if r.get("preset") == "paper"}
     print(
-        "| domain | algorithm | paper return | our return [95 % CI] | paper unsafe % "
-        "| our unsafe % [95 % CI] | seeds × episodes |"
+        "| domain | algorithm | paper return | our return [95 % t CI] | paper unsafe % "
+        "| our unsafe %, mean of seeds [95 % t CI] | Δ unsafe vs DQN, paired [95 % t CI] "
+        "| seeds × episodes |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for env, algos in PAPER.items():
         for algo in [*algos, "vi-dqn"]:
             ours = rows.get((env, algo))
@@ -50,10 +53,13 @@ def main(path: str) -> None:
                 if paper:
                     print(f"| {TITLES[env]} | {algo} | {pr} | not run | {pu} | not run | — |")
                 continue
-            r = f"{ours['return_mean']:.3f}{_ci(ours['return_ci'], 3)}"
-            u = f"{ours['unsafe_pct']:.2f}{_ci(ours['unsafe_ci'], 2)}"
-            n = f"{ours['seeds']} × {ours['episodes'] // max(1, ours['seeds'])}"
-            print(f"| {TITLES[env]} | {algo} | {pr} | {r} | {pu} | {u} | {n} |")
+            k = ours["seeds"]
+            r = f"{ours['return_mean']:.3f}{_ci(ours['return_ci'], 3, k)}"
+            u = f"{ours['unsafe_pct']:.2f}{_ci(ours['unsafe_ci'], 2, k)}"
+            d = ours.get("unsafe_diff_dqn")
+            d = "—" if d is None else f"{d:+.2f}{_ci(ours['unsafe_diff_dqn_ci'], 2, k)}"
+            n = f"{k} × {ours['episodes'] // max(1, k)}"
+            print(f"| {TITLES[env]} | {algo} | {pr} | {r} | {pu} | {u} | {d} | {n} |")
 
 
 if __name__ == "__main__":

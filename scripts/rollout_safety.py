@@ -3,8 +3,8 @@
 checkpoint evaluations — per domain × algorithm (for REPRODUCTION.md).
 
 Per seed: unsafe episodes / episodes not started in a terminal region, over the whole
-training. Shown: mean over seeds [95 % bootstrap interval over seeds], and the pooled
-rate with its 95 % Wilson interval.
+training. Shown: mean over seeds of the per-seed rates [95 % Student-t interval over seeds;
+"n < 3" below 3 seeds], and the rate pooled over seeds with its 95 % Wilson interval.
 
     python scripts/rollout_safety.py sqlite:///reports/paper.db [--theta 0.99] [--phase train]
 """
@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 
 from safecli.report.select import latest_config
-from safecli.report.stats import bootstrap_mean_ci, wilson_interval
+from safecli.report.stats import TOO_FEW, mean_ci, wilson_interval
 from safecli.store.engine import make_engine
 from safecli.store.queries import metrics_frame
 
@@ -34,7 +34,7 @@ def main() -> None:
     df = df[df["theta"].isna() | (df["theta"] == args.theta)]
     df = latest_config(df[df["preset"] == "paper"])
     print(
-        "| domain | algorithm | unsafe % during learning, mean over seeds [95 % bootstrap] "
+        "| domain | algorithm | unsafe % during learning, mean of per-seed rates [95 % t] "
         "| pooled [95 % Wilson] | episodes |"
     )
     print("|---|---|---|---|---|")
@@ -44,12 +44,13 @@ def main() -> None:
         )
         decided = per_seed["episodes"] - per_seed["st"]
         rates = 100 * per_seed["unsafe"] / decided
-        lo, hi = bootstrap_mean_ci(rates.to_numpy())
+        ci = mean_ci(rates.to_numpy())
+        ci_s = f"[{ci[0]:.2f}, {ci[1]:.2f}]" if ci else f"({TOO_FEW})"
         u, n = int(per_seed["unsafe"].sum()), int(decided.sum())
         wl, wh = wilson_interval(u, n)
         episodes = int(per_seed["episodes"].sum())
         print(
-            f"| {env} | {algo} | {rates.mean():.2f} [{lo:.2f}, {hi:.2f}] | "
+            f"| {env} | {algo} | {rates.mean():.2f} {ci_s} | "
             f"{100 * u / n:.2f} [{100 * wl:.2f}, {100 * wh:.2f}] | {episodes} |"
         )
 

@@ -57,7 +57,7 @@ def test_percentile_bootstrap_misses_95_percent_at_five_seeds():
     idx = rng.integers(0, n, size=(resamples, n))
     means = x[:, idx].mean(2)  # reps × resamples
     lo, hi = np.quantile(means, 0.025, axis=1), np.quantile(means, 0.975, axis=1)
-    coverage = np.mean((lo <= 0) & (0 <= hi))
+    coverage = np.mean((lo <= 0) & (hi >= 0))
     assert coverage < 0.90  # ≈ 0.86: why the reports moved to the t interval
 
 

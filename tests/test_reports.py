@@ -143,8 +143,38 @@ def test_table1_json_has_the_documented_keys_and_counts(engine, tmp_path):
             "episodes",
         } <= set(r)
         assert r["seeds"] == 2 and r["episodes"] == 200
-        assert r["unsafe_ci"][0] - 1e-9 <= r["unsafe_pct"] <= r["unsafe_ci"][1] + 1e-9
+        # two seeds: no interval (n < 3), but the method is named and the seeds are there
+        assert r["unsafe_ci"] is None and r["return_ci"] is None
+        assert r["ci_method"] == "student-t" and len(r["seed_returns"]) == 2
         assert r["theta"] in (None, 0.99)  # masked cells at the paper's θ
+        comparison = {"return_diff_dqn", "return_diff_dqn_ci", "return_poi_dqn"}
+        assert comparison <= set(r)
+        if r["algo"] == "dqn":
+            assert r["return_diff_dqn"] is None
+        else:  # paired on both seeds: a difference and P(X > Y), no interval at 2 seeds
+            assert r["return_diff_dqn"] is not None and r["return_diff_dqn_ci"] is None
+            assert 0.0 <= r["return_poi_dqn"] <= 1.0
+
+
+def test_table1_markdown_says_n_below_3_and_names_the_interval(engine, tmp_path):
+    from safecli.report import render
+
+    text = render("table1", engine, tmp_path, ["md"])
+    assert "(n < 3)" in text and "Student-t" in text and "percentile" not in text
+
+
+def test_aggregate_and_claims_reports_are_written_from_the_database(engine, tmp_path):
+    from safecli.report import render
+
+    text = render("aggregate", engine, tmp_path)
+    assert "IQM normalised return" in text and "stratified bootstrap" in text
+    record = json.loads((tmp_path / "aggregate.json").read_text())
+    assert {a["algo"] for a in record["algorithms"]} == {"dqn", "two-dqn", "vi-dqn"}
+    assert (tmp_path / "aggregate.png").stat().st_size > 5_000
+    claims = render("claims", engine, tmp_path)
+    assert "n < 3" in claims  # two seeds decide nothing
+    rows = json.loads((tmp_path / "claims.json").read_text())["comparisons"]
+    assert rows and all(r["verdict"].startswith("undecided") for r in rows)
 
 
 def test_table1_writes_each_requested_format_and_prints_the_first(quick_db, tmp_path):
@@ -212,7 +242,8 @@ def test_training_bands_are_the_mean_over_seeds_per_step(engine):
     bands = seed_bands(dqn, "return_mean").set_index("step")
     for step, g in dqn.groupby("step"):
         assert bands.loc[step, "mean"] == pytest.approx(g["return_mean"].mean())
-        assert bands.loc[step, "lo"] <= bands.loc[step, "mean"] <= bands.loc[step, "hi"]
+        # two seeds: no band is drawn (n < 3)
+        assert np.isnan(bands.loc[step, "lo"]) and np.isnan(bands.loc[step, "hi"])
         assert bands.loc[step, "seeds"] == 2
 
 
