@@ -3,8 +3,8 @@
 checkpoint evaluations — per domain × algorithm (for REPRODUCTION.md).
 
 Per seed: unsafe episodes / episodes not started in a terminal region, over the whole
-training. Shown: mean over seeds of the per-seed rates [95 % Student-t interval over seeds;
-"n < 3" below 3 seeds], and the rate pooled over seeds with its 95 % Wilson interval.
+training. Shown: mean over seeds of the per-seed rates [95 % Student-t interval over seeds, clipped
+to [0, 100]; "n < 3" below 3 seeds], and the rate pooled over seeds with its 95 % Wilson interval.
 
     python scripts/rollout_safety.py sqlite:///reports/paper.db [--theta 0.99] [--phase train]
 """
@@ -44,7 +44,7 @@ def main() -> None:
         )
         decided = per_seed["episodes"] - per_seed["st"]
         rates = 100 * per_seed["unsafe"] / decided
-        ci = mean_ci(rates.to_numpy())
+        ci = mean_ci(rates.to_numpy(), (0.0, 100.0))
         ci_s = f"[{ci[0]:.2f}, {ci[1]:.2f}]" if ci else f"({TOO_FEW})"
         u, n = int(per_seed["unsafe"].sum()), int(decided.sum())
         wl, wh = wilson_interval(u, n)

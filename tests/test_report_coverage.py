@@ -88,3 +88,10 @@ def test_wilson_matches_scipy_binomtest(n, frac):
     lo, hi = wilson_interval(k, n)
     assert lo == pytest.approx(ref.low, abs=1e-12)
     assert hi == pytest.approx(ref.high, abs=1e-12)
+
+
+def test_rate_interval_is_clipped_to_its_range_without_moving_inside_it():
+    x = [0.0, 0.0, 0.0, 0.0, 0.2]  # one failing seed: the raw t interval dips below 0
+    raw = t_mean_ci(x)
+    lo, hi = t_mean_ci(x, bounds=(0.0, 1.0))
+    assert raw[0] < 0 and lo == 0.0 and hi == pytest.approx(raw[1])

@@ -11,9 +11,10 @@ Two rows per figure, one per phase of the metrics:
 
 A point's unsafe percentage is unsafe episodes / episodes not started in a terminal
 region, per seed; the line is the mean over seeds and the band a 95 % Student-t
-interval of that mean over seeds (none below 3 seeds). The x axis counts env
-steps of all stages: Two-DQN learns ``P_safe`` first (stage 1) and its reward learner
-after (stage 2), so its curve is twice as long; a dotted line marks its stage 2 start.
+interval of that mean over seeds (clipped to [0, 100] for unsafe %; none below 3 seeds).
+The x axis counts env steps of all stages: Two-DQN learns ``P_safe`` first (stage 1)
+and its reward learner after (stage 2), so its curve is twice as long; a dotted line marks
+its stage 2 start.
 Runs that are finished, running or interrupted are shown (a sweep in progress plots what
 it has), failed runs are not; the legend gives the number of seeds.
 """
@@ -50,7 +51,8 @@ CAPTION_3 = (
     "evaluations of the frozen policy at each checkpoint (phase train); bottom row: the "
     "real exploration episodes since the previous checkpoint (phase rollout), which is "
     "what shows safety during learning. Lines: mean over seeds; bands: 95 % Student-t "
-    "interval of the mean over seeds (none below 3 seeds). Dotted line: start of "
+    "interval of the mean over seeds (unsafe %: clipped to [0, 100]; none below 3 "
+    "seeds). Dotted line: start of "
     "Two-DQN's stage 2 (stage 1 learns P_safe)."
 )
 CAPTION_4 = (
@@ -58,8 +60,8 @@ CAPTION_4 = (
     "(left), Navigation (middle) and Urban Driving (right); VI-DQN masks with the "
     "value-iteration P_safe where the domain has a model. Top row: frozen-policy "
     "evaluations (phase train); bottom row: the exploration episodes themselves (phase "
-    "rollout). Mean over seeds with 95 % Student-t bands over seeds (none below 3 "
-    "seeds); dotted line: start of Two-DQN's stage 2."
+    "rollout). Mean over seeds with 95 % Student-t bands over seeds (clipped to [0, 100]; "
+    "none below 3 seeds); dotted line: start of Two-DQN's stage 2."
 )
 
 
@@ -80,7 +82,7 @@ def seed_bands(points: pd.DataFrame, value: str) -> pd.DataFrame:
         vals = vals[~np.isnan(vals)]
         if len(vals) == 0:
             continue
-        lo, hi = t_mean_ci(vals)
+        lo, hi = t_mean_ci(vals, bounds=(0.0, 100.0) if value == "unsafe_pct" else None)
         rows.append(
             dict(
                 algo=algo,

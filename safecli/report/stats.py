@@ -19,7 +19,11 @@ from scipy import stats as _st
 
 MIN_SEEDS = 3  # fewer seeds: no interval (a t interval from 2 values is ±6.4 s / √2 wide)
 MEAN_CI_METHOD = "student-t"
-MEAN_CI_LABEL = "95 % Student-t interval of the mean over seeds (none below 3 seeds: n < 3)"
+MEAN_CI_LABEL = (
+    "95 % Student-t interval of the mean over seeds (rates: clipped to [0, 100] %; "
+    "none below 3 seeds: n < 3)"
+)
+RATE_BOUNDS = (0.0, 1.0)
 WILSON_LABEL = "95 % Wilson score interval of the rate pooled over seeds"
 TOO_FEW = "n < 3"
 
@@ -44,22 +48,29 @@ def _clean(values) -> np.ndarray:
     return x[~np.isnan(x)]
 
 
-def t_mean_ci(values, confidence: float = 0.95) -> tuple[float, float]:
+def t_mean_ci(
+    values, confidence: float = 0.95, bounds: tuple[float, float] | None = None
+) -> tuple[float, float]:
     """Student-t interval of the mean over seeds; (nan, nan) below ``MIN_SEEDS`` values.
 
-    Seeds with identical values give a zero-width interval at that value.
+    Seeds with identical values give a zero-width interval at that value. ``bounds`` clips
+    the interval to the range the mean can take (a rate's [0, 1]): the true mean lies in
+    that range, so clipping never loses coverage, it only drops impossible values.
     """
     x = _clean(values)
     if len(x) < MIN_SEEDS:
         return (float("nan"), float("nan"))
     mean = float(x.mean())
     half = float(_st.t.ppf(0.5 + confidence / 2, len(x) - 1) * x.std(ddof=1) / np.sqrt(len(x)))
-    return (mean - half, mean + half)
+    lo, hi = mean - half, mean + half
+    if bounds is not None:
+        lo, hi = max(lo, bounds[0]), min(hi, bounds[1])
+    return (lo, hi)
 
 
-def mean_ci(values) -> list[float] | None:
+def mean_ci(values, bounds: tuple[float, float] | None = None) -> list[float] | None:
     """The reports' interval of a mean over seeds as a list, or None below 3 seeds."""
-    lo, hi = t_mean_ci(values)
+    lo, hi = t_mean_ci(values, bounds=bounds)
     return None if np.isnan(lo) else [lo, hi]
 
 
