@@ -41,7 +41,17 @@ METRICS = {
     "safe": ("safe-episode rate", True),
 }
 CI_LABEL = "95 % stratified bootstrap interval (seeds resampled within each domain, 2000 resamples)"
-TAUS = {"return": np.linspace(-0.25, 1.25, 151), "safe": np.linspace(0.0, 1.0, 101)}
+
+
+def profile_taus(scores: dict[str, dict[str, dict]], metric: str, points: int = 301) -> np.ndarray:
+    """Thresholds spanning every run's score (plus a margin), so no profile is cut off and
+    the axis is not mostly empty."""
+    values = np.concatenate([ag.pooled(s[metric]) for s in scores.values()])
+    lo, hi = float(values.min()), float(values.max())
+    pad = 0.05 * max(hi - lo, 1e-3)
+    return np.linspace(lo - pad, hi + pad, points)
+
+
 CAPTION = (
     "Performance profiles over all domains (rliable's run-score distributions): for every "
     "score τ, the fraction of runs (seed × domain) whose final score exceeds τ. Left: "
@@ -143,18 +153,19 @@ def profile_figure(table: pd.DataFrame, out: Path) -> FigureResult:
             no_data(ax, "no finished runs in domains with reference scores")
             ax.set_title(label)
             continue
+        taus = profile_taus(scores, m)
         for algo in sorted(scores, key=algo_sort_key):
-            prof, lo, hi = ag.profile_with_ci(scores[algo][m], TAUS[m])
+            prof, lo, hi = ag.profile_with_ci(scores[algo][m], taus)
             colour = ALGO_COLOUR.get(algo, "black")
             n_dom = len(scores[algo][m])
             ax.step(
-                TAUS[m],
+                taus,
                 prof,
                 where="post",
                 color=colour,
                 label=f"{ALGO_LABEL.get(algo, algo)} ({n_dom} domains)",
             )
-            ax.fill_between(TAUS[m], lo, hi, step="post", color=colour, alpha=0.15, lw=0)
+            ax.fill_between(taus, lo, hi, step="post", color=colour, alpha=0.15, lw=0)
         ax.set_xlabel(f"{label} τ")
         ax.set_ylabel("fraction of runs with score > τ")
         ax.set_title(f"performance profile: {label}", fontsize=10)
