@@ -137,3 +137,24 @@ def test_final_claims_decide_unsafe_and_return_comparisons_on_a_fixture():
     assert rows[(3, "joint-dqn ≥ dqn − 0.3 (5 %)", "final return")]["verdict"] == "holds"
     assert rows[(6, "joint-dqn > two-dqn", "final return")]["verdict"] == "holds"
     assert rows[(6, "joint-dqn > two-dqn", "final unsafe %")]["verdict"] == "holds"
+
+
+def test_a_claim_in_a_domain_holds_only_when_every_comparison_holds():
+    from safecli.report.claims import summary
+
+    df = pd.DataFrame(
+        [
+            (1, "a", "holds", None),
+            (1, "a", "holds", None),
+            (1, "b", "holds", None),
+            (1, "b", "undecided at 5 seeds", 21),
+            (1, "b", "undecided at 5 seeds", 40),
+            (1, "c", "undecided at 5 seeds", 9),
+            (1, "c", "does not hold", None),
+        ],
+        columns=["claim", "env", "verdict", "seeds_needed"],
+    )
+    s = summary(df).set_index("env")
+    assert s.loc["a", "verdict"] == "holds"
+    assert s.loc["b", "verdict"].startswith("undecided") and s.loc["b", "seeds_needed"] == 40
+    assert s.loc["c", "verdict"] == "does not hold"

@@ -9,6 +9,10 @@ observed effect size (mean difference over its per-seed standard deviation). "Co
 returns" (claim 3) is a non-inferiority test: not worse than DQN by more than 5 % of DQN's
 mean return. Each comparison is tested at α on its own (no correction for the number of
 comparisons, which the table lists).
+
+A claim is a conjunction of its comparisons in a domain (claim 1: Two-DQN *and* Joint-DQN
+safer than DQN), so per claim × domain it holds when all of them hold, does not hold when
+any does not, and is undecided otherwise, needing the most seeds any undecided one needs.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from safecli.report.paired import ALPHA, POWER, Paired, paired_comparison
+from safecli.report.paired import ALPHA, MAX_SEEDS, POWER, Paired, paired_comparison
 from safecli.report.select import latest_config, pick_preset, pick_theta
 from safecli.report.table1 import ENV_ORDER
 from safecli.store.queries import metrics_frame
@@ -200,6 +204,45 @@ def claims_frame(engine, table: pd.DataFrame) -> tuple[str | None, pd.DataFrame]
     return preset, df.sort_values(["claim"], kind="stable").reset_index(drop=True)
 
 
+def summary(df: pd.DataFrame) -> pd.DataFrame:
+    """Per claim × domain: one verdict combining its comparisons (see the module docstring)."""
+    rows = []
+    for (claim, env), g in df.groupby(["claim", "env"], sort=False):
+        verdicts = list(g["verdict"])
+        need = g["seeds_needed"] if "seeds_needed" in g else pd.Series(dtype=float)
+        if any(v == "does not hold" for v in verdicts):
+            v, n = "does not hold", None
+        elif all(v == "holds" for v in verdicts):
+            v, n = "holds", None
+        else:
+            v = next(x for x in verdicts if x.startswith("undecided"))
+            n = None if need.dropna().empty else int(need.max())
+        rows.append({"claim": int(claim), "env": env, "verdict": v, "seeds_needed": n})
+    return pd.DataFrame(rows)
+
+
+def _summary_markdown(df: pd.DataFrame) -> list[str]:
+    s = summary(df)
+    envs = [e for e in ENV_ORDER if e in set(s["env"])]
+    lines = ["| claim | " + " | ".join(envs) + " |", "|---" * (len(envs) + 1) + "|"]
+    for claim in CLAIMS:
+        cells = []
+        for env in envs:
+            r = s[(s["claim"] == claim) & (s["env"] == env)]
+            if r.empty:
+                cells.append("—")
+                continue
+            v, n = r["verdict"].iloc[0], r["seeds_needed"].iloc[0]
+            need = "" if n is None or n != n else f" (≈ {_seeds(n)} seeds would decide)"
+            cells.append(v + need)
+        lines.append(f"| {claim} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
+def _seeds(n) -> str:
+    return f"> {MAX_SEEDS}" if n > MAX_SEEDS else str(int(n))
+
+
 def _num(v, digits=3) -> str:
     return "—" if v is None or (isinstance(v, float) and np.isnan(v)) else f"{v:.{digits}g}"
 
@@ -208,6 +251,7 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
     if df.empty:
         return "Claims: no finished runs in this database yet."
     lines = [f"### Verdict per claim — preset `{preset}`\n"]
+    lines += _summary_markdown(df)
     for claim, text in CLAIMS.items():
         sub = df[df["claim"] == claim]
         lines.append(f"**Claim {claim}.** {text}\n")
@@ -230,11 +274,7 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
                 f" [{pci[0]:.2f}, {pci[1]:.2f}]" if isinstance(pci, list) else ""
             )
             need = getattr(r, "seeds_needed", None)
-            need_s = (
-                "—"
-                if need is None or need != need
-                else (f"> {int(need) - 1}" if need > 10_000 else str(int(need)))
-            )
+            need_s = "—" if need is None or need != need else _seeds(need)
             lines.append(
                 f"| {r.env} | {r.comparison} | {getattr(r, 'metric', '')} | {diff} | "
                 f"{_num(getattr(r, 'p_better', None), 2)} | {poi_s} | {r.verdict} | {need_s} |"
@@ -265,5 +305,7 @@ def write_claims(engine, table: pd.DataFrame, out: Path) -> tuple[str, list[Path
     md, js = out / "claims.md", out / "claims.json"
     md.write_text(text + "\n")
     records = [] if df.empty else json.loads(df.to_json(orient="records"))
-    js.write_text(json.dumps({"preset": preset, "alpha": ALPHA, "comparisons": records}, indent=2))
+    per_claim = [] if df.empty else json.loads(summary(df).to_json(orient="records"))
+    record = {"preset": preset, "alpha": ALPHA, "claims": per_claim, "comparisons": records}
+    js.write_text(json.dumps(record, indent=2))
     return text, [md, js]
