@@ -58,7 +58,7 @@ def test_percentile_bootstrap_misses_95_percent_at_five_seeds():
     means = x[:, idx].mean(2)  # reps × resamples
     lo, hi = np.quantile(means, 0.025, axis=1), np.quantile(means, 0.975, axis=1)
     coverage = np.mean((lo <= 0) & (hi >= 0))
-    assert coverage < 0.90  # ≈ 0.86: why the reports moved to the t interval
+    assert coverage < 0.90  # ≈ 0.84: why the reports moved to the t interval
 
 
 def test_no_interval_below_three_seeds():

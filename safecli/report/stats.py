@@ -4,12 +4,13 @@ means over seeds.
 Every ± in the reports is one of these, and the reports say which (``MEAN_CI_LABEL``,
 ``WILSON_LABEL``). The mean over seeds gets a Student-t interval because it reaches its
 nominal coverage where the percentile bootstrap does not: simulated at 5 seeds, the
-bootstrap covered the true mean 85 % of the time on normal data, the t interval 95 %
+bootstrap covered the true mean 84 % of the time on normal data, the t interval 95 %
 (``tests/test_report_coverage.py``). The t interval stays within 2 points of 95 % for
 skewness up to about 1 (gamma, shape 4: 93.3 / 93.6 / 94.1 % at 5 / 10 / 20 seeds) and
 undercovers more skewed data (exponential: 88.2 / 90.0 / 91.9 %); a bootstrap-t does not
-repair that at 5 seeds (92.3 %, at 1.5× the width), so per-seed values are shown beside
-means wherever seeds fail. Below ``MIN_SEEDS`` no interval is given at all ("n < 3").
+repair that at 5 seeds (92.3 %, at 1.5× the width). Where one seed in five fails the data
+are that skewed, so Table 1's JSON keeps every seed's value (``seed_returns``,
+``seed_unsafe_pct``) for a reader to look at. Below ``MIN_SEEDS`` no interval is given at all ("n < 3").
 """
 
 from __future__ import annotations
