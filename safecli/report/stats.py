@@ -10,7 +10,8 @@ skewness up to about 1 (gamma, shape 4: 93.3 / 93.6 / 94.1 % at 5 / 10 / 20 seed
 undercovers more skewed data (exponential: 88.2 / 90.0 / 91.9 %); a bootstrap-t does not
 repair that at 5 seeds (92.3 %, at 1.5× the width). Where one seed in five fails the data
 are that skewed, so Table 1's JSON keeps every seed's value (``seed_returns``,
-``seed_unsafe_pct``) for a reader to look at. Below ``MIN_SEEDS`` no interval is given at all ("n < 3").
+``seed_unsafe_pct``) for a reader to look at. Below ``MIN_SEEDS`` no interval is given at
+all ("n < 3").
 """
 
 from __future__ import annotations
