@@ -35,7 +35,7 @@ from safecli.report.plotting import (
     save,
 )
 from safecli.report.select import latest_config, pick_preset
-from safecli.report.stats import t_mean_ci, wilson_interval
+from safecli.report.stats import MIN_SEEDS, TOO_FEW, t_mean_ci, wilson_interval
 from safecli.store.queries import metrics_frame
 from safecli.store.schema import FINAL
 
@@ -157,7 +157,8 @@ def _plot_sweep(ax, points: pd.DataFrame, col: str, thetas: list[float]) -> None
         p = points[points["algo"] == algo].sort_values("theta")
         colour = ALGO_COLOUR.get(algo, "black")
         seeds = int(p["seeds"].max())
-        label = f"{ALGO_LABEL.get(algo, algo)} ({seeds} seed{'s' * (seeds != 1)})"
+        few = f", {TOO_FEW}: no interval over seeds" if seeds < MIN_SEEDS else ""
+        label = f"{ALGO_LABEL.get(algo, algo)} ({seeds} seed{'s' * (seeds != 1)}{few})"
         if p["theta"].isna().all():  # θ-independent: a flat line and band
             r = p.iloc[0]
             ax.hlines(r[col], *span, color=colour, ls="--", label=label)

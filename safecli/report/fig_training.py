@@ -37,7 +37,7 @@ from safecli.report.plotting import (
     save,
 )
 from safecli.report.select import one_cell_per_algo, theta_label
-from safecli.report.stats import t_mean_ci
+from safecli.report.stats import MIN_SEEDS, TOO_FEW, t_mean_ci
 from safecli.store.queries import metrics_frame
 from safecli.store.schema import ROLLOUT, TRAIN
 
@@ -123,7 +123,8 @@ def _legend_labels(cell: pd.DataFrame) -> dict[str, str]:
     for algo, g in cell.groupby("algo"):
         theta = theta_label(g["theta"].iloc[0])
         seeds = g["seed"].nunique()
-        extra = ", ".join(x for x in (theta, f"{seeds} seed{'s' * (seeds != 1)}") if x)
+        few = f" ({TOO_FEW}: no band)" if seeds < MIN_SEEDS else ""
+        extra = ", ".join(x for x in (theta, f"{seeds} seed{'s' * (seeds != 1)}{few}") if x)
         labels[algo] = f"{ALGO_LABEL.get(algo, algo)} ({extra})"
     return labels
 
