@@ -66,6 +66,14 @@ def test_random_policy_reference_is_reproduced_by_the_simulator(env):
     assert abs(mean - ref.random) < 4 * np.hypot(se, ref.random_se)
 
 
+def test_navigation_best_is_reproduced_by_the_planner():
+    from safecli.report.reference import measure_planned_lap_return
+
+    mean, _ = measure_planned_lap_return(starts=2, seed=0)
+    assert 42.4 <= mean <= 43.7  # the range the 20 planned laps spanned
+    assert REFERENCES["navigation"].best == pytest.approx(42.71, abs=0.01)
+
+
 def test_aggregate_frame_from_a_table_fixture():
     seeds = range(3)
     sub = REFERENCES["subhunt"]

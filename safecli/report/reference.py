@@ -30,7 +30,8 @@ class Reference:
     best_source: str
 
 
-# Random: measure_random_return(env, 100_000, seed=0) on the 2-core reference machine.
+# Random: measure_random_return(env, 100_000, seed=0); Navigation's best:
+# measure_planned_lap_return(20, seed=0) (42.705 ± 0.109, from 42.47 to 43.65).
 REFERENCES: dict[str, Reference] = {
     "subhunt": Reference(
         random=3.0078,
@@ -50,7 +51,7 @@ REFERENCES: dict[str, Reference] = {
         random_se=0.0394,
         best=42.71,
         best_source="beam-search lap (navigation.plan_lap) from 20 evaluation starts, mean "
-        "(42.47 from the nominal start); no model, so no VI",
+        "± 0.11 (42.47 from the nominal start); no model, so no VI",
     ),
     "urban": Reference(
         random=-0.0702,
@@ -82,6 +83,24 @@ def measure_random_return(env: str, episodes: int = 100_000, seed: int = 0) -> t
     res = evaluate(domain, policy, episodes, np.random.SeedSequence([seed, 7]), gamma=domain.gamma)
     se = (res["return_std"] or 0.0) / np.sqrt(res["episodes"])
     return float(res["return_mean"]), float(se)
+
+
+def measure_planned_lap_return(starts: int = 20, seed: int = 0) -> tuple[float, float]:
+    """Navigation's best known return: the beam-search lap (``navigation.plan_lap``) planned
+    from each of ``starts`` evaluation start states; (mean, standard error)."""
+    from safecli.domains.base import RowRNG
+    from safecli.domains.navigation import NavigationSim, plan_lap
+
+    sim = NavigationSim(starts, 100)
+    sim.reset(RowRNG(np.random.default_rng(seed), starts))
+    rets = np.array(
+        [
+            plan_lap(float(sim.state["pos"][i, 1]), float(sim.state["theta"][i]))[1]
+            for i in range(starts)
+        ]
+    )
+    se = float(rets.std(ddof=1) / np.sqrt(starts)) if starts > 1 else 0.0
+    return float(rets.mean()), se
 
 
 def normalise(env: str, returns):
