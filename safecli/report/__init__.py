@@ -104,8 +104,8 @@ def render(name: str, engine, out: Path, formats: list[str] | None = None) -> st
     if name in FIGURES:
         return render_figure(name, engine, out).message()
     if name in STATS_REPORTS:
-        text, _, fig = render_stats(name, engine, out, table1.table1_frame(engine))
-        return text + ("\n\n" + fig.message() if fig else "")
+        text, files, fig = render_stats(name, engine, out, table1.table1_frame(engine))
+        return "\n".join([text, "", files] + ([fig.message()] if fig else []))
     if name == "all":
         from safecli.report.html import write_index
 
