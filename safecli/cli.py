@@ -17,7 +17,11 @@ from typing import Annotated
 
 import typer
 
+from safecli import validation
+from safecli.cli_usage import OneLineGroup
+
 app = typer.Typer(
+    cls=OneLineGroup,  # Click's usage errors in safecli's one-line form, exit 2
     add_completion=False,
     no_args_is_help=True,
     help="Safe RL with learned safety masks: train, evaluate, and report (Zhan et al.).",
@@ -33,8 +37,8 @@ ConfigOption = Annotated[
 JsonOption = Annotated[bool, typer.Option("--json", help="Machine-readable JSON output.")]
 
 
-class UsageError(Exception):
-    """Bad input: reported as one line on stderr, exit code 2."""
+# Bad input: reported as one line on stderr, exit code 2 (the one shared validation path).
+UsageError = validation.BadInput
 
 
 def fail(message: str, code: int = 2) -> None:
@@ -56,21 +60,12 @@ def _engine(db: str | None, *, create: bool = True):
 
 def _results_dir(db: str | None) -> Path:
     """Checkpoints and caches live beside a SQLite file, else in $SAFECLI_RESULTS or results/."""
-    from sqlalchemy.engine import make_url
+    from safecli.store.engine import parse_url, resolve_url
 
-    from safecli.store.engine import resolve_url
-
-    url = make_url(resolve_url(db))
+    url = parse_url(resolve_url(db))
     if url.get_backend_name() == "sqlite" and url.database not in (None, "", ":memory:"):
         return Path(url.database).parent
     return Path(os.environ.get("SAFECLI_RESULTS", "results"))
-
-
-def _split(values: list[str] | None) -> list[str]:
-    out: list[str] = []
-    for v in values or []:
-        out.extend(x.strip() for x in v.split(",") if x.strip())
-    return out
 
 
 def _resolve_envs(names: list[str]) -> list[str]:
@@ -135,18 +130,23 @@ def _guard(fn):
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        from safecli.config import ConfigError
         from safecli.domains.registry import UnknownDomainError
+        from safecli.runner.interrupts import exit_code, install_sigterm_handler
         from safecli.store.engine import StoreError
 
+        install_sigterm_handler()  # SIGTERM stops like Ctrl-C: runs released, a message
         try:
             return fn(*args, **kwargs)
-        except (UsageError, ConfigError, StoreError) as e:
-            fail(str(e))
+        except (validation.BadInput, StoreError) as e:
+            fail(" ".join(str(e).split()))
         except UnknownDomainError as e:
             fail(str(e.args[0]))
-        except KeyboardInterrupt:
-            fail("interrupted; run the same command again to resume", 130)
+        except KeyboardInterrupt as e:
+            fail(
+                "interrupted; unfinished runs were released — run the same command again "
+                "to resume them from their last checkpoint",
+                exit_code(e),
+            )
 
     return wrapper
 
@@ -191,29 +191,25 @@ def run(
 ) -> None:
     """Train and evaluate every domain × algorithm × θ × seed asked for; resume or skip
     what the database already holds."""
-    from safecli.config import check_theta
-
+    given = validation.check_training_inputs(
+        envs=env, algos=algo, thetas_=theta, seeds=seeds, seed_list=seed, jobs=jobs, db=db
+    )
+    validation.choice(executor, "--executor", ("local", "ray"))
     exp = _load_config(config)
-    envs = _resolve_envs(_split(env))
-    pairs = _resolve_algos(_split(algo), envs)
-    thetas = [check_theta(t) for t in theta] if theta else None
-    if jobs < 1:
-        raise UsageError("--jobs must be >= 1")
-    if seeds is not None and seeds < 1:
-        raise UsageError("--seeds must be >= 1")
-    if executor not in ("local", "ray"):
-        raise UsageError(f"unknown executor {executor!r} (local, ray)")
-    specs = _expand(exp, pairs, preset, thetas)
+    envs = _resolve_envs(given.envs)
+    pairs = _resolve_algos(given.algos, envs)
+    specs = _expand(exp, pairs, preset, given.thetas)
     if not specs:
         raise UsageError("nothing to run for that choice of domains and algorithms")
+    results_dir = validation.writable_dir(_results_dir(db), "results folder")
     from safecli.runner.scheduling import run_specs
 
     code = run_specs(
         specs,
-        seeds_override=seed,
-        n_seeds=seeds,
-        db=db,
-        results_dir=_results_dir(db),
+        seeds_override=given.seed_values,
+        n_seeds=given.seeds,
+        db=given.db_url,
+        results_dir=results_dir,
         jobs=jobs,
         executor=executor,
         address=address,
@@ -230,6 +226,7 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
     from safecli.store.engine import mask_url, resolve_url
     from safecli.store.queries import runs_frame
 
+    validation.database(db, writes=False)
     engine = _engine(db, create=False)
     df = runs_frame(engine)
     if as_json:
@@ -328,6 +325,8 @@ def report(
     """Render a table or figure of the paper from the database."""
     from safecli.report import render
 
+    validation.database(db, writes=False)
+    validation.writable_dir(out, "--out")
     engine = _engine(db, create=False)
     formats = [f.value for f in fmt] if fmt else None
     try:
@@ -425,21 +424,31 @@ def sweep_theta(
     """Schedule exactly the runs of the θ sweep (Figure 7), skipping finished ones.
 
     Two-DQN trains its θ-independent stage 1 once per seed and reuses it for every θ."""
-    from safecli.config import check_theta
     from safecli.runner.scheduling import run_specs
 
+    given = validation.check_training_inputs(
+        envs=[env],
+        algos=algos_,
+        thetas_=thetas,
+        seeds=seeds,
+        seed_list=None,
+        jobs=jobs,
+        db=db,
+        env_option="ENV",
+        algo_option="--algos",
+        theta_option="--thetas",
+    )
     exp = _load_config(config)
-    envs_ = _resolve_envs([env])
-    chosen = _split(algos_) or ["dqn", "vi-dqn", "two-dqn"]
-    pairs = _resolve_algos(chosen, envs_)
-    values = [check_theta(t) for t in (thetas or [0.95, 0.96, 0.97, 0.98, 0.99])]
-    specs = _expand(exp, pairs, preset, values)
+    envs_ = _resolve_envs(given.envs)
+    pairs = _resolve_algos(given.algos or ["dqn", "vi-dqn", "two-dqn"], envs_)
+    specs = _expand(exp, pairs, preset, given.thetas or [0.95, 0.96, 0.97, 0.98, 0.99])
+    results_dir = validation.writable_dir(_results_dir(db), "results folder")
     code = run_specs(
         specs,
         seeds_override=None,
-        n_seeds=seeds,
-        db=db,
-        results_dir=_results_dir(db),
+        n_seeds=given.seeds,
+        db=given.db_url,
+        results_dir=results_dir,
         jobs=jobs,
         executor="local",
         address=None,

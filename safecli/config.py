@@ -11,12 +11,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import tomllib
 import types
 import typing
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
+
+from safecli.validation import BadInput, finite, read_config
 
 ALGORITHMS = ("dqn", "two-dqn", "joint-dqn", "vi-dqn", "tabular-safety")
 MASKED_ALGORITHMS = ("two-dqn", "joint-dqn", "vi-dqn")
@@ -24,7 +25,7 @@ MASKED_ALGORITHMS = ("two-dqn", "joint-dqn", "vi-dqn")
 RUN_FORMAT_VERSION = 1
 
 
-class ConfigError(ValueError):
+class ConfigError(BadInput):
     """A problem with experiments.toml or the command line; the message says where."""
 
 
@@ -69,6 +70,16 @@ class TrainSettings:
                 raise ConfigError(f"{where}.{name} must be in [0, 1]")
         if self.learning_starts < 0:
             raise ConfigError(f"{where}.learning_starts must be >= 0")
+        if self.learning_starts >= self.train_steps:
+            raise ConfigError(
+                f"{where}.learning_starts ({self.learning_starts}) must be < train_steps "
+                f"({self.train_steps}): otherwise nothing is ever learned"
+            )
+        if self.batch_size > self.buffer_size:
+            raise ConfigError(
+                f"{where}.batch_size ({self.batch_size}) must be <= buffer_size "
+                f"({self.buffer_size})"
+            )
         if self.gamma is not None and not 0.0 < self.gamma <= 1.0:
             raise ConfigError(f"{where}.gamma must be in (0, 1]")
         for t in self.thetas:
@@ -234,6 +245,7 @@ class Experiments:
         where = f"{self.path}: [domains.{env}] (preset {preset})"
         settings = _build(TrainSettings, merged, where)
         settings.validate(where)
+        _check_options(env, settings.options, where)
         return settings
 
     def algo_settings(self, env: str, algo: str, preset: str) -> AlgoSettings:
@@ -253,6 +265,31 @@ class Experiments:
             known = ", ".join(self.preset_names()) or "none"
             raise ConfigError(f"{self.path}: unknown preset {preset!r} (known: {known})")
         return self.presets[preset]
+
+
+def _check_options(env: str, options: dict[str, Any], where: str) -> None:
+    """Simulator options must be parameters of the domain's simulator (a typo would
+    otherwise reach it as an unexpected keyword mid-job, or be silently dropped)."""
+    if not options:
+        return  # nothing to check: the simulator's module is not even imported
+    import inspect
+
+    from safecli.domains.registry import DOMAINS
+
+    params = inspect.signature(DOMAINS[env].sim_cls.__init__).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return
+    known = [n for n in params if n not in ("self", "n", "max_steps")]
+    for key, value in options.items():
+        if key not in known:
+            raise ConfigError(
+                f"{where}.options: unknown key {key!r} for {env} (known: {', '.join(known)})"
+            )
+        default = params[key].default
+        if isinstance(default, bool) != isinstance(value, bool) or (
+            isinstance(default, int | float) and not isinstance(value, int | float)
+        ):
+            raise ConfigError(f"{where}.options: key {key!r} has the wrong type ({value!r})")
 
 
 def _without(d: dict[str, Any], key: str) -> dict[str, Any]:
@@ -291,6 +328,10 @@ def _build(cls, values: dict[str, Any], where: str):
             raise ConfigError(f"{where}: unknown key {key!r}")
         if not _type_ok(value, hints[key]):
             raise ConfigError(f"{where}: key {key!r} has the wrong type ({value!r})")
+        try:
+            finite(value, f"{where}: key {key!r}")
+        except BadInput as e:
+            raise ConfigError(str(e)) from None
         if typing.get_origin(hints[key]) is tuple:
             value = tuple(float(v) if key == "thetas" else v for v in value)
         elif hints[key] is float or hints[key] == float | None:
@@ -307,13 +348,9 @@ def load_experiments(path: str | Path) -> Experiments:
     """Parse and check the whole file (every layer of every preset), or raise ConfigError."""
     path = Path(path)
     try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: not valid TOML: {e}") from None
-    except OSError as e:
-        raise ConfigError(f"{path}: cannot read: {e}") from None
+        raw = read_config(path)  # a regular, small, UTF-8 TOML file of sane depth
+    except BadInput as e:
+        raise ConfigError(str(e)) from None
     unknown = set(raw) - _TOP_LEVEL
     if unknown:
         raise ConfigError(f"{path}: unknown top-level table(s) {sorted(unknown)}")

@@ -4,10 +4,16 @@
 tampered checkpoint file cannot run code when it is read back. Every file carries
 ``FORMAT``; a file written in another layout (an older safecli) is treated as absent, so
 the run starts that part afresh instead of failing on a missing key.
+
+The previous state is kept beside the newest one (``.prev``, a rename, no copy). A file
+that cannot be loaded (truncated, empty, random bytes) is moved aside as ``.corrupt`` with
+one warning line naming it, and loading falls back to the previous state, else to none: a
+damaged file never blocks a run, and never silently disappears.
 """
 
 from __future__ import annotations
 
+import errno
 import logging
 import os
 from pathlib import Path
@@ -18,27 +24,83 @@ FORMAT = 2  # bump when the layout of a trainer's state changes (2: packed repla
 log = logging.getLogger(__name__)
 
 
+class CheckpointWriteError(OSError):
+    """A checkpoint could not be written (full disk, no permission): the cause, named."""
+
+
+def _prev(path: Path) -> Path:
+    return path.with_name(path.name + ".prev")
+
+
 def save_atomic(path: Path, state: dict) -> None:
-    """Write to a temporary name, fsync, then rename: a kill leaves the old file intact."""
+    """Write to a temporary name, fsync, then rename: a kill leaves the old file intact.
+
+    On failure the temporary file is removed and the OS's reason (e.g. ENOSPC) raised."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        torch.save({**state, "format": FORMAT}, f)
-        f.flush()
-        os.fsync(f.fileno())
+    try:
+        with open(tmp, "wb") as f:
+            torch.save({**state, "format": FORMAT}, f)
+            f.flush()
+            os.fsync(f.fileno())
+    except BaseException as e:
+        tmp.unlink(missing_ok=True)
+        if isinstance(e, OSError) and e.errno is not None:
+            code = errno.errorcode.get(e.errno, str(e.errno))
+            raise CheckpointWriteError(
+                e.errno, f"cannot write checkpoint {path}: {os.strerror(e.errno)} ({code})"
+            ) from None
+        raise
+    if path.exists():
+        os.replace(path, _prev(path))
     os.replace(tmp, path)
 
 
 def load(path: Path) -> dict | None:
-    """The state saved at ``path``; None if there is none or it has another format."""
-    if not path.exists():
-        return None
-    state = torch.load(path, weights_only=True)
-    if state.get("format") != FORMAT:
-        log.warning("ignoring %s: written in an older checkpoint format", path)
-        return None
-    return state
+    """The newest loadable state saved at ``path`` (or its previous one); None if neither
+    exists, loads, or has this format."""
+    for candidate in (path, _prev(path)):
+        if not candidate.exists():
+            continue
+        try:
+            state = torch.load(candidate, weights_only=True)
+            if not isinstance(state, dict):
+                raise ValueError("not a checkpoint")
+        except Exception as e:  # noqa: BLE001 - any unreadable file is set aside the same way
+            fallback = (
+                "the previous checkpoint"
+                if candidate == path and _prev(path).exists()
+                else "scratch"
+            )
+            quarantine(candidate, _reason(e), fallback)
+            continue
+        if state.get("format") != FORMAT:
+            log.warning("ignoring %s: written in an older checkpoint format", candidate)
+            return None
+        return state
+    return None
+
+
+def quarantine(path: Path, reason: str, fallback: str = "scratch") -> Path:
+    """Move a checkpoint that cannot be used aside (kept for inspection) with one warning."""
+    aside = path.with_name(path.name + ".corrupt")
+    os.replace(path, aside)
+    log.warning(
+        "safecli: warning: checkpoint %s cannot be used (%s); moved to %s, restarting from %s",
+        path,
+        reason,
+        aside.name,
+        fallback,
+    )
+    return aside
+
+
+def _reason(e: BaseException) -> str:
+    if isinstance(e, EOFError) or "zip archive" in str(e) or "central directory" in str(e):
+        return "truncated or not a checkpoint"
+    return "unreadable: " + type(e).__name__
 
 
 def remove(path: Path) -> None:
     path.unlink(missing_ok=True)
+    _prev(path).unlink(missing_ok=True)

@@ -6,10 +6,8 @@ same whichever executor runs the jobs and wherever they run.
 
 from __future__ import annotations
 
-import multiprocessing
 import threading
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from rich.console import Console
@@ -59,18 +57,9 @@ def run_local(
         )
 
     def pool_run() -> list[JobOutcome]:
-        ctx = multiprocessing.get_context("spawn")
-        out = []
-        with ProcessPoolExecutor(
-            max_workers=workers, mp_context=ctx, initializer=die_with_parent
-        ) as pool:
-            futures = {pool.submit(run_job, j): j for j in jobs}
-            for f in as_completed(futures):
-                try:
-                    out.append(f.result())
-                except Exception as e:  # the worker process itself died
-                    out.append(JobOutcome(futures[f].label, [], [], f"{type(e).__name__}: {e}"))
-        return out
+        from safecli.runner.pool import run_pool
+
+        return run_pool(jobs, workers, engine)
 
     return _with_progress(jobs, engine, console, show_progress, pool_run)
 

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import hashlib
 import json
+import os
 import threading
 import time
 import traceback
@@ -29,8 +31,10 @@ from safecli.domains import get_domain
 from safecli.runner import checkpoints, provenance
 from safecli.runner.evaluation import evaluate
 from safecli.store import runs as store
+from safecli.store.dbfile import DatabaseFile
 from safecli.store.engine import StoreError, make_engine
 from safecli.store.schema import FINAL, ROLLOUT, TRAIN, Metric
+from safecli.store.urls import scrub
 
 
 @dataclass(frozen=True)
@@ -64,7 +68,16 @@ def run_job(job: Job) -> JobOutcome:
         return _run_job(job)
     except (StoreError, SQLAlchemyError) as e:
         first = (str(e).strip().splitlines() or [""])[0]
-        return JobOutcome(job.label, [], [], f"{type(e).__name__}: {first}")
+        return JobOutcome(job.label, [], [], scrub(f"{type(e).__name__}: {first}", job.db_url))
+
+
+def _describe(e: BaseException) -> str:
+    """One line for a job's error: the OS's own reason for an OSError (ENOSPC, EACCES)."""
+    if isinstance(e, OSError) and e.errno is not None and not str(e).startswith("cannot"):
+        code = errno.errorcode.get(e.errno, str(e.errno))
+        where = f" ({e.filename})" if e.filename else ""
+        return f"{type(e).__name__}: {os.strerror(e.errno)} ({code}){where}"
+    return f"{type(e).__name__}: {e}"
 
 
 def _run_job(job: Job) -> JobOutcome:
@@ -72,6 +85,8 @@ def _run_job(job: Job) -> JobOutcome:
     t0 = time.time()
     spec = job.spec
     engine = make_engine(job.db_url)
+    db_file = DatabaseFile.of(engine)
+    owner = store.owner_id()
     prov = provenance.collect()
     run_ids = store.register_runs(
         engine,
@@ -87,24 +102,32 @@ def _run_job(job: Job) -> JobOutcome:
     )
     done = store.finished_seeds(engine, spec.config_hash)
     todo = [s for s in job.seeds if s not in done]
-    claimed = set(store.claim_runs(engine, [run_ids[s] for s in todo]))
+    claimed = set(store.claim_runs(engine, [run_ids[s] for s in todo], owner))
     seeds = [s for s in todo if run_ids[s] in claimed]
     outcome = JobOutcome(job.label, seeds, [s for s in job.seeds if s not in seeds])
     if not seeds:
         engine.dispose()
         return outcome
     ids = [run_ids[s] for s in seeds]
-    beat = _Heartbeat(engine, {i: 0 for i in ids})
+    beat = _Heartbeat(engine, {i: 0 for i in ids}, owner)
     beat.start()
     try:
-        _train_and_record(job, engine, seeds, ids, beat)
-        store.finish_runs(engine, ids, time.time() - t0)
+        _train_and_record(job, engine, seeds, ids, beat, db_file)
+        db_file.check()  # never mark finished what went to a vanished file
+        store.finish_runs(engine, ids, time.time() - t0, owner)
     except KeyboardInterrupt:
-        store.release_runs(engine, ids)
+        store.release_runs(engine, ids, owner)
         raise
+    except store.ClaimLost:  # the runs are someone else's now: leave them alone
+        outcome.error = scrub(store.lost_claim_message(engine, ids), job.db_url)
+        outcome.trained_seeds = []
     except Exception as e:  # recorded, reported, and the other jobs go on
-        outcome.error = f"{type(e).__name__}: {e}"
-        store.fail_runs(engine, ids, outcome.error + "\n" + traceback.format_exc())
+        outcome.error = scrub(_describe(e), job.db_url)
+        if isinstance(e, StoreError) and "database file" in str(e):
+            # Its rows are gone, so its checkpoint would resume a run with a hole in it.
+            checkpoints.remove(checkpoint_path(job.results_dir, spec.config_hash, seeds))
+        detail = scrub(traceback.format_exc(), job.db_url)
+        store.fail_runs(engine, ids, outcome.error + "\n" + detail, owner)
     finally:
         beat.stop()
         engine.dispose()
@@ -113,18 +136,29 @@ def _run_job(job: Job) -> JobOutcome:
 
 
 class _Heartbeat(threading.Thread):
-    """Keeps the runs' heartbeat fresh while a job works, so others see it is alive."""
+    """Keeps the runs' heartbeat fresh while a job works, so others see it is alive, and
+    notices when another worker took them over (``lost``; the training loop stops)."""
 
-    def __init__(self, engine, progress: dict[int, int]):
+    def __init__(self, engine, progress: dict[int, int], owner: str):
         super().__init__(daemon=True)
-        self.engine, self.progress = engine, progress
+        self.engine, self.progress, self.owner = engine, progress, owner
+        self.lost: set[int] = set()
         self._stop_event = threading.Event()
 
     def run(self) -> None:
         while not self._stop_event.wait(store.HEARTBEAT_EVERY_S):
             # A missed beat is harmless; the next one retries.
             with contextlib.suppress(Exception):
-                store.heartbeat(self.engine, dict(self.progress))
+                self.lost |= store.heartbeat(self.engine, dict(self.progress), self.owner)
+
+    def beat_now(self) -> None:
+        """Beat from the training thread; raise `ClaimLost` once any run is someone else's."""
+        self.lost |= store.heartbeat(self.engine, dict(self.progress), self.owner)
+        self.check()
+
+    def check(self) -> None:
+        if self.lost:
+            raise store.ClaimLost(f"runs {sorted(self.lost)} taken over")
 
     def stop(self) -> None:
         self._stop_event.set()
@@ -158,30 +192,39 @@ def _mask_source(spec: RunSpec, results_dir: str):
     return load_or_solve(spec.env, results_dir)
 
 
-def _train_and_record(job: Job, engine, seeds: list[int], ids: list[int], beat: _Heartbeat):
+def _train_and_record(
+    job: Job, engine, seeds: list[int], ids: list[int], beat: _Heartbeat, db_file: DatabaseFile
+):
     from safecli.agents.registry import TRAINERS
 
     spec = job.spec
     domain = get_domain(spec.env)
-    trainer = TRAINERS[spec.algo](
-        domain,
-        spec.train,
-        spec.algo_settings,
-        spec.theta,
-        seeds,
-        mask_source=_mask_source(spec, job.results_dir),
-    )
+
+    def new_trainer():
+        return TRAINERS[spec.algo](
+            domain,
+            spec.train,
+            spec.algo_settings,
+            spec.theta,
+            seeds,
+            mask_source=_mask_source(spec, job.results_dir),
+        )
+
+    trainer = new_trainer()
     ckpt_file = checkpoint_path(job.results_dir, spec.config_hash, seeds)
     stage1_file = Path(job.results_dir) / "stage1" / f"{stage1_key(spec, seeds)}.pt"
-    state = checkpoints.load(ckpt_file)
-    if state is not None:
-        trainer.load_state_dict(state["trainer"])
-    elif spec.algo == "two-dqn" and stage1_file.exists():
-        _start_from_stage1(trainer, stage1_file, engine, ids)
+    resumed = _resume(trainer, checkpoints.load(ckpt_file), ckpt_file)
+    if resumed is None:
+        trainer = new_trainer()  # a half-loaded trainer is not a fresh one
+    two_dqn_stage1 = not resumed and spec.algo == "two-dqn" and stage1_file.exists()
+    if two_dqn_stage1 and _start_from_stage1(trainer, stage1_file, engine, ids) is None:
+        trainer = new_trainer()
     t_start = time.time()
     stage1_steps = trainer.stages()[0].steps if spec.algo == "two-dqn" else None
 
     def on_checkpoint(ck: Checkpoint) -> None:
+        beat.check()  # taken over by another worker: stop before writing anything
+        db_file.check()
         rows = []
         for i, (seed, run_id) in enumerate(zip(seeds, ids, strict=True)):
             rows.append(_row(run_id, ck.step, ROLLOUT, ck.stage, ck.rollout[i], t_start))
@@ -201,9 +244,11 @@ def _train_and_record(job: Job, engine, seeds: list[int], ids: list[int], beat: 
             _save_stage1(stage1_file, full_state, engine, ids)
         for run_id in ids:
             beat.progress[run_id] = ck.step
-        store.heartbeat(engine, dict(beat.progress))
+        beat.beat_now()
 
     trainer.train(on_checkpoint)
+    beat.beat_now()
+    db_file.check()
 
     final_rows = []
     for i, (seed, run_id) in enumerate(zip(seeds, ids, strict=True)):
@@ -249,14 +294,33 @@ def _save_stage1(path: Path, state: dict, engine, ids: list[int]) -> None:
     checkpoints.save_atomic(path, {**state, "stage1_rows": [per_seed[k] for k in range(len(ids))]})
 
 
-def _start_from_stage1(trainer, path: Path, engine, ids: list[int]) -> None:
+def _resume(trainer, state: dict | None, path: Path, *keys: str) -> bool | None:
+    """Load a saved trainer state: True if loaded, False if there was none, None if it did
+    not fit (moved aside; the trainer may be half-loaded and must be rebuilt)."""
+    if state is None:
+        return False
+    try:
+        missing = [k for k in ("trainer", *keys) if k not in state]
+        if missing:
+            raise KeyError(missing[0])
+        trainer.load_state_dict(state["trainer"])
+    except Exception as e:  # noqa: BLE001 - loadable file, unusable content: same remedy
+        checkpoints.quarantine(path, f"does not fit this trainer: {type(e).__name__}")
+        return None
+    return True
+
+
+def _start_from_stage1(trainer, path: Path, engine, ids: list[int]) -> bool | None:
     """A θ-run of Two-DQN starts at stage 2 from the shared stage 1, with its rows."""
     saved = checkpoints.load(path)
-    trainer.load_state_dict(saved["trainer"])
+    loaded = _resume(trainer, saved, path, "stage1_rows")
+    if not loaded:
+        return loaded
     rows = []
     for run_id, seed_rows in zip(ids, saved["stage1_rows"], strict=True):
         rows.extend({**r, "run_id": run_id} for r in seed_rows)
     store.upsert_metrics(engine, rows)
+    return True
 
 
 # ---- arrays the reports need (Figure 5) ------------------------------------------------------

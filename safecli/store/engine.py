@@ -9,11 +9,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from sqlalchemy import Engine, create_engine, event, select, text
+from sqlalchemy import Engine, create_engine, event, inspect, select, text
 from sqlalchemy.engine import make_url
-from sqlalchemy.exc import ArgumentError, OperationalError, SQLAlchemyError
+from sqlalchemy.exc import ArgumentError, DatabaseError, OperationalError, SQLAlchemyError
 from sqlalchemy.orm import Session
 
+from safecli.store import urls
 from safecli.store.schema import SCHEMA_VERSION, Base, SchemaInfo
 
 DEFAULT_DB = "sqlite:///results/safecli.db"
@@ -30,11 +31,8 @@ def resolve_url(url: str | None) -> str:
 
 
 def mask_url(url: str) -> str:
-    """The URL with any password replaced by ***, for logs, progress and provenance."""
-    try:
-        return make_url(url).render_as_string(hide_password=True)
-    except (ArgumentError, ValueError):
-        return "<unparseable database URL>"
+    """The URL with every password form replaced by ***, for logs, progress and reports."""
+    return urls.mask_url(url)
 
 
 def _sqlite_pragmas(dbapi_connection, _record) -> None:
@@ -50,10 +48,12 @@ def make_engine(url: str | None = None, *, create: bool = True) -> Engine:
     """Open (and with ``create`` make) the store, or raise `StoreError` with one clear line."""
     url = resolve_url(url)
     shown = mask_url(url)
-    try:
-        parsed = make_url(url)
-    except (ArgumentError, ValueError):
-        raise StoreError(f"not a database URL: {shown}") from None
+    parsed = parse_url(url)
+    if create and urls.is_sqlite_memory(parsed):
+        raise StoreError(
+            f"in-memory SQLite ({shown}) cannot hold results: every process gets its own "
+            "database, gone when it exits; give a file, e.g. sqlite:///results/safecli.db"
+        )
     try:
         if parsed.get_backend_name() == "sqlite":
             database = parsed.database or ""
@@ -73,15 +73,28 @@ def make_engine(url: str | None = None, *, create: bool = True) -> Engine:
     except (ImportError, ModuleNotFoundError) as e:
         raise StoreError(f"database driver missing for {shown}: {e}") from None
     except (ArgumentError, SQLAlchemyError, ValueError) as e:
-        raise StoreError(f"cannot open database {shown}: {_first_line(e)}") from None
+        raise StoreError(f"cannot open database {shown}: {_first_line(e, url)}") from None
     try:
         with engine.connect() as conn:
             conn.execute(text("SELECT 1"))
     except SQLAlchemyError as e:
         engine.dispose()
-        raise StoreError(f"cannot reach database {shown}: {_first_line(e)}") from None
+        raise StoreError(f"cannot reach database {shown}: {_first_line(e, url)}") from None
     ensure_schema(engine, create=create)
     return engine
+
+
+def parse_url(url: str):
+    """The SQLAlchemy URL of ``url``, or `StoreError` naming it (masked) as not a URL."""
+    shown = mask_url(url)
+    if urls.has_raw_at_in_password(url):
+        raise StoreError(f"database URL {shown}: percent-encode an '@' in the password as %40")
+    try:
+        return make_url(url)
+    except (ArgumentError, ValueError):
+        raise StoreError(
+            f"not a database URL: {shown} (e.g. sqlite:///results/safecli.db)"
+        ) from None
 
 
 def _connect_args(parsed) -> dict:
@@ -99,49 +112,96 @@ def _connect_args(parsed) -> dict:
     return {}
 
 
-def _first_line(e: BaseException) -> str:
+def _first_line(e: BaseException, url=None) -> str:
     orig = getattr(e, "orig", None) or e
-    return str(orig).strip().splitlines()[0] if str(orig).strip() else type(e).__name__
+    line = str(orig).strip().splitlines()[0] if str(orig).strip() else type(e).__name__
+    return urls.scrub(line, url) if url is not None else line
 
 
 # Any fixed 64-bit number: the PostgreSQL advisory lock that serialises schema creation.
 _SCHEMA_LOCK_KEY = 0x5AFEC11
 
 
+# Tables safecli makes (Alembic's bookkeeping table included, for migrated stores).
+_OWN_EXTRA = {"alembic_version"}
+
+
+def _check_not_foreign(conn, shown: str) -> bool:
+    """Refuse a database that another application uses; True if it holds safecli's schema.
+
+    Looked at before anything is created: a table safecli does not make, a table of
+    safecli's name without safecli's columns, or rows in safecli's tables without a schema
+    row all mean the database is not (only) safecli's."""
+    inspector = inspect(conn)
+    names = {n for n in inspector.get_table_names() if not n.startswith("sqlite_")}
+    ours = set(Base.metadata.tables)
+    foreign = sorted(names - ours - _OWN_EXTRA)
+    if foreign:
+        raise StoreError(
+            f"database {shown} holds tables safecli did not make ({', '.join(foreign[:5])}); "
+            "use an empty database or a new file"
+        )
+    for name in sorted(names & ours):
+        have = {c["name"] for c in inspector.get_columns(name)}
+        want = set(Base.metadata.tables[name].columns.keys())
+        if not want <= have:
+            raise StoreError(
+                f"database {shown}: table {name!r} is not safecli's (columns differ); "
+                "use an empty database or a new file"
+            )
+    versioned = (
+        "schema_info" in names
+        and conn.execute(select(SchemaInfo.value).where(SchemaInfo.key == "schema_version")).first()
+        is not None
+    )
+    if not versioned:
+        for name in sorted(names & ours):
+            if conn.execute(select(Base.metadata.tables[name]).limit(1)).first() is not None:
+                raise StoreError(
+                    f"database {shown}: table {name!r} holds rows but no safecli schema "
+                    "version; use an empty database or a new file"
+                )
+    return versioned
+
+
 def _create_tables(engine: Engine) -> None:
-    """Create missing tables in one locked transaction, so that workers starting together on
-    a fresh database do not race each other's CREATE TABLE (a duplicate-table error)."""
+    """Check, create missing tables and stamp the schema version in one locked transaction,
+    so that workers starting together on a fresh database do not race each other's CREATE
+    TABLE (a duplicate-table error) or see tables without their version row."""
+    shown = mask_url(str(engine.url))
     with engine.begin() as conn:
         if engine.dialect.name == "postgresql":
             conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": _SCHEMA_LOCK_KEY})
         elif engine.dialect.name == "sqlite":
             conn.exec_driver_sql("BEGIN IMMEDIATE")  # the write lock, waiting on busy_timeout
+        if _check_not_foreign(conn, shown):
+            return
         Base.metadata.create_all(conn, checkfirst=True)
+        conn.execute(
+            SchemaInfo.__table__.insert().values(key="schema_version", value=str(SCHEMA_VERSION))
+        )
 
 
 def ensure_schema(engine: Engine, *, create: bool = True) -> None:
-    """Create missing tables (idempotent) and refuse a database of another schema version."""
+    """Create missing tables (idempotent) and refuse a database of another schema version
+    or of another application."""
+    shown = mask_url(str(engine.url))
     try:
         if create:
             _create_tables(engine)
+        else:
+            with engine.connect() as conn:
+                if not _check_not_foreign(conn, shown):
+                    raise StoreError(f"database {shown} has no safecli schema")
         with Session(engine) as s:
-            row = s.get(SchemaInfo, "schema_version")
-            if row is None:
-                if not create:
-                    raise StoreError("database has no safecli schema")
-                s.add(SchemaInfo(key="schema_version", value=str(SCHEMA_VERSION)))
-                try:
-                    s.commit()
-                except SQLAlchemyError:  # another process wrote it first
-                    s.rollback()
-                row = s.execute(
-                    select(SchemaInfo).where(SchemaInfo.key == "schema_version")
-                ).scalar_one()
+            row = s.execute(
+                select(SchemaInfo).where(SchemaInfo.key == "schema_version")
+            ).scalar_one()
             found = int(row.value)
-    except OperationalError as e:
-        raise StoreError(
-            f"cannot use database {mask_url(str(engine.url))}: {_first_line(e)}"
-        ) from None
+    except (OperationalError, DatabaseError) as e:
+        raise StoreError(f"cannot use database {shown}: {_first_line(e, engine.url)}") from None
+    except ValueError:
+        raise StoreError(f"database {shown}: unreadable schema version") from None
     if found != SCHEMA_VERSION:
         newer = "newer" if found > SCHEMA_VERSION else "older"
         raise StoreError(

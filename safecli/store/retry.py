@@ -1,10 +1,12 @@
 """Riding out a database that is briefly away: store calls retried with backoff.
 
 A PostgreSQL server restarting, a dropped connection or a SQLite writer holding the lock
-past the busy timeout all surface as `OperationalError` (or a DBAPI error that
-invalidated the connection). Every store call that is wrapped here is idempotent (an upsert
-on a natural key, or a read), so running it again is safe; each try opens a fresh session,
-and the engine's ``pool_pre_ping`` replaces dead pooled connections.
+past the busy timeout surface as `OperationalError` (or a DBAPI error that invalidated the
+connection); only those are retried. Other operational errors (a read-only file, a full
+disk, a foreign schema) raise `StoreError` naming the cause at once. Every store call
+that is wrapped here is idempotent (an upsert on a natural key, or a read), so running it
+again is safe; each try opens a fresh session, and the engine's ``pool_pre_ping`` replaces
+dead pooled connections.
 
 When the database stays away longer than ``$SAFECLI_DB_RETRY_SECONDS`` (default 60), the
 call raises `StoreError` with one line that names the masked URL and the cause. The job then
@@ -25,6 +27,7 @@ from sqlalchemy import Engine
 from sqlalchemy.exc import DBAPIError, OperationalError
 
 from safecli.store.engine import StoreError, mask_url
+from safecli.store.urls import scrub
 
 DEFAULT_RETRY_SECONDS = 60.0
 FIRST_DELAY_S = 0.25
@@ -45,22 +48,61 @@ def retry_budget_s() -> float:
         return DEFAULT_RETRY_SECONDS
 
 
+# What can heal by waiting: a connection refused, reset or timed out, a server restarting,
+# a lock held by another writer. Anything else (a read-only file, a full disk, a missing
+# table, a wrong password) will fail the same way on every try, so it is reported at once.
+_HEALABLE_MESSAGES = (
+    "database is locked",
+    "database table is locked",
+    "connection refused",
+    "connection reset",
+    "connection timed out",
+    "timeout expired",
+    "server closed the connection",
+    "terminating connection",
+    "the database system is starting up",
+    "the database system is shutting down",
+    "the database system is in recovery mode",
+    "could not receive data",
+    "could not send data",
+    "consuming input failed",
+    "ssl syscall error",
+    "eof detected",
+    "no route to host",
+    "network is unreachable",
+    "the connection is closed",
+    "connection is lost",
+    "broken pipe",
+)
+# PostgreSQL SQLSTATEs: connection exceptions (class 08), admin/crash shutdown, cannot
+# connect now, too many connections, serialization failure, deadlock, lock not available.
+_HEALABLE_SQLSTATES = {"57P01", "57P02", "57P03", "53300", "40001", "40P01", "55P03"}
+
+
+def _sqlstate(orig: BaseException) -> str | None:
+    return getattr(orig, "sqlstate", None) or getattr(orig, "pgcode", None)
+
+
 def is_transient(e: BaseException) -> bool:
     """An error that a later try may not meet: the server away, a lock, a dropped link."""
-    if isinstance(e, OperationalError):
+    if isinstance(e, DBAPIError) and e.connection_invalidated:
         return True
-    return isinstance(e, DBAPIError) and bool(e.connection_invalidated)
+    if not isinstance(e, OperationalError | DBAPIError):
+        return False
+    orig = getattr(e, "orig", None) or e
+    state = _sqlstate(orig)
+    if state and (state.startswith("08") or state in _HEALABLE_SQLSTATES):
+        return True
+    message = str(orig).lower()
+    return any(marker in message for marker in _HEALABLE_MESSAGES)
 
 
 def describe(e: BaseException, engine: Engine) -> str:
-    """The cause in one line, with the URL's password (if any) never shown."""
+    """The cause in one line, with the URL's password (in any of its forms) never shown."""
     orig = getattr(e, "orig", None) or e
     text = str(orig).strip()
     line = text.splitlines()[0] if text else type(orig).__name__
-    password = engine.url.password
-    if password:
-        line = line.replace(str(password), "***")
-    return line
+    return scrub(line, engine.url)
 
 
 def retrying(fn: Callable[P, T]) -> Callable[P, T]:
@@ -79,6 +121,10 @@ def retrying(fn: Callable[P, T]) -> Callable[P, T]:
                 return fn(*args, **kwargs)
             except (OperationalError, DBAPIError) as e:
                 if not is_transient(e):
+                    if isinstance(e, OperationalError):  # the real cause, at once
+                        raise StoreError(
+                            f"database {mask_url(str(engine.url))}: {describe(e, engine)}"
+                        ) from None
                     raise
                 waited = time.monotonic() - start
                 if waited + delay > budget:

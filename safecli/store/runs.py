@@ -144,22 +144,60 @@ def claim_runs(engine: Engine, run_ids: Iterable[int], owner: str | None = None)
     return claimed
 
 
+class ClaimLost(RuntimeError):
+    """Another worker took these runs over (this one's heartbeat went stale): stop."""
+
+
+def _owned(run_ids, owner: str | None):
+    cond = [Run.id.in_(list(run_ids))]
+    if owner is not None:
+        cond += [Run.owner == owner, Run.status == RUNNING]
+    return cond
+
+
 @retrying
-def heartbeat(engine: Engine, progress: dict[int, int]) -> None:
-    """Refresh the heartbeat and progress (env steps done) of ``{run_id: step}``."""
+def heartbeat(engine: Engine, progress: dict[int, int], owner: str | None = None) -> set[int]:
+    """Refresh the heartbeat and progress (env steps done) of ``{run_id: step}``; with
+    ``owner``, only of runs it still holds. Returns the runs it no longer holds."""
     now = utcnow()
+    lost = set()
     with Session(engine) as s, s.begin():
         for run_id, step in progress.items():
-            s.execute(update(Run).where(Run.id == run_id).values(heartbeat=now, step=step))
+            done = s.execute(
+                update(Run).where(*_owned([run_id], owner)).values(heartbeat=now, step=step)
+            )
+            if done.rowcount == 0 and owner is not None:
+                lost.add(run_id)
+    return lost
+
+
+def lost_claim_message(engine: Engine, run_ids: Iterable[int]) -> str:
+    """Who holds the runs now, in one line (for the job's error)."""
+    with Session(engine) as s:
+        owners = sorted(
+            {
+                o or "nobody"
+                for o in s.execute(select(Run.owner).where(Run.id.in_(run_ids))).scalars()
+            }
+        )
+    return (
+        f"lost the claim on run(s) {sorted(run_ids)} to {', '.join(owners)} (this worker's "
+        f"heartbeat was older than {STALE_AFTER.total_seconds():.0f} s); stopped training them"
+    )
 
 
 @retrying
-def finish_runs(engine: Engine, run_ids: Iterable[int], wall_seconds: float) -> None:
+def finish_runs(
+    engine: Engine, run_ids: Iterable[int], wall_seconds: float, owner: str | None = None
+) -> None:
+    """Mark runs finished; with ``owner``, only if it still holds every one of them
+    (else `ClaimLost`, and nothing changes)."""
+    run_ids = list(run_ids)
     now = utcnow()
     with Session(engine) as s, s.begin():
-        s.execute(
+        done = s.execute(
             update(Run)
-            .where(Run.id.in_(list(run_ids)))
+            .where(*_owned(run_ids, owner))
             .values(
                 status=FINISHED,
                 finished_at=now,
@@ -169,28 +207,46 @@ def finish_runs(engine: Engine, run_ids: Iterable[int], wall_seconds: float) -> 
                 step=Run.total_steps,
             )
         )
+        if owner is not None and done.rowcount != len(run_ids):
+            raise ClaimLost(f"runs {run_ids} are no longer held by {owner}")
 
 
 @retrying
-def fail_runs(engine: Engine, run_ids: Iterable[int], error: str) -> None:
+def fail_runs(engine: Engine, run_ids: Iterable[int], error: str, owner: str | None = None) -> None:
     now = utcnow()
     with Session(engine) as s, s.begin():
         s.execute(
             update(Run)
-            .where(Run.id.in_(list(run_ids)), Run.status != FINISHED)
+            .where(*_owned(run_ids, owner), Run.status != FINISHED)
             .values(status=FAILED, finished_at=now, heartbeat=now, error=error[:4000])
         )
 
 
 @retrying
-def release_runs(engine: Engine, run_ids: Iterable[int]) -> None:
+def release_runs(engine: Engine, run_ids: Iterable[int], owner: str | None = None) -> None:
     """Give runs back (e.g. on Ctrl-C) so the next command resumes them at once."""
     with Session(engine) as s, s.begin():
         s.execute(
             update(Run)
-            .where(Run.id.in_(list(run_ids)), Run.status == RUNNING)
+            .where(*_owned(run_ids, owner), Run.status == RUNNING)
             .values(status=PENDING, owner=None)
         )
+
+
+@retrying
+def release_owned(engine: Engine, owners: Iterable[str]) -> int:
+    """Give back every running run held by one of ``owners`` (workers that were stopped
+    before they could release their own); returns how many."""
+    owners = list(owners)
+    if not owners:
+        return 0
+    with Session(engine) as s, s.begin():
+        done = s.execute(
+            update(Run)
+            .where(Run.owner.in_(owners), Run.status == RUNNING)
+            .values(status=PENDING, owner=None)
+        )
+    return done.rowcount
 
 
 METRIC_FIELDS = (
@@ -278,6 +334,7 @@ def finished_seeds(engine: Engine, config_hash: str) -> set[int]:
 
 __all__ = [
     "FAILED",
+    "ClaimLost",
     "FINISHED",
     "PENDING",
     "RUNNING",
@@ -290,6 +347,7 @@ __all__ = [
     "is_interrupted",
     "put_array",
     "register_runs",
+    "release_owned",
     "release_runs",
     "upsert_metrics",
 ]

@@ -1,0 +1,97 @@
+"""A local pool of worker processes, one process per job.
+
+One process per job (rather than a `ProcessPoolExecutor`) so that:
+
+* a worker the OS kills (an out-of-memory SIGKILL) fails only its own job — an executor
+  pool would be "broken" and fail every queued job with it;
+* an interrupt stops everything at once: queued jobs never start, running workers get
+  SIGTERM (they release their runs and exit), and any that do not exit within
+  ``STOP_GRACE_S`` are killed and their runs released here.
+
+Workers ignore SIGINT: a terminal's Ctrl-C reaches the whole process group, and the parent
+alone decides how to stop them, so no worker prints a traceback of its own.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import signal
+import socket
+import time
+from multiprocessing.connection import wait
+
+from sqlalchemy import Engine
+
+from safecli.runner.job import Job, JobOutcome, run_job
+
+STOP_GRACE_S = 5.0
+
+
+def _worker(job: Job, conn) -> None:
+    from safecli.runner.executor import die_with_parent
+
+    die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # → KeyboardInterrupt
+    try:
+        outcome = run_job(job)  # releases its runs on KeyboardInterrupt
+    except KeyboardInterrupt:
+        os._exit(130)
+    conn.send(outcome)
+    conn.close()
+
+
+def _death(exitcode: int | None) -> str:
+    if exitcode is not None and exitcode < 0:
+        name = signal.Signals(-exitcode).name
+        hint = " (killed by the OS: out of memory?)" if name == "SIGKILL" else ""
+        return f"worker process died of {name}{hint}; its runs resume on the next run"
+    return f"worker process exited with code {exitcode} before reporting"
+
+
+def run_pool(jobs: list[Job], workers: int, engine: Engine) -> list[JobOutcome]:
+    """Run ``jobs`` with at most ``workers`` processes at a time; outcomes in finish order."""
+    ctx = multiprocessing.get_context("spawn")
+    queue = list(jobs)
+    running: dict[int, tuple[Job, object, object]] = {}  # sentinel → (job, process, conn)
+    out: list[JobOutcome] = []
+    try:
+        while queue or running:
+            while queue and len(running) < workers:
+                job = queue.pop(0)
+                recv, send = ctx.Pipe(duplex=False)
+                proc = ctx.Process(target=_worker, args=(job, send), daemon=True)
+                proc.start()
+                send.close()
+                running[proc.sentinel] = (job, proc, recv)
+            for sentinel in wait(list(running)):
+                job, proc, recv = running.pop(sentinel)
+                proc.join()
+                outcome = recv.recv() if recv.poll() else None
+                recv.close()
+                out.append(outcome or JobOutcome(job.label, [], [], _death(proc.exitcode)))
+    except KeyboardInterrupt:
+        _stop([proc for _, proc, _ in running.values()], engine)
+        raise
+    return out
+
+
+def _stop(procs, engine: Engine) -> None:
+    """SIGTERM each worker, wait a few seconds, SIGKILL the rest; release what they held."""
+    for proc in procs:
+        if proc.is_alive():
+            os.kill(proc.pid, signal.SIGTERM)
+    deadline = time.monotonic() + STOP_GRACE_S
+    for proc in procs:
+        proc.join(max(0.0, deadline - time.monotonic()))
+        if proc.is_alive():
+            proc.kill()
+            proc.join()
+    from safecli.store.runs import release_owned
+
+    host = socket.gethostname()
+    # A store away now is no reason to hang: the runs go stale and resume later.
+    with contextlib.suppress(Exception):
+        release_owned(engine, [f"{host}:{proc.pid}" for proc in procs])

@@ -1,0 +1,220 @@
+"""The one validation path for every command's input: names, counts, seeds, θ, files,
+folders and database URLs.
+
+Each check raises `BadInput` (a `ValueError`) whose message is one line naming the
+option or file and what is wrong; the CLI prints it and exits with code 2. Checks read,
+never write: a command validates everything it was given before it creates a file, a
+folder or a database row. ``run``, ``sweep-theta`` and any later command that trains go
+through `check_training_inputs`; other commands use the single checks they need.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import stat
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+MAX_JOBS = 256
+MAX_SEEDS = 1000  # seeds train stacked in one job: far beyond this is a typo, not a study
+MAX_SEED_VALUE = 2**32 - 1  # numpy's SeedSequence entropy per word
+MAX_THETAS = 100
+MAX_CONFIG_BYTES = 1 << 20
+MAX_CONFIG_DEPTH = 8  # presets.P.domains.D.algos.A.key is 6 deep
+
+
+class BadInput(ValueError):
+    """Bad input: reported as one line on stderr, exit code 2, nothing written."""
+
+
+def names(values: Sequence[str] | None, option: str) -> list[str]:
+    """Comma-separated names; an empty or separator-only value is an error, never 'all'
+    (``--env "$UNSET"`` must not train everything)."""
+    out: list[str] = []
+    for value in values or []:
+        parts = [p.strip() for p in str(value).split(",")]
+        if not any(parts):
+            raise BadInput(
+                f"{option}: empty value {value!r}; give one or more names, comma-separated, "
+                "or 'all'"
+            )
+        out.extend(p for p in parts if p)
+    return out
+
+
+def count(value: int | None, option: str, low: int, high: int) -> int | None:
+    if value is not None and not low <= value <= high:
+        raise BadInput(f"{option} must be between {low} and {high}, got {value}")
+    return value
+
+
+def seed_values(values: Sequence[int] | None, option: str = "--seed") -> list[int] | None:
+    if not values:
+        return None
+    for s in values:
+        if not 0 <= s <= MAX_SEED_VALUE:
+            raise BadInput(f"{option} must be between 0 and {MAX_SEED_VALUE}, got {s}")
+    if len(set(values)) > MAX_SEEDS:
+        raise BadInput(f"{option}: at most {MAX_SEEDS} seeds, got {len(set(values))}")
+    return list(values)
+
+
+def thetas(values: Sequence[float] | None, option: str) -> list[float] | None:
+    if not values:
+        return None
+    if len(values) > MAX_THETAS:
+        raise BadInput(f"{option}: at most {MAX_THETAS} values, got {len(values)}")
+    for t in values:
+        if not (isinstance(t, int | float) and math.isfinite(t) and 0.0 <= t <= 1.0):
+            raise BadInput(f"{option}: θ must be in [0, 1], got {t}")
+    return [float(t) for t in values]
+
+
+def choice(value: str, option: str, allowed: Iterable[str]) -> str:
+    allowed = list(allowed)
+    if value not in allowed:
+        raise BadInput(f"{option}: unknown value {value!r} (one of: {', '.join(allowed)})")
+    return value
+
+
+def writable_dir(path: Path, what: str) -> Path:
+    """A folder that exists and is writable, or can be made inside one that is."""
+    path = Path(path)
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        where = "" if probe == path else f" (its parent {probe} is a file)"
+        raise BadInput(f"{what} {path}: not a folder{where}")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise BadInput(f"{what} {path}: not writable ({probe} is read-only for this user)")
+    return path
+
+
+def database(db: str | None, *, writes: bool) -> str:
+    """The resolved URL after the checks that need no connection (syntax, in-memory)."""
+    from safecli.store.engine import StoreError, parse_url, resolve_url
+    from safecli.store.urls import is_sqlite_memory, mask_url
+
+    if db is not None and not db.strip():
+        raise BadInput("--db: empty value; give a URL such as sqlite:///results/safecli.db")
+    url = resolve_url(db)
+    try:
+        parsed = parse_url(url)
+    except StoreError as e:
+        raise BadInput(f"--db: {e}") from None
+    if writes and is_sqlite_memory(parsed):
+        raise BadInput(
+            f"--db: {mask_url(url)} is an in-memory SQLite database, which cannot hold results "
+            "(each worker gets its own, gone at exit); give a file, e.g. sqlite:///results/x.db"
+        )
+    if parsed.get_backend_name() == "sqlite" and parsed.database and not is_sqlite_memory(parsed):
+        target = Path(parsed.database)
+        if target.is_dir():
+            raise BadInput(f"--db {mask_url(url)}: {target} is a folder, not a database file")
+        if writes and not target.exists():
+            writable_dir(target.parent, "--db: the database's folder")
+    return url
+
+
+# ---- experiments.toml -----------------------------------------------------------------------
+def read_config(path: Path) -> dict[str, Any]:
+    """Parse a config file that is a small, regular, UTF-8 TOML file of sane depth."""
+    import tomllib
+
+    path = Path(path)
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise BadInput(f"{path}: no such file") from None
+    except OSError as e:
+        raise BadInput(f"{path}: cannot read: {e.strerror}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise BadInput(f"{path}: is a folder, not a config file")
+    if not stat.S_ISREG(st.st_mode):
+        raise BadInput(f"{path}: not a regular file (a pipe, device or socket)")
+    if st.st_size > MAX_CONFIG_BYTES:
+        raise BadInput(f"{path}: {st.st_size} bytes; a config file is at most {MAX_CONFIG_BYTES}")
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise BadInput(f"{path}: cannot read: {e.strerror}") from None
+    nul = data.find(b"\0")
+    if nul >= 0:
+        raise BadInput(f"{path}: binary file (NUL byte at offset {nul})")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise BadInput(f"{path}: not UTF-8 text (byte {e.start})") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise BadInput(f"{path}: not valid TOML: {e}") from None
+    except RecursionError:
+        raise BadInput(f"{path}: nested more than {MAX_CONFIG_DEPTH} levels deep") from None
+    depth = _depth(raw)
+    if depth > MAX_CONFIG_DEPTH:
+        raise BadInput(f"{path}: nested {depth} levels deep (at most {MAX_CONFIG_DEPTH})")
+    return raw
+
+
+def _depth(value: Any) -> int:
+    if isinstance(value, dict):
+        return 1 + max((_depth(v) for v in value.values()), default=0)
+    if isinstance(value, list):
+        return 1 + max((_depth(v) for v in value), default=0)
+    return 0
+
+
+def finite(value: Any, where: str) -> None:
+    """Every number in ``value`` (nested lists and tables too) is finite."""
+    if isinstance(value, float) and not math.isfinite(value):
+        raise BadInput(f"{where} must be a finite number, got {value}")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            finite(v, f"{where}.{k}")
+    elif isinstance(value, list | tuple):
+        for v in value:
+            finite(v, where)
+
+
+# ---- the shared check of every command that trains ---------------------------------------
+@dataclass(frozen=True)
+class TrainingInputs:
+    envs: list[str]
+    algos: list[str]
+    thetas: list[float] | None
+    seeds: int | None
+    seed_values: list[int] | None
+    jobs: int
+    db_url: str
+
+
+def check_training_inputs(
+    *,
+    envs: Sequence[str] | None,
+    algos: Sequence[str] | None,
+    thetas_: Sequence[float] | None,
+    seeds: int | None,
+    seed_list: Sequence[int] | None,
+    jobs: int,
+    db: str | None,
+    env_option: str = "--env",
+    algo_option: str = "--algo",
+    theta_option: str = "--theta",
+) -> TrainingInputs:
+    """Everything a training command was given that can be checked without the config."""
+    return TrainingInputs(
+        envs=names(envs, env_option),
+        algos=names(algos, algo_option),
+        thetas=thetas(thetas_, theta_option),
+        seeds=count(seeds, "--seeds", 1, MAX_SEEDS),
+        seed_values=seed_values(seed_list),
+        jobs=count(jobs, "--jobs", 1, MAX_JOBS),
+        db_url=database(db, writes=True),
+    )
