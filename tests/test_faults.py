@@ -199,4 +199,5 @@ def test_sqlite_file_in_an_impossible_place_is_one_line_exit_2(tmp_path):
     res = invoke(*_args(tmp_path, f"sqlite:///{blocker / 'sub' / 'x.db'}"), **_env(tmp_path))
     assert res.returncode == 2
     assert len(res.stderr.strip().splitlines()) == 1
-    assert res.stderr.startswith("safecli: error: cannot create database sqlite:///")
+    assert res.stderr.startswith("safecli: error: --db: the database's folder ")
+    assert "is a file" in res.stderr

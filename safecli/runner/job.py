@@ -73,9 +73,11 @@ def run_job(job: Job) -> JobOutcome:
 
 def _describe(e: BaseException) -> str:
     """One line for a job's error: the OS's own reason for an OSError (ENOSPC, EACCES)."""
-    if isinstance(e, OSError) and e.errno is not None and not str(e).startswith("cannot"):
+    if isinstance(e, checkpoints.CheckpointWriteError):
+        return f"{type(e).__name__}: {e.strerror}"
+    if isinstance(e, OSError) and e.errno is not None:
         code = errno.errorcode.get(e.errno, str(e.errno))
-        where = f" ({e.filename})" if e.filename else ""
+        where = f": {e.filename}" if e.filename else ""
         return f"{type(e).__name__}: {os.strerror(e.errno)} ({code}){where}"
     return f"{type(e).__name__}: {e}"
 

@@ -43,6 +43,14 @@ def _worker(job: Job, conn) -> None:
     conn.close()
 
 
+def _receive(conn) -> JobOutcome | None:
+    """The worker's outcome; None when it died before sending one (the pipe at EOF)."""
+    try:
+        return conn.recv() if conn.poll() else None
+    except (EOFError, OSError):
+        return None
+
+
 def _death(exitcode: int | None) -> str:
     if exitcode is not None and exitcode < 0:
         name = signal.Signals(-exitcode).name
@@ -69,7 +77,7 @@ def run_pool(jobs: list[Job], workers: int, engine: Engine) -> list[JobOutcome]:
             for sentinel in wait(list(running)):
                 job, proc, recv = running.pop(sentinel)
                 proc.join()
-                outcome = recv.recv() if recv.poll() else None
+                outcome = _receive(recv)
                 recv.close()
                 out.append(outcome or JobOutcome(job.label, [], [], _death(proc.exitcode)))
     except KeyboardInterrupt:

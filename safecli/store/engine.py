@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from urllib.parse import quote
 
 from sqlalchemy import Engine, create_engine, event, inspect, select, text
 from sqlalchemy.engine import make_url
@@ -64,6 +65,7 @@ def make_engine(url: str | None = None, *, create: bool = True) -> Engine:
                     Path(database).parent.mkdir(parents=True, exist_ok=True)
                 except OSError as e:
                     raise StoreError(f"cannot create database {shown}: {e.strerror}") from None
+                _probe_sqlite_file(parsed, shown)
             engine = create_engine(parsed, connect_args={"timeout": SQLITE_BUSY_TIMEOUT_MS / 1000})
             event.listen(engine, "connect", _sqlite_pragmas)
         else:
@@ -84,11 +86,30 @@ def make_engine(url: str | None = None, *, create: bool = True) -> Engine:
     return engine
 
 
+def _probe_sqlite_file(parsed, shown: str) -> None:
+    """Look at an existing SQLite file read-only before the real engine touches it: its
+    pragmas (WAL) would rewrite the header of another application's database."""
+    path = Path(parsed.database)
+    if not path.is_file() or path.stat().st_size == 0:
+        return
+    probe = create_engine(f"sqlite:///file:{quote(str(path.resolve()))}?mode=ro&uri=true")
+    try:
+        with probe.connect() as conn:
+            _check_not_foreign(conn, shown)
+    except (OperationalError, DatabaseError) as e:
+        raise StoreError(f"cannot use database {shown}: {_first_line(e)}") from None
+    finally:
+        probe.dispose()
+
+
 def parse_url(url: str):
     """The SQLAlchemy URL of ``url``, or `StoreError` naming it (masked) as not a URL."""
     shown = mask_url(url)
-    if urls.has_raw_at_in_password(url):
-        raise StoreError(f"database URL {shown}: percent-encode an '@' in the password as %40")
+    if urls.password_needs_encoding(url):
+        raise StoreError(
+            f"database URL {shown}: percent-encode the password's @ / ? # "
+            "(as %40 %2F %3F %23)"
+        )
     try:
         return make_url(url)
     except (ArgumentError, ValueError):

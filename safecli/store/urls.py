@@ -23,18 +23,14 @@ _QUERY_START = re.compile(r"[?&][A-Za-z_]+=")
 def _userinfo_span(url: str) -> tuple[int, int] | None:
     """Start and end (in ``url``) of the password in the userinfo, or None.
 
-    The userinfo ends at the last ``@`` before the path (a host never holds one); a
-    password holding ``/`` or ``?`` pushes that ``@`` further, so without one there the
-    last ``@`` before any ``?key=`` query is taken."""
+    The userinfo ends at the last ``@`` before the query (a host never holds one, and a
+    password may hold ``@``, ``/`` or ``?``); the query starts at the first ``?key=``."""
     scheme_end = url.find("://")
     if scheme_end < 0:
         return None
     start = scheme_end + 3
-    path = re.compile(r"[/?#]").search(url, start)
-    at = url.rfind("@", start, path.start() if path else len(url))
-    if at < 0:
-        query = _QUERY_START.search(url, start)
-        at = url.rfind("@", start, query.start() if query else len(url))
+    query = _QUERY_START.search(url, start)
+    at = url.rfind("@", start, query.start() if query else len(url))
     if at < 0:
         return None
     colon = url.find(":", start, at)
@@ -76,7 +72,7 @@ def url_secrets(url) -> list[str]:
         if not secret:
             continue
         out.update({secret, unquote(secret), unquote_plus(secret)})
-        out.update({quote(secret, safe=""), quote_plus(secret)})
+        out.update({quote(secret, safe=""), quote(secret), quote_plus(secret)})
     out.discard("")
     out.discard(MASK)
     return sorted(out, key=len, reverse=True)
@@ -95,14 +91,11 @@ def scrub(message: str, *urls) -> str:
     return message
 
 
-def has_raw_at_in_password(url: str) -> bool:
-    """True when the userinfo holds more than one ``@`` (an unencoded ``@`` in the
-    password): SQLAlchemy and libpq would read part of the password as the host."""
-    scheme_end = url.find("://")
-    if scheme_end < 0:
-        return False
-    authority = re.split(r"[/?#]", url[scheme_end + 3 :], maxsplit=1)[0]
-    return authority.count("@") > 1
+def password_needs_encoding(url: str) -> bool:
+    """True when the userinfo's password holds a raw ``@``, ``/``, ``?`` or ``#``:
+    SQLAlchemy and libpq would read part of it as the host, path or query."""
+    span = _userinfo_span(url)
+    return span is not None and any(c in url[span[0] : span[1]] for c in "@/?#")
 
 
 def is_sqlite_memory(parsed) -> bool:
