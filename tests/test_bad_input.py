@@ -246,6 +246,7 @@ def _inside(folder: Path):
     deadline=None,  # the first example imports the library
     suppress_health_check=[HealthCheck.too_slow],
     derandomize=True,  # the same examples on every run: a failure is reproducible
+    database=None,
 )
 @given(
     command=st.sampled_from(["run", "sweep-theta"]),

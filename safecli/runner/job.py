@@ -267,6 +267,8 @@ def _train_and_record(
         )
         for name, array in _report_arrays(spec, trainer, i).items():
             store.put_array(engine, run_id, name, array)
+    beat.beat_now()  # still ours: only then drop the state a new owner might resume from
+    db_file.check()
     store.upsert_metrics(engine, final_rows)
     checkpoints.remove(ckpt_file)
 

@@ -78,7 +78,7 @@ def run_specs(
                 wave, workers=jobs, engine=engine, console=console, show_progress=not quiet
             )
     failed = [o for o in outcomes if o.error]
-    trained = sum(len(o.trained_seeds) for o in outcomes)
+    trained = sum(len(o.trained_seeds) for o in outcomes if not o.error)
     skipped = sum(len(o.skipped_seeds) for o in outcomes)
     if not quiet:
         console.print(f"trained {trained} run(s), skipped {skipped} already finished or taken")

@@ -107,8 +107,7 @@ def parse_url(url: str):
     shown = mask_url(url)
     if urls.password_needs_encoding(url):
         raise StoreError(
-            f"database URL {shown}: percent-encode the password's @ / ? # "
-            "(as %40 %2F %3F %23)"
+            f"database URL {shown}: percent-encode the password's @ / ? # (as %40 %2F %3F %23)"
         )
     try:
         return make_url(url)
