@@ -61,10 +61,11 @@ def _engine(db: str | None, *, create: bool = True):
 def _results_dir(db: str | None) -> Path:
     """Checkpoints and caches live beside a SQLite file, else in $SAFECLI_RESULTS or results/."""
     from safecli.store.engine import parse_url, resolve_url
+    from safecli.store.urls import sqlite_path
 
-    url = parse_url(resolve_url(db))
-    if url.get_backend_name() == "sqlite" and url.database not in (None, "", ":memory:"):
-        return Path(url.database).parent
+    file = sqlite_path(parse_url(resolve_url(db)))
+    if file:
+        return Path(file).parent
     return Path(os.environ.get("SAFECLI_RESULTS", "results"))
 
 

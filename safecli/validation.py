@@ -99,7 +99,7 @@ def writable_dir(path: Path, what: str) -> Path:
 def database(db: str | None, *, writes: bool) -> str:
     """The resolved URL after the checks that need no connection (syntax, in-memory)."""
     from safecli.store.engine import StoreError, parse_url, resolve_url
-    from safecli.store.urls import is_sqlite_memory, mask_url
+    from safecli.store.urls import is_sqlite_memory, mask_url, sqlite_path
 
     if db is not None and not db.strip():
         raise BadInput("--db: empty value; give a URL such as sqlite:///results/safecli.db")
@@ -113,8 +113,9 @@ def database(db: str | None, *, writes: bool) -> str:
             f"--db: {mask_url(url)} is an in-memory SQLite database, which cannot hold results "
             "(each worker gets its own, gone at exit); give a file, e.g. sqlite:///results/x.db"
         )
-    if parsed.get_backend_name() == "sqlite" and parsed.database and not is_sqlite_memory(parsed):
-        target = Path(parsed.database)
+    file = sqlite_path(parsed)
+    if file:
+        target = Path(file)
         if target.is_dir():
             raise BadInput(f"--db {mask_url(url)}: {target} is a folder, not a database file")
         if writes and not target.exists():

@@ -362,3 +362,24 @@ def test_a_worker_killed_by_the_os_fails_only_its_own_job(tmp_path):
     assert by_algo["joint-dqn"] == "finished"  # the other job went on to the end
     shown = CliRunner().invoke(app, ["status", "--json", "--db", db], env={"SAFECLI_DB": None})
     assert '"interrupted"' in shown.stdout  # the killed one is resumable (shown as such)
+
+
+@pytest.mark.parametrize(
+    "url,path",
+    [
+        ("sqlite:///rel/x.db", "rel/x.db"),
+        ("sqlite:////abs/x.db", "/abs/x.db"),
+        ("sqlite:///file:/tmp/a%20b.db?mode=ro&uri=true", "/tmp/a b.db"),
+        ("sqlite:///file:///abs/c.db?uri=true", "/abs/c.db"),
+        ("sqlite://", None),
+        ("sqlite:///file::memory:?cache=shared&uri=true", None),
+    ],
+)
+def test_the_file_a_sqlite_url_opens(url, path):
+    """Checks, checkpoints and the deleted-file watch all look at the file SQLite opens,
+    not at a literal ``file:…`` folder (which would be created beside the command)."""
+    from sqlalchemy.engine import make_url
+
+    from safecli.store.urls import sqlite_path
+
+    assert sqlite_path(make_url(url)) == path

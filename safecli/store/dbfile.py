@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from sqlalchemy import Engine
 
 from safecli.store.engine import StoreError
+from safecli.store.urls import sqlite_path
 
 
 @dataclass(frozen=True)
@@ -24,11 +25,14 @@ class DatabaseFile:
 
     @classmethod
     def of(cls, engine: Engine) -> DatabaseFile:
-        url = engine.url
-        if url.get_backend_name() != "sqlite" or not url.database:
+        database = sqlite_path(engine.url)
+        if database is None:
             return cls(None, None)
-        path = os.path.abspath(url.database)
-        st = os.stat(path)
+        path = os.path.abspath(database)
+        try:
+            st = os.stat(path)
+        except OSError as e:
+            raise StoreError(f"database file {path}: {e.strerror}") from None
         return cls(path, (st.st_dev, st.st_ino))
 
     def check(self) -> None:

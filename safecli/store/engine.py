@@ -57,15 +57,15 @@ def make_engine(url: str | None = None, *, create: bool = True) -> Engine:
         )
     try:
         if parsed.get_backend_name() == "sqlite":
-            database = parsed.database or ""
-            if database and database != ":memory:":
+            database = urls.sqlite_path(parsed)
+            if database:
                 if not create and not Path(database).exists():
                     raise StoreError(f"no database at {shown}")
                 try:
                     Path(database).parent.mkdir(parents=True, exist_ok=True)
                 except OSError as e:
                     raise StoreError(f"cannot create database {shown}: {e.strerror}") from None
-                _probe_sqlite_file(parsed, shown)
+                _probe_sqlite_file(Path(database), shown)
             engine = create_engine(parsed, connect_args={"timeout": SQLITE_BUSY_TIMEOUT_MS / 1000})
             event.listen(engine, "connect", _sqlite_pragmas)
         else:
@@ -86,10 +86,9 @@ def make_engine(url: str | None = None, *, create: bool = True) -> Engine:
     return engine
 
 
-def _probe_sqlite_file(parsed, shown: str) -> None:
+def _probe_sqlite_file(path: Path, shown: str) -> None:
     """Look at an existing SQLite file read-only before the real engine touches it: its
     pragmas (WAL) would rewrite the header of another application's database."""
-    path = Path(parsed.database)
     if not path.is_file() or path.stat().st_size == 0:
         return
     probe = create_engine(f"sqlite:///file:{quote(str(path.resolve()))}?mode=ro&uri=true")

@@ -110,3 +110,18 @@ def is_sqlite_memory(parsed) -> bool:
         or database.startswith("file::memory:")
         or (mode == "memory" if isinstance(mode, str) else "memory" in mode)
     )
+
+
+def sqlite_path(parsed) -> str | None:
+    """The file a SQLite URL opens (``sqlite:///file:PATH?uri=true`` included); None for
+    an in-memory database or another back end."""
+    if parsed.get_backend_name() != "sqlite" or is_sqlite_memory(parsed):
+        return None
+    database = parsed.database or ""
+    uri = str(parsed.query.get("uri", "")).lower() in ("true", "1", "yes", "on")
+    if uri and database.startswith("file:"):
+        rest = database[len("file:") :]
+        if rest.startswith("//"):  # file://host/path: the authority is not part of the path
+            rest = "/" + rest[2:].split("/", 1)[1] if "/" in rest[2:] else ""
+        return unquote(rest) or None
+    return database or None
