@@ -1,3 +1,18 @@
-"""safecli: experiment runner for safe RL with learned safety masks."""
+"""safecli: experiment runner for safe RL with learned safety masks.
+
+The Python API (`train`, `metrics`, `RunInfo`) lives in `safecli.api` and is
+re-exported here lazily, so ``import safecli.domains`` stays light (no pandas, no torch).
+"""
 
 __version__ = "0.1.0"
+
+_API = ("train", "metrics", "RunInfo")
+__all__ = [*_API, "__version__"]
+
+
+def __getattr__(name: str):
+    if name in _API:
+        from safecli import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'safecli' has no attribute {name!r}")

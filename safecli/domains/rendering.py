@@ -1,4 +1,8 @@
-"""Drawing helpers shared by the domains' ``render()`` (matplotlib, Agg, RGB arrays)."""
+"""Drawing helpers shared by the domains' ``render()`` (matplotlib, Agg, RGB arrays).
+
+An Agg canvas is attached to each figure directly (no pyplot), so rendering never
+switches the caller's matplotlib backend.
+"""
 
 from __future__ import annotations
 
@@ -6,23 +10,19 @@ import numpy as np
 
 
 def figure_to_rgb(fig) -> np.ndarray:
-    """Render a matplotlib figure to an ``uint8[H, W, 3]`` array and close it."""
-    import matplotlib.pyplot as plt
+    """Render a matplotlib figure to an ``uint8[H, W, 3]`` array."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    fig.canvas.draw()
-    rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-    plt.close(fig)
-    return rgb
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
 
 def new_axes(size: float = 4.0):
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(size, size), dpi=100)
-    return fig, ax
+    fig = Figure(figsize=(size, size), dpi=100)
+    return fig, fig.subplots()
 
 
 def continuum_frame(path: np.ndarray, ax=None) -> np.ndarray | None:

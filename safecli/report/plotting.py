@@ -1,4 +1,8 @@
-"""What every figure shares: Agg backend, colours per algorithm, saving, "no data" panels.
+"""What every figure shares: colours per algorithm, the styles, saving, "no data" panels.
+
+Figures are built with matplotlib's object-oriented API (``matplotlib.figure.Figure``, no
+pyplot), so importing this module never switches the caller's backend: a notebook that
+imports safecli keeps its inline backend.
 
 Every figure is always written (PNG and PDF), also from an empty database: a panel with
 nothing to show carries a grey "no data" note saying why. One rule for every report, so
@@ -11,11 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.figure import Figure
 
 ALGO_ORDER = ["dqn", "vi-dqn", "two-dqn", "joint-dqn", "tabular-safety"]
 ALGO_LABEL = {
@@ -65,7 +65,8 @@ def algo_sort_key(algo: str) -> int:
 
 def new_figure(rows: int, cols: int, width: float, height: float, **kw):
     """A figure and a 2-D array of axes (always 2-D, so callers can index ``ax[r, c]``)."""
-    fig, axes = plt.subplots(rows, cols, figsize=(width, height), squeeze=False, **kw)
+    fig = Figure(figsize=(width, height), **kw)
+    axes = fig.subplots(rows, cols, squeeze=False)
     return fig, axes
 
 
@@ -95,5 +96,4 @@ def save(fig, out: Path, name: str) -> list[Path]:
         path = out / f"{name}.{ext}"
         fig.savefig(path, dpi=150 if ext == "png" else None, bbox_inches="tight")
         files.append(path)
-    plt.close(fig)
     return files
