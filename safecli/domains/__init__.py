@@ -1,6 +1,7 @@
 """Domains: batched numpy simulators, their gymnasium environments, and the registry.
 
-Importing this package registers every environment with gymnasium under ``safecli/…``.
+Importing this package registers every environment with gymnasium under ``safecli/…``;
+without importing it first, ``gym.make("safecli:safecli/SubHunt-v0")`` imports it for you.
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ def _register_all() -> None:
             gym.register(
                 id=spec.gym_id,
                 entry_point="safecli.domains.gym_env:SafeCLIEnv",
+                # gym.make_vec(id, num_envs=N) steps one batched simulator of N rows.
+                vector_entry_point="safecli.domains.vector_env:SafeCLIVectorEnv",
                 kwargs={
                     "sim_cls": spec.sim_path,
                     "max_steps": spec.train_max_steps,

@@ -2,7 +2,8 @@
 
 The single-row simulator draws from ``self.np_random`` in per-row mode, so an episode from
 ``reset(seed=s)`` is exactly row 0 of a batched simulator whose generator is
-``numpy.random.default_rng(s)``.
+``numpy.random.default_rng(s)``. ``info["cost"]`` is 1.0 on the step that enters an unsafe
+state, else 0.0. The batched counterpart is `safecli.domains.vector_env.SafeCLIVectorEnv`.
 """
 
 from __future__ import annotations
@@ -12,7 +13,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from safecli.domains.base import OUTCOME_NAMES, RUNNING, BatchedSim, RowRNG, load_sim_class
+from safecli.domains.base import (
+    OUTCOME_NAMES,
+    RUNNING,
+    UNSAFE,
+    BatchedSim,
+    RowRNG,
+    load_sim_class,
+)
 
 
 class SafeCLIEnv(gym.Env):
@@ -56,6 +64,8 @@ class SafeCLIEnv(gym.Env):
         result = self.sim.step(np.array([int(action)]), self._rng)
         self._trace.append(self.sim.get_state())
         info: dict[str, Any] = dict(self.sim.info(0))
+        # Constrained-RL convention (Safety-Gymnasium, OmniSafe): a per-step cost signal.
+        info["cost"] = float(result.outcome[0] == UNSAFE)
         if result.outcome[0] != RUNNING:
             info["outcome"] = OUTCOME_NAMES[int(result.outcome[0])]
         return (
