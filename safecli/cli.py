@@ -55,15 +55,10 @@ def _engine(db: str | None, *, create: bool = True):
 
 
 def _results_dir(db: str | None) -> Path:
-    """Checkpoints and caches live beside a SQLite file, else in $SAFECLI_RESULTS or results/."""
-    from sqlalchemy.engine import make_url
+    """The database's results folder (``x.db`` → ``x.results/``; see safecli.runner.paths)."""
+    from safecli.runner.paths import results_dir_for
 
-    from safecli.store.engine import resolve_url
-
-    url = make_url(resolve_url(db))
-    if url.get_backend_name() == "sqlite" and url.database not in (None, "", ":memory:"):
-        return Path(url.database).parent
-    return Path(os.environ.get("SAFECLI_RESULTS", "results"))
+    return results_dir_for(db)
 
 
 def _split(values: list[str] | None) -> list[str]:

@@ -11,7 +11,6 @@ file).
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from safecli.report import table1
@@ -29,12 +28,11 @@ REPORTS = ("table1", *FIGURES, "all")
 
 
 def results_dir(engine) -> Path:
-    """Where caches live: beside a SQLite file, else ``$SAFECLI_RESULTS`` or ``results/``
-    (the same place ``safecli run`` keeps them, so Figure 5 reuses VI-DQN's solution)."""
-    url = engine.url
-    if url.get_backend_name() == "sqlite" and url.database not in (None, "", ":memory:"):
-        return Path(url.database).parent
-    return Path(os.environ.get("SAFECLI_RESULTS", "results"))
+    """The database's results folder, where caches live (the same place ``safecli run``
+    keeps them, so Figure 5 reuses VI-DQN's solution; see safecli.runner.paths)."""
+    from safecli.runner.paths import results_dir_of_url
+
+    return results_dir_of_url(engine.url)
 
 
 def render_figure(name: str, engine, out: Path) -> FigureResult:

@@ -26,7 +26,7 @@ from sqlalchemy.exc import SQLAlchemyError
 from safecli.agents.loop import Checkpoint
 from safecli.config import RunSpec, relevant_algo_settings
 from safecli.domains import get_domain
-from safecli.runner import checkpoints, provenance
+from safecli.runner import checkpoints, policies, provenance
 from safecli.runner.evaluation import evaluate
 from safecli.store import runs as store
 from safecli.store.engine import StoreError, make_engine
@@ -220,6 +220,9 @@ def _train_and_record(job: Job, engine, seeds: list[int], ids: list[int], beat: 
         )
         for name, array in _report_arrays(spec, trainer, i).items():
             store.put_array(engine, run_id, name, array)
+        kept = policies.policy_state(trainer, i, spec, run_id, seed)
+        if kept is not None:  # the deployed policy outlives the checkpoint (runner.policies)
+            policies.save(policies.policy_path(job.results_dir, run_id), kept)
     store.upsert_metrics(engine, final_rows)
     checkpoints.remove(ckpt_file)
 

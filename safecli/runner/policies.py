@@ -1,0 +1,182 @@
+"""Kept policies: every finished run's deployed policy, small, on disk, loadable anywhere.
+
+One file per run, ``<results>/policies/run-<RUN_ID>.pt``, written atomically when the run
+finishes. It holds plain tensors, numbers and strings only, so it loads with
+``torch.load(weights_only=True)``:
+
+- ``q``: the reward Q-network of that seed (its parameters, unpadded, and its layer sizes);
+- ``p_safe``: the learned P_safe network of a masked algorithm that learns one (Two-DQN,
+  Joint-DQN), else None;
+- ``mask``: ``"network"`` (the P_safe above), ``"groundtruth"`` (VI-DQN: the domain's
+  value-iteration P_safe, recomputed from the model or its cache) or None (plain DQN);
+- ``spec_json``: domain, algorithm, θ, seed, γ, domain options and the run's identity.
+
+`load_policy` turns a file into a `Policy`: ``q_values(obs)``, ``p_safe(obs, state)``
+and ``act(obs, theta)``, the paper's deployed rule — argmax Q over
+``{a : P_safe(s, a) ≥ θ}``, or over ``{argmax_a P_safe}`` where that set is empty.
+Tabular-safety keeps no file: its policy is a 1.28 M × 6 table (30 MB), not a network.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from safecli.agents.exploration import greedy_allowed
+from safecli.agents.masking import allowed_actions, fallback_fired
+from safecli.agents.networks import StackedMLP
+
+FORMAT = 1  # bump when the file's layout changes
+
+
+def policy_path(results_dir: str | Path, run_id: int) -> Path:
+    return Path(results_dir) / "policies" / f"run-{int(run_id)}.pt"
+
+
+def _network(net: StackedMLP, index: int) -> dict[str, Any]:
+    """One seed of a stack: its parameters (unpadded) and what rebuilds the network."""
+    return {
+        "flat": net.flat.detach()[index, : net.n_params].clone(),
+        "in_dim": net.in_dim,
+        "hidden": list(net.hidden),
+        "out_dim": net.out_dim,
+        "sigmoid": bool(net.sigmoid),
+    }
+
+
+def policy_state(trainer, seed_index: int, spec, run_id: int, seed: int) -> dict | None:
+    """What `save` writes for seed ``seed_index`` of a trained seed-batched trainer."""
+    if not hasattr(trainer, "q"):
+        return None  # tabular-safety: no network to keep
+    p = getattr(trainer, "p", None)
+    mask = "network" if p is not None else ("groundtruth" if spec.algo == "vi-dqn" else None)
+    meta = {
+        "run_id": int(run_id),
+        "env": spec.env,
+        "algo": spec.algo,
+        "theta": spec.theta,
+        "seed": int(seed),
+        "gamma": float(trainer.gamma),
+        "options": spec.train.options,
+        "config_hash": spec.config_hash,
+        "steps": int(trainer.global_step),
+    }
+    return {
+        "format": FORMAT,
+        "spec_json": json.dumps(meta, sort_keys=True),
+        "q": _network(trainer.q.online, seed_index),
+        "p_safe": None if p is None else _network(p.online, seed_index),
+        "mask": mask,
+    }
+
+
+def save(path: Path, state: dict) -> None:
+    """Atomic: a temporary name, fsync, rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with open(tmp, "wb") as f:
+        torch.save(state, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _rebuild(d: dict[str, Any]) -> StackedMLP:
+    net = StackedMLP(
+        1, int(d["in_dim"]), tuple(d["hidden"]), int(d["out_dim"]), seeds=[0], sigmoid=d["sigmoid"]
+    )
+    with torch.no_grad():
+        net.flat.zero_()
+        net.flat[0, : net.n_params] = d["flat"]
+    return net
+
+
+@dataclass
+class Policy:
+    """A kept policy. Observations are ``float[B, obs_dim]``; results are numpy arrays."""
+
+    meta: dict[str, Any]
+    q_net: StackedMLP
+    p_net: StackedMLP | None
+    mask: str | None
+    groundtruth: Any = None  # VI-DQN: the solved model (``p_safe(state)``)
+
+    @property
+    def theta(self) -> float | None:
+        return self.meta["theta"]
+
+    @property
+    def masked(self) -> bool:
+        return self.mask is not None
+
+    @staticmethod
+    def _obs(obs) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))[None]
+
+    @torch.no_grad()
+    def q_values(self, obs) -> np.ndarray:
+        """``float[B, A]``: the reward Q-values."""
+        return self.q_net(self._obs(obs))[0].numpy()
+
+    @torch.no_grad()
+    def p_safe(self, obs, state: dict | None = None) -> np.ndarray:
+        """``float[B, A]``: the P_safe the mask uses. VI-DQN's comes from the model and
+        needs the simulator ``state`` of the rows (a `BatchedSim.state`)."""
+        if self.mask == "network":
+            return self.p_net(self._obs(obs))[0].numpy()
+        if self.mask == "groundtruth":
+            if state is None:
+                raise ValueError("a value-iteration mask needs the simulator state of the rows")
+            return np.asarray(self.groundtruth.p_safe(state), dtype=np.float64)
+        raise ValueError(f"{self.meta['algo']} has no safety mask")
+
+    def act(self, obs, theta: float | None = None, state: dict | None = None) -> np.ndarray:
+        """``int[B]``: the deployed action (masked at ``theta``, default the run's θ)."""
+        return self(obs, state, theta)[0]
+
+    def __call__(self, obs, state: dict | None = None, theta: float | None = None):
+        """``(actions int[B], info)`` — the signature `runner.evaluation.evaluate` takes."""
+        values = torch.from_numpy(self.q_values(obs))
+        if not self.masked:
+            return greedy_allowed(values, None).numpy(), {}
+        theta = self.theta if theta is None else float(theta)
+        p = self.p_safe(obs, state)
+        allowed = allowed_actions(p, theta)
+        actions = greedy_allowed(values, torch.from_numpy(allowed)).numpy()
+        info = {"fallback": fallback_fired(p, theta), "removed": p.shape[-1] - allowed.sum(-1)}
+        return actions, info
+
+
+def load_policy(path: str | Path, *, results_dir: str | Path | None = None) -> Policy:
+    """Load a kept policy file. ``results_dir``: where VI-DQN's ground truth is cached
+    (default: the folder holding ``policies/``)."""
+    path = Path(path)
+    state = torch.load(path, weights_only=True)
+    if state.get("format") != FORMAT:
+        raise ValueError(f"{path}: policy file of another format ({state.get('format')})")
+    meta = json.loads(state["spec_json"])
+    p_net = None if state["p_safe"] is None else _rebuild(state["p_safe"])
+    policy = Policy(meta, _rebuild(state["q"]), p_net, state["mask"])
+    if policy.mask == "groundtruth":
+        from safecli.groundtruth import load_or_solve
+
+        policy.groundtruth = load_or_solve(meta["env"], results_dir or path.parent.parent)
+    return policy
+
+
+def load_run_policy(run_id: int, db: str | None = None) -> Policy:
+    """The kept policy of run ``run_id`` of the database ``db`` (default: ``SAFECLI_DB`` or
+    the default store), found in that database's results folder."""
+    from safecli.runner.paths import results_dir_for
+
+    results = results_dir_for(db)
+    path = policy_path(results, run_id)
+    if not path.exists():
+        raise FileNotFoundError(f"run {run_id} kept no policy ({path} does not exist)")
+    return load_policy(path, results_dir=results)
