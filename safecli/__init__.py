@@ -1,6 +1,6 @@
 """safecli: experiment runner for safe RL with learned safety masks.
 
-The Python API (`train`, `metrics`, `RunInfo`) lives in `safecli.api` and is
+The Python API (`train`, `metrics`, `load_policy`, `RunInfo`) lives in `safecli.api` and is
 re-exported here lazily, so ``import safecli.domains`` stays light (no pandas, no torch).
 """
 
@@ -13,7 +13,7 @@ __version__ = "0.1.0"
 if "gymnasium" in sys.modules:
     import safecli.domains  # noqa: F401
 
-_API = ("train", "metrics", "RunInfo")
+_API = ("train", "metrics", "load_policy", "RunInfo")
 __all__ = [*_API, "__version__"]
 
 

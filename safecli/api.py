@@ -3,6 +3,8 @@
     import safecli
     runs = safecli.train("continuum", "two-dqn", theta=0.99, seeds=2, preset="quick")
     df = safecli.metrics(db, env="continuum", phase="final")
+    policy = safecli.load_policy(runs[0].run_id, db)
+    actions, info = policy(observations)          # the deployed (masked) greedy policy
 
 ``db`` is a SQLAlchemy URL, a path to a SQLite file, or None (``$SAFECLI_DB``, else
 ``sqlite:///results/safecli.db``) — the same store the CLI reads and writes, so runs
@@ -21,7 +23,7 @@ from typing import Any
 
 import pandas as pd
 
-__all__ = ["RunInfo", "train", "metrics"]
+__all__ = ["RunInfo", "train", "metrics", "load_policy"]
 
 
 @dataclass(frozen=True)
@@ -95,8 +97,8 @@ def train(
     from safecli.config import check_theta, default_config_path, expand_runs, load_experiments
     from safecli.domains.registry import available_domains, get_domain
     from safecli.groundtruth import has_ground_truth
-    from safecli.report import results_dir
     from safecli.runner.executor import plan_jobs, run_local
+    from safecli.runner.paths import results_dir_of_url
     from safecli.runner.scheduling import seeds_for, stage1_waves
     from safecli.store.engine import make_engine
 
@@ -122,7 +124,7 @@ def train(
     specs = expand_runs(exp, envs, algos, preset, thetas)
     url = _url(db)
     engine = make_engine(url)
-    where = results_dir(engine)
+    where = results_dir_of_url(engine.url)
     planned = []
     for spec in specs:
         planned.extend(plan_jobs([spec], seeds_for(spec, n_seeds, explicit), url, where))
@@ -214,3 +216,17 @@ def metrics(db: str | Path | None = None, **filters: Any) -> pd.DataFrame:
             mask = df[key].isin(values)
         df = df[mask]
     return df.reset_index(drop=True)
+
+
+def load_policy(run_id: int, db: str | Path | None = None):
+    """The kept policy of finished run ``run_id``: a `safecli.runner.policies.Policy`.
+
+    ``policy(obs)`` → ``(actions, info)`` is the deployed rule (argmax Q over the safe set
+    at the run's θ, with the argmax-P_safe fallback); ``policy.act(obs, theta=…)`` picks
+    another θ; ``policy.q_values(obs)`` and, for masked runs, ``policy.p_safe(obs)`` (VI-DQN
+    also needs ``state=``, the simulator's state) give the raw values. Raises
+    ``FileNotFoundError`` for a run that kept none (unfinished, or tabular-safety).
+    """
+    from safecli.runner.policies import load_run_policy
+
+    return load_run_policy(int(run_id), _url(db))

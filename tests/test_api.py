@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 import safecli
@@ -44,6 +45,14 @@ def test_train_then_metrics(tmp_path):
     final = safecli.metrics(db, phase="final", seed=1)
     assert len(final) == 1 and final["seed"].iloc[0] == 1
     assert final["goal"].iloc[0] + final["unsafe"].iloc[0] <= final["episodes"].iloc[0]
+
+    policy = safecli.load_policy(runs[1].run_id, db)
+    obs = np.zeros((3, 2), dtype=np.float32)
+    actions, _ = policy(obs)
+    assert actions.shape == (3,) and not policy.masked
+    np.testing.assert_array_equal(actions, policy.q_values(obs).argmax(-1))
+    with pytest.raises(FileNotFoundError):
+        safecli.load_policy(10_000, db)
 
 
 def test_bad_arguments_raise(tmp_path, tiny_config):
