@@ -1,0 +1,107 @@
+"""The paper's safety mask for outside agents: a gymnasium wrapper with ``action_masks()``.
+
+``action_masks()`` is the interface sb3-contrib's ``MaskablePPO`` (and its
+``ActionMasker``-style code) looks for, so the wrapped env trains unchanged:
+
+    env = SafetyMaskWrapper.from_value_iteration(gym.make("safecli/SubHunt-v0"), theta=0.99)
+    MaskablePPO("MlpPolicy", env).learn(10_000)
+
+The mask is ``{a : P_safe(s, a) ≥ θ}``, and ``{argmax_a P_safe(s, ·)}`` where that set is
+empty (the paper's fallback, `safecli.agents.masking.allowed_actions`), so at least one
+action is always allowed. P_safe comes from the domain's value iteration (the VI-DQN mask,
+read off the simulator's own state) or from a trained run's kept P_safe network
+(``from_run``). ``info["mask_fallback"]`` says whether the mask of the new state fell back.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from safecli.agents.masking import allowed_actions, fallback_fired
+
+# P_safe of the env's current state: (observation float[obs_dim], simulator state) → float[A]
+PSafeFn = Callable[[np.ndarray, dict[str, np.ndarray]], np.ndarray]
+
+
+def domain_of(env: gym.Env) -> str:
+    """The safecli domain name of a (wrapped) safecli env."""
+    from safecli.domains.registry import DOMAINS
+
+    sim = getattr(env.unwrapped, "sim", None)
+    for name, spec in DOMAINS.items():
+        module, _, cls = spec.sim_path.partition(":")
+        if sim is not None and type(sim).__module__ == module and type(sim).__name__ == cls:
+            return name
+    raise ValueError(f"{env.unwrapped!r} is not a safecli environment")
+
+
+class SafetyMaskWrapper(gym.Wrapper):
+    def __init__(self, env: gym.Env, p_safe: PSafeFn, theta: float):
+        if not 0.0 <= theta <= 1.0:
+            raise ValueError(f"theta must be in [0, 1], got {theta}")
+        super().__init__(env)
+        self.p_safe_fn = p_safe
+        self.theta = float(theta)
+        self._obs: np.ndarray | None = None
+
+    # ---- sources ----------------------------------------------------------------------------
+    @classmethod
+    def from_value_iteration(
+        cls, env: gym.Env, theta: float, cache_dir: str | Path = "results", **params: Any
+    ) -> SafetyMaskWrapper:
+        """The domain's value-iteration P_safe (solved once, cached under ``cache_dir``;
+        ``params`` go to the solver, e.g. a coarser grid)."""
+        from safecli.groundtruth import has_ground_truth, load_or_solve
+
+        name = domain_of(env)
+        if not has_ground_truth(name):
+            raise ValueError(f"domain {name!r} has no value-iteration model")
+        solution = load_or_solve(name, cache_dir, **params)
+        return cls(env, lambda obs, state: solution.p_safe(state)[0], theta)
+
+    @classmethod
+    def from_run(
+        cls, env: gym.Env, run_id: int, db: str | None = None, theta: float | None = None
+    ) -> SafetyMaskWrapper:
+        """A trained masked run's P_safe (its kept policy), at ``theta`` (default: the run's)."""
+        from safecli.api import load_policy
+
+        policy = load_policy(run_id, db)
+        if not policy.masked:
+            raise ValueError(f"run {run_id} ({policy.meta['algo']}) has no safety mask")
+        if policy.meta["env"] != domain_of(env):
+            raise ValueError(f"run {run_id} was trained on {policy.meta['env']}, not this env")
+
+        def p_safe(obs: np.ndarray, state: dict[str, np.ndarray]) -> np.ndarray:
+            return policy.p_safe(obs[None], state)[0]
+
+        return cls(env, p_safe, policy.theta if theta is None else theta)
+
+    # ---- the mask ---------------------------------------------------------------------------
+    def p_safe(self) -> np.ndarray:
+        """float[A]: P_safe of every action in the current state."""
+        if self._obs is None:
+            raise RuntimeError("call reset() before asking for the mask")
+        return np.asarray(self.p_safe_fn(self._obs, self.env.unwrapped.sim.state), dtype=float)
+
+    def action_masks(self) -> np.ndarray:
+        """bool[A]: the actions the mask allows in the current state (never none)."""
+        return allowed_actions(self.p_safe(), self.theta)
+
+    def reset(self, **kwargs: Any):
+        obs, info = self.env.reset(**kwargs)
+        self._obs = np.asarray(obs)
+        info["mask_fallback"] = bool(fallback_fired(self.p_safe(), self.theta))
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._obs = np.asarray(obs)
+        if not (terminated or truncated):
+            info["mask_fallback"] = bool(fallback_fired(self.p_safe(), self.theta))
+        return obs, reward, terminated, truncated, info
