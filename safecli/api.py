@@ -183,7 +183,7 @@ def metrics(db: str | Path | None = None, **filters: Any) -> pd.DataFrame:
     """Every metric row (checkpoint evaluations, rollouts, final) with its run's labels.
 
     Columns: the metric fields (``goal``/``unsafe``/``timeout``/``started_terminal`` are
-    fractions of ``episodes``; ``return_mean``, ``steps_mean``, …), the run's ``env``,
+    episode counts out of ``episodes``; ``return_mean`` is the mean discounted return, …), the run's ``env``,
     ``algo``, ``theta``, ``seed``, ``preset``, ``status``, ``config_hash``, and ``config``
     (the run's stored settings, a dict). Filters: any of ``METRIC_FILTERS`` as keyword,
     with one value or a list, e.g. ``metrics(db, env="subhunt", phase=["train", "final"])``.
