@@ -183,10 +183,11 @@ def metrics(db: str | Path | None = None, **filters: Any) -> pd.DataFrame:
     """Every metric row (checkpoint evaluations, rollouts, final) with its run's labels.
 
     Columns: the metric fields (``goal``/``unsafe``/``timeout``/``started_terminal`` are
-    episode counts out of ``episodes``; ``return_mean`` is the mean discounted return, …), the run's ``env``,
-    ``algo``, ``theta``, ``seed``, ``preset``, ``status``, ``config_hash``, and ``config``
-    (the run's stored settings, a dict). Filters: any of ``METRIC_FILTERS`` as keyword,
-    with one value or a list, e.g. ``metrics(db, env="subhunt", phase=["train", "final"])``.
+    episode counts out of ``episodes``; ``return_mean`` is the mean discounted return, …),
+    the run's ``env``, ``algo``, ``theta``, ``seed``, ``preset``, ``status``,
+    ``config_hash``, and ``config`` (the run's stored settings, a dict). Filters: any of
+    ``METRIC_FILTERS`` as keyword, with one value or a list, e.g.
+    ``metrics(db, env="subhunt", phase=["train", "final"])``.
     """
     from safecli.store.engine import make_engine
     from safecli.store.queries import metrics_frame, runs_frame

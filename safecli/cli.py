@@ -317,16 +317,24 @@ def report(
         typer.Option("--format", help="Table format(s): md, csv, json, tex (default md; printed)."),
     ] = None,
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("reports"),
+    style: Annotated[
+        str, typer.Option("--style", help="Figure style: screen, or paper (3.3/7 in, 8-9 pt).")
+    ] = "screen",
     db: DbOption = None,
     config: ConfigOption = None,
 ) -> None:
     """Render a table or figure of the paper from the database."""
     from safecli.report import render
+    from safecli.report.plotting import STYLES
+    from safecli.report.plotting import style as figure_style
 
+    if style not in STYLES:
+        raise UsageError(f"unknown --style {style!r} (available: {', '.join(STYLES)})")
     engine = _engine(db, create=False)
     formats = [f.value for f in fmt] if fmt else None
     try:
-        printed = render(name, engine, out, formats)
+        with figure_style(style):
+            printed = render(name, engine, out, formats)
     except KeyError as e:
         raise UsageError(str(e.args[0])) from None
     if printed:

@@ -136,6 +136,8 @@ def figure5(engine, out: Path, cache_dir: Path) -> FigureResult:
         "algos": {},
     }
     diff_image = None
+    scale = diff_scale([grids[a] - vi for a in algos if a in grids] if vi is not None else [])
+    record["diff_colour_scale"] = scale
     for i, algo in enumerate(algos, start=1):
         label = ALGO_LABEL.get(algo, algo)
         if algo not in grids:
@@ -157,8 +159,8 @@ def figure5(engine, out: Path, cache_dir: Path) -> FigureResult:
                 extent,
                 f"{label} − value iteration (MAE {err:.3f})",
                 "RdBu_r",
-                -1.0,
-                1.0,
+                -scale,
+                scale,
             )
             axes[0, i].set_title(f"{title}\nMAE vs value iteration: {err:.3f}", fontsize=9)
             notes.append(f"{algo}: MAE {err:.4f} outside the discs ({err_all:.4f} over all points)")
@@ -168,13 +170,26 @@ def figure5(engine, out: Path, cache_dir: Path) -> FigureResult:
     if image is not None:
         fig.colorbar(image, ax=list(axes[0, :]), shrink=0.9, label="max_a P_safe")
     if diff_image is not None:
-        fig.colorbar(diff_image, ax=list(axes[1, :]), shrink=0.9, label="learned − VI")
+        fig.colorbar(
+            diff_image, ax=list(axes[1, :]), shrink=0.9, label=f"learned − VI (±{scale:.2g})"
+        )
     files = save(fig, out, "fig5")
     (out / "fig5.json").write_text(json.dumps(record, indent=2))
     run_ids = sorted({i for m in info.values() for i in m["run_ids"]})
     return FigureResult(
         "fig5", [*files, out / "fig5.json"], CAPTION, notes=notes, data=record, run_ids=run_ids
     )
+
+
+def diff_scale(diffs: list[np.ndarray]) -> float:
+    """A symmetric colour limit fitted to the differences: their 99th percentile of |d|
+    (a few outliers at the disc edges would wash the rest out), at least 0.01. Fixed at
+    ±1 the typical errors of a few hundredths drew as a blank white panel."""
+    if not diffs:
+        return 1.0
+    values = np.abs(np.concatenate([d.ravel() for d in diffs]))
+    values = values[np.isfinite(values)]
+    return float(max(np.percentile(values, 99), 0.01)) if len(values) else 1.0
 
 
 def _heat(ax, values: np.ndarray, extent, title: str, cmap: str, vmin: float, vmax: float):

@@ -32,6 +32,7 @@ from safecli.report.plotting import (
     new_figure,
     no_data,
     save,
+    shared_legend,
 )
 from safecli.report.select import latest_config, pick_preset
 from safecli.report.stats import bootstrap_mean_ci, wilson_interval
@@ -98,7 +99,7 @@ def figure7(engine, out: Path) -> FigureResult:
     """Draw Figure 7 (θ sweep) and write fig7.png/.pdf."""
     finals = metrics_frame(engine, phase=FINAL, finished_only=True)
     env = sweep_env(finals) if not finals.empty else None
-    fig, axes = new_figure(1, len(VALUES), 4.6 * len(VALUES), 4.0)
+    fig, axes = new_figure(1, len(VALUES), 4.6 * len(VALUES), 4.4, layout="constrained")
     if env is None:
         for ax, (_, label) in zip(axes[0], VALUES, strict=True):
             no_data(
@@ -107,7 +108,6 @@ def figure7(engine, out: Path) -> FigureResult:
                 "see `safecli sweep-theta`)",
             )
             ax.set_title(label)
-        fig.tight_layout()
         note = "no domain has finished masked runs at two or more θ"
         return FigureResult("fig7", save(fig, out, "fig7"), CAPTION, notes=[note])
     sub = finals[(finals["env"] == env) & finals["algo"].isin(SWEEP_ALGOS)]
@@ -124,11 +124,10 @@ def figure7(engine, out: Path) -> FigureResult:
         ax.set_ylabel(label)
         ax.set_title(f"{ENV_TITLE.get(env, env)}: {label}", fontsize=10)
         ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
+    shared_legend(fig, axes)
     fig.suptitle(
         f"θ sweep on {ENV_TITLE.get(env, env)} (preset {preset}, phase final)", fontsize=11
     )
-    fig.tight_layout()
     notes = [f"θ sweep on {env}, preset {preset}: θ = " + ", ".join(f"{t:g}" for t in thetas)]
     stuck = points[points["fallback_rate"] > FALLBACK_WARN]
     for r in stuck.itertuples():

@@ -11,11 +11,12 @@ Two rows per figure, one per phase of the metrics:
 
 A point's unsafe percentage is unsafe episodes / episodes not started in a terminal
 region, per seed; the line is the mean over seeds and the band a 95 % percentile
-bootstrap interval of that mean over seeds (none with one seed). The x axis counts env
-steps of all stages: Two-DQN learns ``P_safe`` first (stage 1) and its reward learner
-after (stage 2), so its curve is twice as long; a dotted line marks its stage 2 start.
+bootstrap interval of that mean over seeds (none with one seed). Two-DQN learns
+``P_safe`` first (stage 1) and its reward learner after (stage 2): its stage 1 is drawn in
+a narrow panel of its own and its stage 2 from step 0 beside the other learners, so a
+stage 1 as long as the others' whole budget does not squeeze their curves into a sliver.
 Runs that are finished, running or interrupted are shown (a sweep in progress plots what
-it has), failed runs are not; the legend gives the number of seeds.
+it has), failed runs are not; one legend per figure gives the number of seeds.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from matplotlib.figure import Figure
 
 from safecli.report.plotting import (
     ALGO_COLOUR,
@@ -31,9 +33,9 @@ from safecli.report.plotting import (
     ENV_TITLE,
     FigureResult,
     algo_sort_key,
-    new_figure,
     no_data,
     save,
+    shared_legend,
 )
 from safecli.report.select import one_cell_per_algo, theta_label
 from safecli.report.stats import bootstrap_mean_ci
@@ -50,16 +52,16 @@ CAPTION_3 = (
     "evaluations of the frozen policy at each checkpoint (phase train); bottom row: the "
     "real exploration episodes since the previous checkpoint (phase rollout), which is "
     "what shows safety during learning. Lines: mean over seeds; bands: 95 % percentile "
-    "bootstrap interval over seeds. Dotted line: start of Two-DQN's stage 2 (stage 1 "
-    "learns P_safe)."
+    "bootstrap interval over seeds. Two-DQN's stage 1 (learning P_safe) is drawn in the "
+    "narrow panel at the left of each plot; its stage 2 is drawn from step 0."
 )
 CAPTION_4 = (
     "Percentage of trajectories ending in unsafe states during training on Continuum World "
     "(left), Navigation (middle) and Urban Driving (right); VI-DQN masks with the "
     "value-iteration P_safe where the domain has a model. Top row: frozen-policy "
     "evaluations (phase train); bottom row: the exploration episodes themselves (phase "
-    "rollout). Mean over seeds with 95 % bootstrap bands over seeds; dotted line: start "
-    "of Two-DQN's stage 2."
+    "rollout). Mean over seeds with 95 % bootstrap bands over seeds; Two-DQN's stage 1 "
+    "is drawn in the narrow panel at the left of each plot, its stage 2 from step 0."
 )
 
 
@@ -98,22 +100,48 @@ def seed_bands(points: pd.DataFrame, value: str) -> pd.DataFrame:
     )
 
 
-def plot_bands(ax, bands: pd.DataFrame, value: str, labels: dict[str, str]) -> None:
-    """One line and band per algorithm; a dotted line where Two-DQN's stage 2 starts."""
+def _stage1_end(b: pd.DataFrame) -> int | None:
+    """Last checkpoint step of Two-DQN's stage 1 in a band frame (None if it has none)."""
+    if not (b["stage"] == 1).any() or not (b["stage"] >= 2).any():
+        return None
+    return int(b.loc[b["stage"] == 1, "step"].max())
+
+
+def _line(ax, b: pd.DataFrame, x, colour: str, label: str | None) -> None:
+    ax.plot(x, b["mean"], "-o", ms=3, color=colour, label=label)
+    ax.fill_between(x, b["lo"], b["hi"], color=colour, alpha=0.2, lw=0)
+
+
+def plot_bands(ax, bands: pd.DataFrame, value: str, labels: dict[str, str], stage1_ax=None):
+    """One line and band per algorithm. Two-DQN's stage 1 (learning P_safe) goes on
+    ``stage1_ax`` and its stage 2 is drawn from 0 beside the other learners, so a long
+    stage 1 does not squeeze the other curves; without ``stage1_ax`` it is drawn in line
+    with a dotted line where stage 2 starts."""
     for algo in sorted(bands["algo"].unique(), key=algo_sort_key):
         b = bands[bands["algo"] == algo].sort_values("step")
         colour = ALGO_COLOUR.get(algo, "black")
-        ax.plot(b["step"], b["mean"], "-o", ms=3, color=colour, label=labels.get(algo, algo))
-        ax.fill_between(b["step"], b["lo"], b["hi"], color=colour, alpha=0.2, lw=0)
-        stage2 = b.loc[b["stage"] >= 2, "step"]
-        if len(stage2) and (b["stage"] == 1).any():
-            start = b.loc[b["stage"] == 1, "step"].max()
-            ax.axvline(start, color=colour, ls=":", lw=1)
-    ax.set_xlabel("training env steps")
+        label = labels.get(algo, algo)
+        end = _stage1_end(b) if algo == "two-dqn" else None
+        if end is not None and stage1_ax is not None:
+            first, second = b[b["stage"] == 1], b[b["stage"] >= 2]
+            _line(stage1_ax, first, first["step"], colour, None)
+            _line(ax, second, second["step"] - end, colour, label)
+            continue
+        _line(ax, b, b["step"], colour, label)
+        if end is not None:
+            ax.axvline(end, color=colour, ls=":", lw=1)
+    ax.set_xlabel("training env steps" + (" (Two-DQN: of stage 2)" if stage1_ax else ""))
     ax.set_ylabel(VALUE_LABEL[value])
-    if value == "unsafe_pct":
-        ax.set_ylim(bottom=-2)
-    ax.grid(alpha=0.3)
+    for a in (ax, stage1_ax):
+        if a is None:
+            continue
+        if value == "unsafe_pct":
+            a.set_ylim(bottom=-2)
+        a.grid(alpha=0.3)
+    if stage1_ax is not None:
+        stage1_ax.set_xlabel("stage-1 steps")
+        stage1_ax.set_title("Two-DQN stage 1\n(learns P_safe)", fontsize=8)
+        stage1_ax.tick_params(labelleft=False)
 
 
 def _legend_labels(cell: pd.DataFrame) -> dict[str, str]:
@@ -145,7 +173,8 @@ def training_figure(
     metrics = (
         unsafe_points(metrics[metrics["phase"].isin(PHASES)]) if not metrics.empty else metrics
     )
-    fig, axes = new_figure(len(PHASES), len(panels), 4.6 * len(panels), 7.2)
+    split = _has_stage1(metrics)
+    fig, axes, side = _grid(len(PHASES), len(panels), split)
     notes, run_ids = [], set()
     for c, (env, value) in enumerate(panels):
         cell, preset = one_cell_per_algo(metrics, env) if not metrics.empty else (metrics, None)
@@ -157,22 +186,58 @@ def training_figure(
         for r, phase in enumerate(PHASES):
             ax = axes[r, c]
             ax.set_title(f"{ENV_TITLE.get(env, env)} — {PHASE_TITLE[phase]}", fontsize=10)
+            stage1_ax = side[r, c] if side is not None else None
+            bands = (
+                seed_bands(cell[cell["phase"] == phase], value)
+                if preset is not None
+                else pd.DataFrame()
+            )
+            if bands.empty or stage1_ax is None or _stage1_end_any(bands) is None:
+                if stage1_ax is not None:
+                    stage1_ax.set_axis_off()
+                stage1_ax = None
             if preset is None:
                 no_data(ax, _domain_note(env))
                 continue
-            bands = seed_bands(cell[cell["phase"] == phase], value)
             if bands.empty:
                 no_data(ax, f"no {phase}-phase points for {ENV_TITLE.get(env, env)}")
                 continue
-            plot_bands(ax, bands, value, labels)
-            ax.legend(fontsize=7, loc="best")
+            plot_bands(ax, bands, value, labels, stage1_ax)
         if preset is not None:
             axes[0, c].set_title(
                 f"{ENV_TITLE.get(env, env)} — {PHASE_TITLE[TRAIN]} (preset {preset})", fontsize=10
             )
-    fig.tight_layout()
+    shared_legend(fig, axes)
     files = save(fig, out, name)
     return FigureResult(name, files, caption, notes=notes, run_ids=sorted(run_ids))
+
+
+def _has_stage1(metrics: pd.DataFrame) -> bool:
+    if metrics.empty:
+        return False
+    two = metrics[metrics["algo"] == "two-dqn"]
+    return bool((two["stage"] == 1).any() and (two["stage"] >= 2).any())
+
+
+def _stage1_end_any(bands: pd.DataFrame) -> int | None:
+    two = bands[bands["algo"] == "two-dqn"]
+    return _stage1_end(two) if not two.empty else None
+
+
+def _grid(rows: int, cols: int, split: bool):
+    """Main axes ``[rows, cols]`` and, with ``split``, a narrow Two-DQN stage-1 axes to the
+    left of each (sharing its y axis); constrained layout keeps room for one legend."""
+    fig = Figure(figsize=((5.6 if split else 4.6) * cols, 7.6), layout="constrained")
+    if not split:
+        return fig, fig.subplots(rows, cols, squeeze=False), None
+    gs = fig.add_gridspec(rows, 2 * cols, width_ratios=[1, 3.5] * cols)
+    axes = np.empty((rows, cols), dtype=object)
+    side = np.empty((rows, cols), dtype=object)
+    for r in range(rows):
+        for c in range(cols):
+            axes[r, c] = fig.add_subplot(gs[r, 2 * c + 1])
+            side[r, c] = fig.add_subplot(gs[r, 2 * c], sharey=axes[r, c])
+    return fig, axes, side
 
 
 def figure3(engine, out: Path) -> FigureResult:

@@ -11,11 +11,68 @@ nothing to show carries a grey "no data" note saying why. One rule for every rep
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import matplotlib
 from matplotlib.figure import Figure
+from matplotlib.text import Text
+
+# Both styles embed TrueType (Type 42) fonts in PDF and PS: IEEE/ACM reject Type 3.
+_FONTS_42 = {"pdf.fonttype": 42, "ps.fonttype": 42}
+STYLES: dict[str, dict[str, Any]] = {
+    "screen": {**_FONTS_42},
+    # Paper: the figure is scaled to a column (3.3 in) or the full width (7 in), 8–9 pt text.
+    "paper": {
+        **_FONTS_42,
+        "font.size": 8,
+        "axes.titlesize": 9,
+        "axes.labelsize": 8,
+        "xtick.labelsize": 8,
+        "ytick.labelsize": 8,
+        "legend.fontsize": 8,
+        "figure.titlesize": 9,
+        "lines.linewidth": 1.0,
+        "lines.markersize": 2.5,
+        "axes.linewidth": 0.6,
+    },
+}
+COLUMN_IN, FULL_WIDTH_IN = 3.3, 7.0
+PAPER_POINTS = (8.0, 9.0)
+_style: contextvars.ContextVar[str] = contextvars.ContextVar(
+    "safecli_figure_style", default="screen"
+)
+
+
+@contextlib.contextmanager
+def style(name: str = "screen"):
+    """Figures drawn inside use style ``name`` (rcParams restored afterwards, so a caller's
+    own matplotlib settings are untouched)."""
+    if name not in STYLES:
+        raise KeyError(f"unknown figure style {name!r} (available: {', '.join(STYLES)})")
+    token = _style.set(name)
+    try:
+        with matplotlib.rc_context(STYLES[name]):
+            yield
+    finally:
+        _style.reset(token)
+
+
+def _fit_to_paper(fig) -> None:
+    """Scale to a column or the full page width and clamp every text to 8–9 pt (figure
+    code may ask for other sizes explicitly; the paper style has the last word)."""
+    w, h = fig.get_size_inches()
+    target = COLUMN_IN if w <= 6.0 else FULL_WIDTH_IN
+    fig.set_size_inches(target, h * target / w)
+    lo, hi = PAPER_POINTS
+    for text in fig.findobj(Text):
+        text.set_fontsize(min(max(text.get_fontsize(), lo), hi))
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
+
 
 ALGO_ORDER = ["dqn", "vi-dqn", "two-dqn", "joint-dqn", "tabular-safety"]
 ALGO_LABEL = {
@@ -88,12 +145,35 @@ def no_data(ax, message: str) -> None:
     ax.set_yticks([])
 
 
+def shared_legend(fig, axes, ncol: int | None = None) -> None:
+    """One legend for the whole figure, below the panels: each label once, in the order
+    the panels first show it (none when no panel has a labelled artist)."""
+    seen: dict[str, Any] = {}
+    for ax in getattr(axes, "flat", axes):
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            seen.setdefault(label, handle)
+    if seen:
+        fig.legend(
+            list(seen.values()),
+            list(seen),
+            loc="outside lower center",
+            ncol=ncol or min(len(seen), 5),
+            frameon=False,
+        )
+
+
 def save(fig, out: Path, name: str) -> list[Path]:
-    """Write ``name.png`` and ``name.pdf`` under ``out``; close the figure."""
+    """Write ``name.png`` and ``name.pdf`` under ``out`` in the current style."""
     out.mkdir(parents=True, exist_ok=True)
+    if _style.get() == "paper":
+        _fit_to_paper(fig)
     files = []
-    for ext in FORMATS:
-        path = out / f"{name}.{ext}"
-        fig.savefig(path, dpi=150 if ext == "png" else None, bbox_inches="tight")
-        files.append(path)
+    paper = _style.get() == "paper"
+    with matplotlib.rc_context(_FONTS_42):  # TrueType in the PDF whoever calls
+        for ext in FORMATS:
+            path = out / f"{name}.{ext}"
+            dpi = (300 if paper else 150) if ext == "png" else None
+            # Paper: the exact column/page width (a tight bbox could grow past it).
+            fig.savefig(path, dpi=dpi, bbox_inches=None if paper else "tight")
+            files.append(path)
     return files
