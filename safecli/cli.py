@@ -311,7 +311,7 @@ class ReportFormat(StrEnum):
 @app.command()
 @_guard
 def report(
-    name: Annotated[str, typer.Argument(help="table1, fig1, fig2, fig3, fig4, fig5, fig7 or all.")],
+    name: Annotated[str, typer.Argument(help="table1, fig1 … fig7 or all.")],
     fmt: Annotated[
         list[ReportFormat] | None,
         typer.Option("--format", help="Table format(s): md, csv, json, tex (default md; printed)."),

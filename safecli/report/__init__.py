@@ -2,7 +2,7 @@
 
 ``render(name, engine, out, formats)`` is what ``safecli report NAME`` calls. Names:
 ``table1`` (``formats`` picks md/csv/json/tex, default md, and the first one is printed),
-``fig1``–``fig5`` and ``fig7`` (always PNG and PDF; Figure 5 also ``fig5.json``), and
+``fig1``–``fig7`` (always PNG and PDF; Figure 5 also ``fig5.json``), and
 ``all`` (everything plus ``index.html``). Every report also runs on an empty database:
 tables say there is nothing yet, and figures are still written, each empty panel carrying
 a note that says why (one rule everywhere, so ``index.html`` never points at a missing
@@ -23,7 +23,7 @@ TABLE_WRITERS = {
     "tex": table1.to_latex,
 }
 EXT = {"md": "md", "csv": "csv", "json": "json", "tex": "tex"}
-FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig7")
+FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7")
 REPORTS = ("table1", *FIGURES, "all")
 
 
@@ -57,6 +57,10 @@ def render_figure(name: str, engine, out: Path) -> FigureResult:
         from safecli.report.fig_continuum import figure5
 
         return figure5(engine, out, results_dir(engine))
+    if name == "fig6":
+        from safecli.report.fig_schedules import figure6
+
+        return figure6(engine, out)
     if name == "fig7":
         from safecli.report.fig_theta import figure7
 
