@@ -452,6 +452,30 @@ def sweep_theta(
     raise typer.Exit(code)
 
 
+class ExportFormat(StrEnum):
+    csv = "csv"
+    parquet = "parquet"
+    tensorboard = "tensorboard"
+
+
+@app.command()
+@_guard
+def export(
+    fmt: Annotated[
+        ExportFormat, typer.Option("--format", help="csv, parquet, or tensorboard event files.")
+    ] = ExportFormat.csv,
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("export"),
+    db: DbOption = None,
+) -> None:
+    """Every metric row with its run's labels (csv/parquet), or TensorBoard event files,
+    one directory per run."""
+    from safecli.export import export as write_export
+
+    engine = _engine(db, create=False)
+    for path in write_export(engine, fmt.value, out):
+        typer.echo(f"export: wrote {path}")
+
+
 def main() -> None:
     try:
         app()

@@ -1,0 +1,84 @@
+"""``safecli export``: every metric row with its run's labels, for tools outside safecli.
+
+- ``csv`` / ``parquet``: one file, ``metrics.csv`` / ``metrics.parquet``, one row per
+  (run, step, phase) with the metric fields and the run's env, algo, θ, seed, preset,
+  status, config hash and its stored settings (``config_json``);
+- ``tensorboard``: one event-file directory per run, ``<env>/<algo>[-theta<θ>]/seed<S>-run<ID>``
+  (so TensorBoard's run selector groups seeds of one cell), scalars ``<phase>/<metric>``
+  at the env step, with the unsafe and goal shares as percentages of decided episodes.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+
+FORMATS = ("csv", "parquet", "tensorboard")
+# Scalars written to TensorBoard per metric row (besides the derived percentages).
+SCALARS = ("return_mean", "return_std", "steps_mean", "mask_fallback_rate", "episodes")
+
+
+def export_frame(engine) -> pd.DataFrame:
+    """Metric rows joined with their run's labels and stored configuration."""
+    from safecli.store.queries import metrics_frame, runs_frame
+
+    df = metrics_frame(engine)
+    if df.empty:
+        return df.assign(config_json=pd.Series(dtype=str))
+    runs = runs_frame(engine, with_config=True)[["run_id", "config_json", "status"]]
+    df = df.drop(columns=["status"]).merge(runs, on="run_id", how="left")
+    decided = (df["episodes"] - df["started_terminal"]).where(lambda d: d > 0)
+    df["unsafe_pct"] = 100.0 * df["unsafe"] / decided
+    df["goal_pct"] = 100.0 * df["goal"] / decided
+    return df
+
+
+def export(engine, fmt: str, out: Path) -> list[Path]:
+    """Write the export in ``fmt`` under ``out``; return the files written."""
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown export format {fmt!r} (available: {', '.join(FORMATS)})")
+    df = export_frame(engine)
+    out.mkdir(parents=True, exist_ok=True)
+    if fmt == "csv":
+        path = out / "metrics.csv"
+        df.to_csv(path, index=False)
+        return [path]
+    if fmt == "parquet":
+        path = out / "metrics.parquet"
+        df.to_parquet(path, index=False)
+        return [path]
+    return _tensorboard(df, out)
+
+
+def run_dir(row) -> str:
+    cell = row.algo if pd.isna(row.theta) else f"{row.algo}-theta{row.theta:g}"
+    return f"{row.env}/{cell}/seed{int(row.seed)}-run{int(row.run_id)}"
+
+
+def _tensorboard(df: pd.DataFrame, out: Path) -> list[Path]:
+    from torch.utils.tensorboard import SummaryWriter
+
+    dirs = []
+    for _, g in df.groupby("run_id", sort=True):
+        first = g.iloc[0]
+        path = out / run_dir(first)
+        dirs.append(path)
+        for old in path.glob("events.out.tfevents.*"):  # a re-export replaces, not appends
+            old.unlink()
+        with SummaryWriter(log_dir=str(path)) as w:
+            w.add_text("config", "```\n" + _pretty(first["config_json"]) + "\n```", 0)
+            for r in g.sort_values(["phase", "step"]).itertuples():
+                for name in ("unsafe_pct", "goal_pct", *SCALARS):
+                    value = getattr(r, name)
+                    if value is not None and not pd.isna(value):
+                        w.add_scalar(f"{r.phase}/{name}", float(value), int(r.step))
+    return dirs
+
+
+def _pretty(config_json: str | None) -> str:
+    try:
+        return json.dumps(json.loads(config_json or "{}"), indent=2, sort_keys=True)
+    except ValueError:
+        return str(config_json)
