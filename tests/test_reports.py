@@ -16,7 +16,7 @@ import pytest
 
 from tests.conftest import TINY_TOML, run_cli
 
-FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig7")
+FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7")
 
 # The shared tiny config, with the masked runs at the paper's θ.
 REPORT_TOML = TINY_TOML.replace("thetas = [0.9]", "thetas = [0.99]")
@@ -239,7 +239,7 @@ def test_every_report_runs_on_an_empty_database(empty_db, tmp_path):
 
 
 def test_unknown_report_name_is_a_usage_error(empty_db, tmp_path):
-    done = safecli("report", "fig6", "--db", empty_db, "--out", str(tmp_path))
+    done = safecli("report", "fig8", "--db", empty_db, "--out", str(tmp_path))
     assert done.returncode == 2
     assert "unknown report" in done.stderr
 

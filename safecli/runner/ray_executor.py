@@ -17,12 +17,15 @@ Choices the issue leaves open:
   up to ``TASK_RETRIES`` times. A retry is safe: the dead worker's runs count as
   interrupted (see `safecli.store.runs.is_interrupted`), so the retry claims them again and
   resumes from the last checkpoint; every write is an upsert on a natural key.
+* Before any job is sent, every alive node must see the driver's results folder (see
+  `safecli.runner.shared_results`); jobs carry it as an absolute path.
 * Worker output is not forwarded to this terminal (it would tear the progress bars);
   errors come back as each job's outcome instead.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import socket
 from typing import Any
@@ -33,6 +36,7 @@ from sqlalchemy import Engine
 from safecli.config import ConfigError
 from safecli.runner.executor import _with_progress
 from safecli.runner.job import Job, JobOutcome, run_job
+from safecli.runner.shared_results import check_shared_results
 
 # Retries of a task whose worker process died; application errors are not retried
 # (run_job records them on the runs and returns them).
@@ -123,6 +127,12 @@ def run_ray(
 ) -> list[JobOutcome]:
     """Run every job as a Ray task; return their outcomes (a lost task is a failed job)."""
     ray = start_ray(address)
+    try:
+        folders = {j.results_dir: check_shared_results(ray, j.results_dir) for j in jobs}
+    except BaseException:
+        ray.shutdown()
+        raise
+    jobs = [dataclasses.replace(j, results_dir=str(folders[j.results_dir])) for j in jobs]
 
     def body() -> list[JobOutcome]:
         task = _remote_run_job(ray)
