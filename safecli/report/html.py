@@ -28,10 +28,37 @@ table { border-collapse: collapse; margin: .5em 0 1em; font-size: .9em; }
 th, td { border: 1px solid #ccc; padding: .25em .6em; text-align: right; }
 th { background: #f3f3f3; } td.l, th.l { text-align: left; }
 figure { margin: 1.5em 0; } figure img { max-width: 100%; border: 1px solid #eee; }
-figcaption { font-size: .92em; max-width: 95ch; } .note { color: #a33; font-size: .9em; }
+figcaption { font-size: .92em; max-width: 95ch; }
+.note { color: #444; background: #f4f6f8; border-left: 3px solid #9ab; padding: .15em .5em;
+margin: .2em 0; font-size: .9em; }
+.note.problem { color: #a33; background: #fbeeee; border-left-color: #c55; }
 .partial { color: #a60; } details { margin: .3em 0; } pre { background: #f7f7f7;
 padding: .6em; overflow-x: auto; font-size: .85em; } .muted { color: #777; }
+.scroll { overflow-x: auto; max-width: 100%; } nav.toc { font-size: .92em; }
+nav.toc ol { columns: 2; max-width: 70ch; } td details summary { cursor: pointer; }
+@media (max-width: 700px) { body { margin: 1em .6em; } nav.toc ol { columns: 1; } }
 """
+# A note is shown in red only when it reports a problem; "no data yet" notes are neutral.
+PROBLEM_WORDS = ("error", "fail", "missing", "not available", "cannot")
+
+
+def _note(text: str) -> str:
+    problem = any(w in text.lower() for w in PROBLEM_WORDS)
+    return f"<div class='note{' problem' if problem else ''}'>{escape(text)}</div>"
+
+
+def _scroll(html: str) -> str:
+    """Wide tables scroll sideways inside the page instead of widening it."""
+    return f"<div class='scroll'>{html}</div>"
+
+
+def _seed_intervals(r) -> str:
+    """Per-seed Wilson 95 % intervals of the unsafe %, folded away until asked for."""
+    intervals = getattr(r, "unsafe_wilson_per_seed", None) or []
+    if not intervals:
+        return "—"
+    items = "".join(f"<li>[{lo:.2f}, {hi:.2f}]</li>" for lo, hi in intervals)
+    return f"<details><summary>{len(intervals)} seeds</summary><ol start='0'>{items}</ol></details>"
 
 
 def _fmt(value, digits: int) -> str:
@@ -54,29 +81,55 @@ def table1_html(df: pd.DataFrame) -> str:
     parts = []
     for preset, p in df.groupby("preset", sort=False):
         parts.append(f"<h3>preset <code>{escape(str(preset))}</code></h3>")
-        parts.append(
+        rows = [
             "<table><tr><th class='l'>domain</th><th class='l'>algorithm</th>"
             "<th>θ</th><th>return [95 % CI]</th><th>unsafe % [95 % CI]</th>"
-            "<th>seeds</th><th>episodes</th></tr>"
-        )
+            "<th>seeds</th><th>episodes</th><th class='l'>unsafe % per seed (Wilson)</th></tr>"
+        ]
+        best = _best_cells(p)
         for r in p.itertuples():
             theta = "—" if r.theta is None or r.theta != r.theta else f"{r.theta:g}"
             partial = " <span class='partial'>(partial)</span>" if r.partial else ""
-            parts.append(
+            ret = _interval(r.return_mean, r.return_ci, 3)
+            uns = _interval(r.unsafe_pct, r.unsafe_ci, 2)
+            if (r.env, r.algo, "return") in best:
+                ret = f"<b>{ret}</b>"
+            if (r.env, r.algo, "unsafe") in best:
+                uns = f"<b>{uns}</b>"
+            rows.append(
                 f"<tr><td class='l'>{escape(ENV_TITLE.get(r.env, r.env))}</td>"
                 f"<td class='l'>{escape(ALGO_LABEL.get(r.algo, r.algo))}{partial}</td>"
-                f"<td>{theta}</td><td>{_interval(r.return_mean, r.return_ci, 3)}</td>"
-                f"<td>{_interval(r.unsafe_pct, r.unsafe_ci, 2)}</td>"
-                f"<td>{r.seeds}/{r.seeds_planned}</td><td>{r.episodes}</td></tr>"
+                f"<td>{theta}</td><td>{ret}</td><td>{uns}</td>"
+                f"<td>{r.seeds}/{r.seeds_planned}</td><td>{r.episodes}</td>"
+                f"<td class='l'>{_seed_intervals(r)}</td></tr>"
             )
-        parts.append("</table>")
+        rows.append("</table>")
+        parts.append(_scroll("".join(rows)))
     parts.append(
         "<p class='muted'>Mean over seeds with a 95 % percentile-bootstrap interval over "
         "seeds. Return: discounted. Unsafe %: unsafe episodes over episodes not started in "
         "a terminal region. Partial: not every planned seed has finished, or fewer final "
-        "episodes than configured.</p>"
+        "episodes than configured. Bold: the best complete cell of the domain, as in "
+        "table1.md. Per seed: each seed's Wilson 95 % interval of its unsafe %.</p>"
     )
     return "\n".join(parts)
+
+
+def _best_cells(p: pd.DataFrame) -> set[tuple[str, str, str]]:
+    """(env, algo, column) of the best complete cell per domain: highest return, lowest
+    unsafe % (the rule of table1.md's bold)."""
+    best = set()
+    for env, g in p.groupby("env", sort=False):
+        done = g[~g["partial"] & g["return_mean"].notna()]
+        if done.empty:
+            continue
+        for r in done[done["return_mean"] == done["return_mean"].max()].itertuples():
+            best.add((env, r.algo, "return"))
+        uns = done[done["unsafe_pct"].notna()]
+        if not uns.empty:
+            for r in uns[uns["unsafe_pct"] == uns["unsafe_pct"].min()].itertuples():
+                best.add((env, r.algo, "unsafe"))
+    return best
 
 
 def figure_html(result: FigureResult) -> str:
@@ -87,7 +140,7 @@ def figure_html(result: FigureResult) -> str:
     img = f"<img src='{escape(png.name)}' alt='{escape(result.name)}'>" if png else ""
     if pdf is not None:
         img = f"<a href='{escape(pdf.name)}'>{img}</a>"
-    notes = "".join(f"<div class='note'>{escape(n)}</div>" for n in result.notes)
+    notes = "".join(_note(n) for n in result.notes)
     links = " ".join(f"<a href='{escape(f.name)}'>{escape(f.name)}</a>" for f in others)
     runs = ""
     if result.run_ids:
@@ -160,6 +213,7 @@ def provenance_html(runs: pd.DataFrame, used: set[int]) -> str:
             f"<td class='l'>{_when(g['finished_at'].max())}</td></tr>"
         )
     rows.append("</table>")
+    rows = [_scroll("".join(rows))]
     detail = sub[
         [
             "run_id",
@@ -178,16 +232,57 @@ def provenance_html(runs: pd.DataFrame, used: set[int]) -> str:
     ]
     rows.append(
         "<details><summary>every run</summary>"
-        + detail.to_html(index=False, na_rep="—", border=0)
+        + _scroll(_run_table(detail).to_html(index=False, na_rep="—", border=0, escape=True))
         + "</details>"
     )
     return "\n".join(rows)
 
 
-def _when(value) -> str:
+def _run_table(detail: pd.DataFrame) -> pd.DataFrame:
+    """The run list as a reader wants it: minutes not microseconds, θ as a number or —,
+    yes/no for the dirty flag, wall time in seconds."""
+    out = detail.copy()
+    for col in ("started_at", "finished_at"):
+        out[col] = [_when(v, html=False) for v in out[col]]
+    out["theta"] = ["—" if t is None or t != t else f"{t:g}" for t in out["theta"]]
+    out["git_dirty"] = [
+        "?" if d is None or d != d else ("yes" if d else "no") for d in out["git_dirty"]
+    ]
+    out["wall_seconds"] = [
+        "—" if w is None or w != w else f"{w:.0f} s" for w in out["wall_seconds"]
+    ]
+    out["git_commit"] = [str(c)[:10] if c else "?" for c in out["git_commit"]]
+    return out.rename(
+        columns={
+            "run_id": "run",
+            "theta": "θ",
+            "git_commit": "commit",
+            "git_dirty": "dirty",
+            "started_at": "started",
+            "finished_at": "finished",
+            "wall_seconds": "wall",
+        }
+    )
+
+
+def _when(value, html: bool = True) -> str:
     if value is None or pd.isna(value):
         return "—"
-    return escape(pd.Timestamp(value).strftime("%Y-%m-%d %H:%M UTC"))
+    text = pd.Timestamp(value).strftime("%Y-%m-%d %H:%M UTC")
+    return escape(text) if html else text
+
+
+def _toc(figures: list[FigureResult]) -> str:
+    items = ["<li><a href='#table1'>Table 1</a></li>"]
+    items += [
+        f"<li><a href='#{escape(r.name)}'>Figure {escape(r.name.removeprefix('fig'))}</a></li>"
+        for r in figures
+    ]
+    items += [
+        "<li><a href='#configuration'>Configuration</a></li>",
+        "<li><a href='#provenance'>Provenance</a></li>",
+    ]
+    return f"<nav class='toc'><b>Contents</b><ol>{''.join(items)}</ol></nav>"
 
 
 def write_index(
@@ -216,11 +311,12 @@ def write_index(
         f" by safecli {escape(str(here['versions'].get('safecli')))} at commit "
         f"<code>{escape(str(here['git_commit']))}</code>"
         f"{' (dirty)' if here['git_dirty'] else ''}; {len(runs)} runs in the database.</p>",
+        _toc(figures),
         "<h2 id='table1'>Table 1</h2>",
         "<p>Average accumulated (discounted) reward and percentage of trajectories ending in "
         f"unsafe states in the final evaluation. {table_links}</p>",
         table1_html(table),
-        "<h2>Figures</h2>",
+        "<h2 id='figures'>Figures</h2>",
         *(figure_html(r) for r in figures),
         "<h2 id='configuration'>Configuration of the runs behind these reports</h2>",
         configurations_html(runs, used) if not runs.empty else "<p class='muted'>No runs.</p>",
@@ -229,6 +325,7 @@ def write_index(
     ]
     page = (
         "<!doctype html><html lang='en'><head><meta charset='utf-8'>"
+        "<meta name='viewport' content='width=device-width, initial-scale=1'>"
         "<title>safecli reports</title><style>"
         + STYLE
         + "</style></head><body>"
