@@ -139,7 +139,7 @@ def plot_bands(ax, bands: pd.DataFrame, value: str, labels: dict[str, str], stag
             a.set_ylim(bottom=-2)
         a.grid(alpha=0.3)
     if stage1_ax is not None:
-        stage1_ax.set_xlabel("stage-1 steps")
+        stage1_ax.set_xlabel("steps")
         stage1_ax.set_title("Two-DQN stage 1\n(learns P_safe)", fontsize=8)
         stage1_ax.tick_params(labelleft=False)
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import textwrap
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -63,13 +64,34 @@ def style(name: str = "screen"):
 
 def _fit_to_paper(fig) -> None:
     """Scale to a column or the full page width and clamp every text to 8–9 pt (figure
-    code may ask for other sizes explicitly; the paper style has the last word)."""
+    code may ask for other sizes explicitly; the paper style has the last word); then wrap
+    axes titles to their axes and fold the shared legend into rows until it fits."""
     w, h = fig.get_size_inches()
     target = COLUMN_IN if w <= 6.0 else FULL_WIDTH_IN
     fig.set_size_inches(target, h * target / w)
     lo, hi = PAPER_POINTS
     for text in fig.findobj(Text):
         text.set_fontsize(min(max(text.get_fontsize(), lo), hi))
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
+    fig.draw_without_rendering()  # lay out once, so axes widths are the final ones
+    for ax in fig.axes:
+        width_pt = ax.get_position().width * target * 72
+        for title in (ax.title, ax._left_title, ax._right_title):
+            if title.get_text():
+                chars = max(8, int(width_pt / (0.55 * title.get_fontsize())))
+                lines = title.get_text().split("\n")
+                title.set_text("\n".join(textwrap.fill(line, chars) for line in lines))
+    renderer = fig._get_renderer()
+    for legend in list(fig.legends):
+        handles, labels = legend.legend_handles, [t.get_text() for t in legend.get_texts()]
+        ncols = legend._ncols
+        # A legend's columns are fixed when it is built: rebuild it with fewer until it fits.
+        while ncols > 1 and legend.get_window_extent(renderer).width > fig.bbox.width * 0.98:
+            ncols -= 1
+            legend.remove()
+            legend = _figure_legend(fig, handles, labels, ncols)
+            fig.draw_without_rendering()
     if fig.get_layout_engine() is None:
         fig.tight_layout()
 
@@ -153,13 +175,11 @@ def shared_legend(fig, axes, ncol: int | None = None) -> None:
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             seen.setdefault(label, handle)
     if seen:
-        fig.legend(
-            list(seen.values()),
-            list(seen),
-            loc="outside lower center",
-            ncol=ncol or min(len(seen), 5),
-            frameon=False,
-        )
+        _figure_legend(fig, list(seen.values()), list(seen), ncol or min(len(seen), 5))
+
+
+def _figure_legend(fig, handles, labels, ncol: int):
+    return fig.legend(handles, labels, loc="outside lower center", ncol=ncol, frameon=False)
 
 
 def save(fig, out: Path, name: str) -> list[Path]:
