@@ -40,7 +40,7 @@ nav.toc ol { columns: 2; max-width: 70ch; } td details summary { cursor: pointer
 @media (max-width: 700px) { body { margin: 1em .6em; } nav.toc ol { columns: 1; } }
 """
 # A note is shown in red only when it reports a problem; "no data yet" notes are neutral.
-PROBLEM_WORDS = ("error", "fail", "missing", "not available", "cannot")
+PROBLEM_WORDS = ("error", "fail", "missing", "cannot")
 
 
 def _note(text: str) -> str:
