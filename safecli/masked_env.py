@@ -52,11 +52,15 @@ class SafetyMaskWrapper(gym.Wrapper):
     # ---- sources ----------------------------------------------------------------------------
     @classmethod
     def from_value_iteration(
-        cls, env: gym.Env, theta: float, cache_dir: str | Path = "results", **params: Any
+        cls, env: gym.Env, theta: float, cache_dir: str | Path | None = None, **params: Any
     ) -> SafetyMaskWrapper:
         """The domain's value-iteration P_safe (solved once, cached under ``cache_dir``;
+        default: the default store's results folder, where ``safecli run`` caches it;
         ``params`` go to the solver, e.g. a coarser grid)."""
         from safecli.groundtruth import has_ground_truth, load_or_solve
+        from safecli.runner.paths import results_dir_for
+
+        cache_dir = results_dir_for(None) if cache_dir is None else cache_dir
 
         name = domain_of(env)
         if not has_ground_truth(name):
