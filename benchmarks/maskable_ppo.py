@@ -74,7 +74,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--theta", type=float, default=0.99)
     ap.add_argument("--eval-episodes", type=int, default=200)
-    ap.add_argument("--cache-dir", default="results", help="where the VI solution is cached")
+    ap.add_argument("--cache-dir", default=None, help="VI cache (default: the default store's)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     gamma = get_domain("subhunt").gamma
