@@ -59,14 +59,10 @@ def _engine(db: str | None, *, create: bool = True):
 
 
 def _results_dir(db: str | None) -> Path:
-    """Checkpoints and caches live beside a SQLite file, else in $SAFECLI_RESULTS or results/."""
-    from safecli.store.engine import parse_url, resolve_url
-    from safecli.store.urls import sqlite_path
+    """The database's results folder (``x.db`` → ``x.results/``; see safecli.runner.paths)."""
+    from safecli.runner.paths import results_dir_for
 
-    file = sqlite_path(parse_url(resolve_url(db)))
-    if file:
-        return Path(file).parent
-    return Path(os.environ.get("SAFECLI_RESULTS", "results"))
+    return results_dir_for(db)
 
 
 def _resolve_envs(names: list[str]) -> list[str]:
@@ -316,27 +312,33 @@ class ReportFormat(StrEnum):
 def report(
     name: Annotated[
         str,
-        typer.Argument(
-            help="table1, fig1, fig2, fig3, fig4, fig5, fig7, aggregate, claims or all."
-        ),
+        typer.Argument(help="table1, fig1 … fig7, aggregate, claims or all."),
     ],
     fmt: Annotated[
         list[ReportFormat] | None,
         typer.Option("--format", help="Table format(s): md, csv, json, tex (default md; printed)."),
     ] = None,
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("reports"),
+    style: Annotated[
+        str, typer.Option("--style", help="Figure style: screen, or paper (3.3/7 in, 8-9 pt).")
+    ] = "screen",
     db: DbOption = None,
     config: ConfigOption = None,
 ) -> None:
     """Render a table or figure of the paper from the database."""
     from safecli.report import render
+    from safecli.report.plotting import STYLES
+    from safecli.report.plotting import style as figure_style
 
     validation.database(db, writes=False)
     validation.writable_dir(out, "--out")
+    if style not in STYLES:
+        raise UsageError(f"unknown --style {style!r} (available: {', '.join(STYLES)})")
     engine = _engine(db, create=False)
     formats = [f.value for f in fmt] if fmt else None
     try:
-        printed = render(name, engine, out, formats)
+        with figure_style(style):
+            printed = render(name, engine, out, formats)
     except KeyError as e:
         raise UsageError(str(e.args[0])) from None
     if printed:
@@ -462,6 +464,30 @@ def sweep_theta(
         quiet=quiet,
     )
     raise typer.Exit(code)
+
+
+class ExportFormat(StrEnum):
+    csv = "csv"
+    parquet = "parquet"
+    tensorboard = "tensorboard"
+
+
+@app.command()
+@_guard
+def export(
+    fmt: Annotated[
+        ExportFormat, typer.Option("--format", help="csv, parquet, or tensorboard event files.")
+    ] = ExportFormat.csv,
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("export"),
+    db: DbOption = None,
+) -> None:
+    """Every metric row with its run's labels (csv/parquet), or TensorBoard event files,
+    one directory per run."""
+    from safecli.export import export as write_export
+
+    engine = _engine(db, create=False)
+    for path in write_export(engine, fmt.value, out):
+        typer.echo(f"export: wrote {path}")
 
 
 def main() -> None:

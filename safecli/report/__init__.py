@@ -2,7 +2,7 @@
 
 ``render(name, engine, out, formats)`` is what ``safecli report NAME`` calls. Names:
 ``table1`` (``formats`` picks md/csv/json/tex, default md, and the first one is printed),
-``fig1``–``fig5`` and ``fig7`` (always PNG and PDF; Figure 5 also ``fig5.json``),
+``fig1``–``fig7`` (always PNG and PDF; Figure 5 also ``fig5.json``),
 ``aggregate`` (IQMs over domains, performance profiles, probability of improvement:
 ``aggregate.md``/``.json``/``.png``/``.pdf``), ``claims`` (a verdict per claim of the paper:
 ``claims.md``/``.json``), and ``all`` (everything plus ``index.html``). Every report also
@@ -13,7 +13,6 @@ written, each empty panel carrying a note that says why (one rule everywhere, so
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from safecli.report import table1
@@ -26,18 +25,17 @@ TABLE_WRITERS = {
     "tex": table1.to_latex,
 }
 EXT = {"md": "md", "csv": "csv", "json": "json", "tex": "tex"}
-FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig7")
+FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7")
 STATS_REPORTS = ("aggregate", "claims")
 REPORTS = ("table1", *FIGURES, *STATS_REPORTS, "all")
 
 
 def results_dir(engine) -> Path:
-    """Where caches live: beside a SQLite file, else ``$SAFECLI_RESULTS`` or ``results/``
-    (the same place ``safecli run`` keeps them, so Figure 5 reuses VI-DQN's solution)."""
-    url = engine.url
-    if url.get_backend_name() == "sqlite" and url.database not in (None, "", ":memory:"):
-        return Path(url.database).parent
-    return Path(os.environ.get("SAFECLI_RESULTS", "results"))
+    """The database's results folder, where caches live (the same place ``safecli run``
+    keeps them, so Figure 5 reuses VI-DQN's solution; see safecli.runner.paths)."""
+    from safecli.runner.paths import results_dir_of_url
+
+    return results_dir_of_url(engine.url)
 
 
 def render_figure(name: str, engine, out: Path) -> FigureResult:
@@ -62,6 +60,10 @@ def render_figure(name: str, engine, out: Path) -> FigureResult:
         from safecli.report.fig_continuum import figure5
 
         return figure5(engine, out, results_dir(engine))
+    if name == "fig6":
+        from safecli.report.fig_schedules import figure6
+
+        return figure6(engine, out)
     if name == "fig7":
         from safecli.report.fig_theta import figure7
 

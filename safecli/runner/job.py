@@ -28,7 +28,7 @@ from sqlalchemy.exc import SQLAlchemyError
 from safecli.agents.loop import Checkpoint
 from safecli.config import RunSpec, relevant_algo_settings
 from safecli.domains import get_domain
-from safecli.runner import checkpoints, provenance
+from safecli.runner import checkpoints, policies, provenance
 from safecli.runner.evaluation import evaluate
 from safecli.store import runs as store
 from safecli.store.dbfile import DatabaseFile
@@ -267,6 +267,9 @@ def _train_and_record(
         )
         for name, array in _report_arrays(spec, trainer, i).items():
             store.put_array(engine, run_id, name, array)
+        kept = policies.policy_state(trainer, i, spec, run_id, seed)
+        if kept is not None:  # the deployed policy outlives the checkpoint (runner.policies)
+            policies.save(policies.policy_path(job.results_dir, run_id), kept)
     beat.beat_now()  # still ours: only then drop the state a new owner might resume from
     db_file.check()
     store.upsert_metrics(engine, final_rows)
