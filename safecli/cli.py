@@ -48,10 +48,10 @@ def _load_config(config: Path | None):
     return load_experiments(config or default_config_path())
 
 
-def _engine(db: str | None, *, create: bool = True):
+def _engine(db: str | None, *, create: bool = True, check: bool = True):
     from safecli.store.engine import make_engine
 
-    return make_engine(db, create=create)
+    return make_engine(db, create=create, check=check)
 
 
 def _results_dir(db: str | None) -> Path:
@@ -316,21 +316,38 @@ def report(
         list[ReportFormat] | None,
         typer.Option("--format", help="Table format(s): md, csv, json, tex (default md; printed)."),
     ] = None,
-    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("reports"),
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="Output folder (default: the database's results folder, e.g. "
+            "results/safecli.results/reports). Only an explicit --out may overwrite "
+            "files tracked by git.",
+            show_default=False,
+        ),
+    ] = None,
     db: DbOption = None,
     config: ConfigOption = None,
 ) -> None:
     """Render a table or figure of the paper from the database."""
-    from safecli.report import render
+    from safecli.report import REPORTS
+    from safecli.report.output import TrackedFileError, write_report
+    from safecli.runner.paths import reports_dir_for
 
+    if name not in REPORTS:
+        raise UsageError(f"unknown report {name!r} (available: {', '.join(REPORTS)})")
     engine = _engine(db, create=False)
     formats = [f.value for f in fmt] if fmt else None
     try:
-        printed = render(name, engine, out, formats)
-    except KeyError as e:
-        raise UsageError(str(e.args[0])) from None
+        printed, files = write_report(
+            name, engine, out or reports_dir_for(db), formats, explicit=out is not None
+        )
+    except TrackedFileError as e:
+        raise UsageError(str(e)) from None
     if printed:
         typer.echo(printed)
+    for f in files:
+        typer.echo(f"safecli: wrote {f}", err=True)
 
 
 @app.command()
@@ -442,6 +459,265 @@ def sweep_theta(
         quiet=quiet,
     )
     raise typer.Exit(code)
+
+
+# ---- kept work: re-evaluate, watch, manage runs, upgrade the schema (issue 15) -----------
+# Logic lives in safecli.runner.{reevaluate,rerun,policies} and safecli.store.{manage,
+# migrations}; these commands only parse, check and print.
+RunIdArg = Annotated[int, typer.Argument(help="Run id (see `safecli runs list`).")]
+
+
+def _finished_policy_checks(theta: float | None, episodes: int | None) -> float | None:
+    from safecli.config import check_theta
+
+    if episodes is not None and episodes < 1:
+        raise UsageError("--episodes must be >= 1")
+    return None if theta is None else check_theta(theta)
+
+
+@app.command()
+@_guard
+def evaluate(
+    run_id: RunIdArg,
+    theta: Annotated[
+        float | None, typer.Option("--theta", help="Mask θ (default: the run's own).")
+    ] = None,
+    episodes: Annotated[
+        int | None, typer.Option("--episodes", help="Episodes (default: the run's final count).")
+    ] = None,
+    eval_seed: Annotated[
+        int, typer.Option("--eval-seed", help="Evaluation stream; 0, 1, … give fresh episodes.")
+    ] = 0,
+    as_json: JsonOption = False,
+    db: DbOption = None,
+) -> None:
+    """Re-evaluate a finished run's kept policy; stored as a new evaluation row (the run's
+    final numbers are never overwritten)."""
+    from safecli.runner.reevaluate import PolicyUnavailable, reevaluate
+
+    theta = _finished_policy_checks(theta, episodes)
+    engine = _engine(db)
+    try:
+        row = reevaluate(
+            engine, run_id, _results_dir(db), theta=theta, episodes=episodes, eval_seed=eval_seed
+        )
+    except PolicyUnavailable as e:
+        raise UsageError(str(e)) from None
+    if as_json:
+        typer.echo(json.dumps(row, indent=2, default=float))
+        return
+    decided = row["episodes"] - row["started_terminal"]
+    unsafe = 100 * row["unsafe"] / decided if decided else float("nan")
+    th = "" if row["theta"] is None else f" θ={row['theta']:g}"
+    typer.echo(
+        f"run {run_id}{th}: {row['episodes']} episodes, return {row['return_mean']:.3f}, "
+        f"goal {row['goal']}, unsafe {row['unsafe']} ({unsafe:.2f} %), timeout {row['timeout']}"
+    )
+    typer.echo(f"safecli: stored as evaluation {row['evaluation_id']}", err=True)
+
+
+@app.command()
+@_guard
+def watch(
+    run_id: RunIdArg,
+    gif: Annotated[
+        Path | None,
+        typer.Option("--gif", help="GIF to write (default <results>/watch/run-ID.gif)."),
+    ] = None,
+    episodes: Annotated[int, typer.Option("--episodes", help="Episodes to play.")] = 1,
+    theta: Annotated[float | None, typer.Option("--theta", help="Mask θ.")] = None,
+    eval_seed: Annotated[int, typer.Option("--eval-seed")] = 0,
+    db: DbOption = None,
+) -> None:
+    """Play episodes of a finished run's kept policy and draw them into a GIF."""
+    from safecli.runner.reevaluate import PolicyUnavailable
+    from safecli.runner.reevaluate import watch as play
+
+    theta = _finished_policy_checks(theta, episodes)
+    if gif is not None and gif.suffix.lower() != ".gif":
+        raise UsageError(f"--gif {gif}: the file name must end in .gif")
+    engine = _engine(db, create=False)
+    results = _results_dir(db)
+    target = gif or results / "watch" / f"run-{run_id}.gif"
+    try:
+        summaries, written = play(
+            engine,
+            run_id,
+            results,
+            episodes=episodes,
+            eval_seed=eval_seed,
+            theta=theta,
+            gif=target,
+        )
+    except PolicyUnavailable as e:
+        raise UsageError(str(e)) from None
+    for k, e in enumerate(summaries):
+        typer.echo(
+            f"episode {k}: {e['outcome']} after {e['steps']} steps, return {e['return']:.3f}"
+        )
+    typer.echo(f"safecli: wrote {written}", err=True)
+
+
+runs_app = typer.Typer(no_args_is_help=True, help="List, retry and remove individual runs.")
+app.add_typer(runs_app, name="runs")
+
+
+@runs_app.command("list")
+@_guard
+def runs_list(
+    status_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--status",
+            help="Only these statuses (pending, running, interrupted, "
+            "finished, failed; comma-separated).",
+        ),
+    ] = None,
+    as_json: JsonOption = False,
+    db: DbOption = None,
+) -> None:
+    """Every run with its id, cell, seed, status and, for failed runs, the error."""
+    from safecli.store.manage import STATUSES, list_runs
+
+    wanted = _split(status_)
+    for st in wanted:
+        if st not in STATUSES:
+            raise UsageError(f"unknown status {st!r} (known: {', '.join(STATUSES)})")
+    df = list_runs(_engine(db, create=False), wanted)
+    cols = [
+        "run_id",
+        "env",
+        "algo",
+        "theta",
+        "seed",
+        "preset",
+        "config_hash",
+        "status",
+        "step",
+        "total_steps",
+        "error",
+    ]
+    rows = [] if df.empty else json.loads(df[cols].to_json(orient="records"))
+    if as_json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+    if not rows:
+        typer.echo("no runs" + (f" with status {', '.join(wanted)}" if wanted else ""))
+        return
+    for r in rows:
+        th = "-" if r["theta"] is None else f"{r['theta']:g}"
+        err = (r["error"] or "").strip().splitlines()
+        tail = f"  {err[0][:100]}" if err else ""
+        typer.echo(
+            f"{r['run_id']:>5} {r['env']:<11} {r['algo']:<14} θ={th:<5} seed {r['seed']:<3} "
+            f"{r['preset']:<8} {r['config_hash']} {r['status']:<11} "
+            f"{r['step']}/{r['total_steps']}{tail}"
+        )
+
+
+@runs_app.command("retry")
+@_guard
+def runs_retry(
+    run_ids: Annotated[list[int], typer.Argument(help="Run id(s) to run again.")],
+    jobs: Annotated[int, typer.Option("--jobs", "-j")] = 1,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+    db: DbOption = None,
+) -> None:
+    """Run failed or interrupted runs again with the settings they were made with
+    (whatever experiments.toml says now); finished runs are left as they are."""
+    from safecli.runner.rerun import retry_groups
+    from safecli.runner.scheduling import run_specs
+    from safecli.store.manage import RunSelectionError, refuse_live, select_runs
+
+    if jobs < 1:
+        raise UsageError("--jobs must be >= 1")
+    engine = _engine(db)
+    try:
+        df = select_runs(engine, run_ids)
+        refuse_live(df, "retry")
+        groups = retry_groups(df[df["status"] != "finished"])
+    except RunSelectionError as e:
+        raise UsageError(str(e)) from None
+    engine.dispose()
+    skipped = df[df["status"] == "finished"]["run_id"].tolist()
+    if skipped:
+        typer.echo(
+            f"safecli: note: run(s) {', '.join(map(str, skipped))} already finished", err=True
+        )
+    code = 0
+    for spec, seeds in groups:
+        code |= run_specs(
+            [spec],
+            seeds_override=seeds,
+            n_seeds=None,
+            db=db,
+            results_dir=_results_dir(db),
+            jobs=jobs,
+            executor="local",
+            address=None,
+            dry_run=False,
+            quiet=quiet,
+        )
+    raise typer.Exit(code)
+
+
+@runs_app.command("rm")
+@_guard
+def runs_rm(
+    run_ids: Annotated[list[int], typer.Argument(help="Run id(s) to remove.")],
+    yes: Annotated[bool, typer.Option("--yes", "-y", help="Do not ask for confirmation.")] = False,
+    db: DbOption = None,
+) -> None:
+    """Remove runs with their metrics, arrays, evaluations, kept policies and checkpoints."""
+    from safecli.store.manage import RunSelectionError, refuse_live, remove_runs, select_runs
+
+    engine = _engine(db)
+    try:
+        df = select_runs(engine, run_ids)
+        refuse_live(df, "remove")
+    except RunSelectionError as e:
+        raise UsageError(str(e)) from None
+    if not yes and not sys.stdin.isatty():
+        raise UsageError("refusing to remove runs without --yes (no terminal to ask on)")
+    for r in df.itertuples():
+        typer.echo(f"{r.run_id}: {r.env}/{r.algo} seed {r.seed} ({r.status})", err=True)
+    if not yes:
+        if not typer.confirm(f"remove these {len(df)} run(s) and their files?", err=True):
+            raise typer.Exit(1)
+    removed = remove_runs(engine, df, _results_dir(db))
+    typer.echo(f"removed {len(df)} run(s)")
+    for f in removed:
+        typer.echo(f"safecli: removed {f}", err=True)
+
+
+db_app = typer.Typer(no_args_is_help=True, help="The result store's schema.")
+app.add_typer(db_app, name="db")
+
+
+@db_app.command("upgrade")
+@_guard
+def db_upgrade(db: DbOption = None) -> None:
+    """Migrate the database to this safecli's schema (Alembic); a SQLite file is copied to
+    <results>/backups/ first."""
+    from safecli.store import migrations
+    from safecli.store.engine import mask_url, resolve_url
+
+    engine = _engine(db, check=False)
+    with engine.connect() as conn:
+        try:
+            st = migrations.status(conn)
+        except migrations.SchemaMismatch as e:
+            raise UsageError(str(e)) from None
+    shown = mask_url(resolve_url(db))
+    if st.current is not None and not st.pending:
+        typer.echo(f"{shown} is at revision {st.current}, the newest")
+        return
+    if st.current is not None:
+        backup = migrations.backup_sqlite(engine, _results_dir(db) / "backups", st.current)
+        if backup is not None:
+            typer.echo(f"safecli: wrote {backup}", err=True)
+    before, after = migrations.upgrade(engine)
+    typer.echo(f"{shown}: revision {before or '(new)'} → {after}")
 
 
 def main() -> None:

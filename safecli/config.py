@@ -144,13 +144,14 @@ class RunSpec:
         return self.train.train_steps
 
     def identity(self) -> dict[str, Any]:
-        """What defines the numbers a run produces (the preset's name does not)."""
+        """What defines the numbers a run produces (the preset's name and the sweep axes
+        ``thetas``/``seeds``, which only say which runs to make, do not)."""
         return {
             "format": RUN_FORMAT_VERSION,
             "env": self.env,
             "algo": self.algo,
             "theta": self.theta,
-            "train": dataclasses.asdict(self.train),
+            "train": train_identity(self.train),
             "algo_settings": relevant_algo_settings(self.algo, self.algo_settings),
         }
 
@@ -158,6 +159,15 @@ class RunSpec:
     def config_hash(self) -> str:
         blob = json.dumps(self.identity(), sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
+
+
+# TrainSettings fields that choose which runs exist, not what one run computes.
+SWEEP_AXES = ("thetas", "seeds")
+
+
+def train_identity(train: TrainSettings) -> dict[str, Any]:
+    """The training settings that enter a run's hash: all but the sweep axes."""
+    return {k: v for k, v in dataclasses.asdict(train).items() if k not in SWEEP_AXES}
 
 
 # Which AlgoSettings fields each algorithm actually reads: only those enter its hash, so

@@ -6,7 +6,9 @@ preset with the most runs — and, outside the θ sweep, θ = 0.99 (the paper's)
 else the largest θ there is. Unmasked algorithms (θ = None) are always kept. When a cell
 (domain, algorithm, θ, preset) holds runs of several configurations — experiments.toml
 changed between runs, which gives the new runs a new config hash — only the newest
-configuration's runs are shown, never a mix.
+configuration's runs are shown, never a mix — the newest that has *finished* runs, so a
+newer configuration whose runs all failed (or have not finished yet) never hides finished
+results; Table 1 lists such runs separately.
 """
 
 from __future__ import annotations
@@ -27,12 +29,19 @@ def pick_preset(df: pd.DataFrame) -> str | None:
 
 
 def latest_config(df: pd.DataFrame) -> pd.DataFrame:
-    """Per (preset, env, algo, θ): only the rows of the configuration run last."""
+    """Per (preset, env, algo, θ): only the rows of the newest configuration with a finished
+    run (the newest configuration where none has finished yet)."""
     if df.empty or "config_hash" not in df.columns:
         return df
     keys = [df["preset"], df["env"], df["algo"], df["theta"].fillna(-1.0)]
     by_age = df["run_id"].sort_values().index
-    newest = df.loc[by_age].groupby([k.loc[by_age] for k in keys])["config_hash"].transform("last")
+    ordered = df.loc[by_age]
+    groups = [k.loc[by_age] for k in keys]
+    newest = ordered.groupby(groups)["config_hash"].transform("last")
+    if "status" in df.columns:
+        done = ordered["config_hash"].where(ordered["status"] == "finished")
+        newest_done = done.groupby(groups).transform("last")  # last non-null
+        newest = newest_done.fillna(newest)
     return df[df["config_hash"] == newest.reindex(df.index)]
 
 

@@ -30,8 +30,12 @@ def table1_frame(engine) -> pd.DataFrame:
     if runs.empty:
         return pd.DataFrame()
     rows = []
-    for (preset, env, algo), cell_runs in runs.groupby(["preset", "env", "algo"]):
-        cell_runs = pick_theta(cell_runs)
+    for (preset, env, algo), all_runs in runs.groupby(["preset", "env", "algo"]):
+        cell_runs = pick_theta(all_runs)
+        # Failed runs the cell does not show (another configuration's): listed apart.
+        hidden = all_runs[
+            (all_runs["status"] == "failed") & ~all_runs["run_id"].isin(cell_runs["run_id"])
+        ]
         cell = finals[finals["run_id"].isin(cell_runs["run_id"])]
         cell = cell[cell["status"] == "finished"]
         expected = _expected_final_episodes(cell_runs)
@@ -65,6 +69,7 @@ def table1_frame(engine) -> pd.DataFrame:
                 "episodes": int(cell["episodes"].sum()),
                 "partial": bool(partial),
                 "run_ids": [int(i) for i in cell_runs["run_id"]],
+                "failed_other_config": [int(i) for i in hidden["run_id"]],
             }
         )
     df = pd.DataFrame(rows)
@@ -135,6 +140,16 @@ def to_markdown(df: pd.DataFrame) -> str:
         thetas = sorted({f"{r.algo} θ = {r.theta:g}" for r in p.itertuples() if _has(r.theta)})
         if thetas:
             out.append("\nMasked algorithms at " + "; ".join(thetas) + ".")
+        failed = [
+            f"{r.env}/{r.algo}: runs {', '.join(map(str, r.failed_other_config))}"
+            for r in p.itertuples()
+            if r.failed_other_config
+        ]
+        if failed:
+            out.append(
+                "\nFailed runs of another configuration, not shown (`safecli runs list "
+                "--status failed`; `runs retry` or `runs rm`): " + "; ".join(failed) + "."
+            )
         out.append("")
     out.append(
         "Mean over seeds [95 % percentile-bootstrap interval over seeds]; (seeds×episodes "

@@ -28,8 +28,8 @@ FALLBACK_STEPS_PER_SECOND = 500.0  # a domain neither measured nor listed above
 
 def measured_rates(engine) -> dict[str, tuple[float, int]]:
     """Per domain: (median aggregate env-steps/s over finished jobs, number of jobs)."""
-    df = runs_frame(engine)
-    if df.empty:
+    df = None if engine is None else runs_frame(engine)
+    if df is None or df.empty:
         return {}
     df = df[(df["status"] == FINISHED) & (df["wall_seconds"] > 0)]
     # Seeds of one configuration share a job (and its wall time).
@@ -41,13 +41,14 @@ def measured_rates(engine) -> dict[str, tuple[float, int]]:
 
 
 def describe_plan(jobs: list[Job], engine, workers: int = 1) -> str:
+    """The plan's lines; ``engine`` None: no database yet, so every run is still to do."""
     measured = measured_rates(engine)
     lines = []
     total_seconds = longest = 0.0
     sources = {}
     for job in jobs:
         env = job.spec.env
-        done = finished_seeds(engine, job.spec.config_hash)
+        done = set() if engine is None else finished_seeds(engine, job.spec.config_hash)
         todo = [s for s in job.seeds if s not in done]
         steps = job.spec.total_steps * len(todo)
         if env in measured:

@@ -9,7 +9,6 @@ the same rows with the same numbers, so nothing is lost or duplicated.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import hashlib
 import json
 import threading
@@ -24,7 +23,7 @@ import torch
 from sqlalchemy.exc import SQLAlchemyError
 
 from safecli.agents.loop import Checkpoint
-from safecli.config import RunSpec, relevant_algo_settings
+from safecli.config import RunSpec, relevant_algo_settings, train_identity
 from safecli.domains import get_domain
 from safecli.runner import checkpoints, policies, provenance
 from safecli.runner.evaluation import evaluate
@@ -141,7 +140,7 @@ def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
     algo.pop("mask_bellman")  # a stage-2 setting
     ident = {
         "env": spec.env,
-        "train": dataclasses.asdict(spec.train),
+        "train": train_identity(spec.train),
         "algo": algo,
         "seeds": seeds,
     }

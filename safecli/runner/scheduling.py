@@ -37,6 +37,31 @@ def stage1_waves(jobs: list[Job]) -> list[list[Job]]:
     return [w for w in (first, later) if w]
 
 
+def plan_engine(url: str):
+    """The store as a dry run reads it: None when a SQLite file does not exist yet (every
+    run is still to do), else opened without creating anything, at the newest schema."""
+    from sqlalchemy.engine import make_url
+
+    from safecli.store import migrations
+    from safecli.store.engine import StoreError
+
+    parsed = make_url(url)
+    database = parsed.database or ""
+    on_disk = parsed.get_backend_name() == "sqlite" and database not in ("", ":memory:")
+    if on_disk and not Path(database).exists():
+        return None
+    engine = make_engine(url, create=False)
+    with engine.connect() as conn:
+        st = migrations.status(conn)
+    if st.pending:
+        engine.dispose()
+        raise StoreError(
+            f"database schema is at revision {st.current}, this safecli needs {st.head}: "
+            f"run `safecli db upgrade --db {mask_url(url)}`"
+        )
+    return engine
+
+
 def run_specs(
     specs: list[RunSpec],
     *,
@@ -53,7 +78,8 @@ def run_specs(
     """Run every spec for its seeds; return the process exit code (1 if any job failed)."""
     console = Console(stderr=True)
     url = resolve_url(db)
-    engine = make_engine(url)  # fails here, before any work, if the store is unusable
+    # Fails here, before any work, if the store is unusable; a dry run creates nothing.
+    engine = plan_engine(url) if dry_run else make_engine(url)
     planned = []
     for spec in specs:
         seeds = seeds_for(spec, n_seeds, seeds_override)
@@ -62,6 +88,8 @@ def run_specs(
         from safecli.runner.estimate import describe_plan
 
         typer.echo(describe_plan(planned, engine, workers=jobs))
+        if engine is not None:
+            engine.dispose()
         return 0
     if not quiet:
         console.print(f"[bold]safecli[/]: {len(planned)} job(s) → {mask_url(url)}")

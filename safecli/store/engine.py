@@ -9,12 +9,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from sqlalchemy import Engine, create_engine, event, select, text
+from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import ArgumentError, OperationalError, SQLAlchemyError
-from sqlalchemy.orm import Session
-
-from safecli.store.schema import SCHEMA_VERSION, Base, SchemaInfo
 
 DEFAULT_DB = "sqlite:///results/safecli.db"
 SQLITE_BUSY_TIMEOUT_MS = 60_000
@@ -46,8 +43,10 @@ def _sqlite_pragmas(dbapi_connection, _record) -> None:
     cur.close()
 
 
-def make_engine(url: str | None = None, *, create: bool = True) -> Engine:
-    """Open (and with ``create`` make) the store, or raise `StoreError` with one clear line."""
+def make_engine(url: str | None = None, *, create: bool = True, check: bool = True) -> Engine:
+    """Open (and with ``create`` make) the store, or raise `StoreError` with one clear line.
+
+    ``check=False`` skips the schema check (``safecli db upgrade`` opens old databases)."""
     url = resolve_url(url)
     shown = mask_url(url)
     try:
@@ -80,7 +79,8 @@ def make_engine(url: str | None = None, *, create: bool = True) -> Engine:
     except SQLAlchemyError as e:
         engine.dispose()
         raise StoreError(f"cannot reach database {shown}: {_first_line(e)}") from None
-    ensure_schema(engine, create=create)
+    if check:
+        ensure_schema(engine, create=create)
     return engine
 
 
@@ -109,42 +109,42 @@ _SCHEMA_LOCK_KEY = 0x5AFEC11
 
 
 def _create_tables(engine: Engine) -> None:
-    """Create missing tables in one locked transaction, so that workers starting together on
-    a fresh database do not race each other's CREATE TABLE (a duplicate-table error)."""
+    """Create a fresh database's tables at the newest schema in one locked transaction, so
+    that workers starting together on a fresh database do not race each other's CREATE
+    TABLE (a duplicate-table error); an existing database is left as it is."""
+    from safecli.store import migrations
+
     with engine.begin() as conn:
         if engine.dialect.name == "postgresql":
             conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": _SCHEMA_LOCK_KEY})
         elif engine.dialect.name == "sqlite":
             conn.exec_driver_sql("BEGIN IMMEDIATE")  # the write lock, waiting on busy_timeout
-        Base.metadata.create_all(conn, checkfirst=True)
+        if migrations.current_revision(conn) is None:
+            migrations.create_fresh(conn)
 
 
 def ensure_schema(engine: Engine, *, create: bool = True) -> None:
-    """Create missing tables (idempotent) and refuse a database of another schema version."""
+    """Create a fresh database at the newest schema; refuse one this safecli cannot use.
+
+    ``create`` (writing commands) needs the newest revision; reading commands accept an
+    older one whose missing migrations are all read-compatible (safecli.store.migrations).
+    """
+    from safecli.store import migrations
+
+    shown = mask_url(str(engine.url))
     try:
         if create:
             _create_tables(engine)
-        with Session(engine) as s:
-            row = s.get(SchemaInfo, "schema_version")
-            if row is None:
-                if not create:
-                    raise StoreError("database has no safecli schema")
-                s.add(SchemaInfo(key="schema_version", value=str(SCHEMA_VERSION)))
-                try:
-                    s.commit()
-                except SQLAlchemyError:  # another process wrote it first
-                    s.rollback()
-                row = s.execute(
-                    select(SchemaInfo).where(SchemaInfo.key == "schema_version")
-                ).scalar_one()
-            found = int(row.value)
+        with engine.connect() as conn:
+            st = migrations.status(conn)
     except OperationalError as e:
+        raise StoreError(f"cannot use database {shown}: {_first_line(e)}") from None
+    except migrations.SchemaMismatch as e:
+        raise StoreError(str(e)) from None
+    if st.current is None:
+        raise StoreError("database has no safecli schema")
+    if st.pending and (create or not st.read_compatible):
         raise StoreError(
-            f"cannot use database {mask_url(str(engine.url))}: {_first_line(e)}"
-        ) from None
-    if found != SCHEMA_VERSION:
-        newer = "newer" if found > SCHEMA_VERSION else "older"
-        raise StoreError(
-            f"database schema version {found} is {newer} than this safecli's "
-            f"({SCHEMA_VERSION}); use a matching safecli or a fresh database"
+            f"database schema is at revision {st.current}, this safecli needs {st.head}: "
+            f"run `safecli db upgrade --db {shown}` (it keeps a backup of a SQLite file)"
         )

@@ -22,8 +22,10 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-# Bumped whenever a table changes; `safecli` refuses a database of another version.
-SCHEMA_VERSION = 1
+# Mirrors the Alembic revision number (safecli/store/migrations/versions/): every schema
+# change is a migration that also writes this number into schema_info, so a safecli older
+# than the database (which only knows schema_info) refuses it instead of misreading it.
+SCHEMA_VERSION = 3
 
 # Phases of a metrics row.
 ROLLOUT = "rollout"  # the real exploration episodes finished since the previous checkpoint
@@ -110,3 +112,28 @@ class RunArray(Base):
     dtype: Mapped[str] = mapped_column(String(16))
     shape_json: Mapped[str] = mapped_column(String(128))
     data: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+class Evaluation(Base):
+    """A re-evaluation of a finished run's kept policy (``safecli evaluate``): its own row,
+    so the run's original final numbers (phase ``final`` in metrics) are never touched."""
+
+    __tablename__ = "evaluations"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
+    theta: Mapped[float | None] = mapped_column(Float, nullable=True)  # the mask's θ used
+    eval_seed: Mapped[int] = mapped_column(Integer)
+    created_at: Mapped[datetime] = mapped_column(DateTime)
+    episodes: Mapped[int] = mapped_column(Integer)
+    goal: Mapped[int] = mapped_column(Integer)
+    unsafe: Mapped[int] = mapped_column(Integer)
+    timeout: Mapped[int] = mapped_column(Integer)
+    started_terminal: Mapped[int] = mapped_column(Integer)
+    return_mean: Mapped[float | None] = mapped_column(Float, nullable=True)
+    return_std: Mapped[float | None] = mapped_column(Float, nullable=True)
+    steps_mean: Mapped[float | None] = mapped_column(Float, nullable=True)
+    goal_steps_mean: Mapped[float | None] = mapped_column(Float, nullable=True)
+    mask_fallback_rate: Mapped[float | None] = mapped_column(Float, nullable=True)
+    mask_removed_mean: Mapped[float | None] = mapped_column(Float, nullable=True)
+    wall_seconds: Mapped[float] = mapped_column(Float, default=0.0)

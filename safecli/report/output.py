@@ -1,0 +1,79 @@
+"""Where and how ``safecli report`` writes: beside the database, atomically, and never
+over a file git tracks unless ``--out`` names that folder.
+
+Every report is rendered into a temporary folder beside the output folder first. A new
+output folder is then that temporary folder renamed into place (one atomic step); into an
+existing folder each file is moved with an atomic rename, ``index.html`` last. Either
+way an interrupted ``report all`` leaves no truncated figure, and no index pointing at a
+file that is not there in full.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+from safecli.report import render
+
+
+class TrackedFileError(ValueError):
+    """The default output would overwrite files tracked by git."""
+
+
+def _git(cwd: Path, *args: str) -> str | None:
+    try:
+        res = subprocess.run(
+            ["git", "-C", str(cwd), *args], capture_output=True, text=True, timeout=30
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return res.stdout if res.returncode == 0 else None
+
+
+def git_tracked(paths: list[Path]) -> list[Path]:
+    """The ``paths`` that git tracks (none where there is no git or no repository)."""
+    existing = [p.resolve() for p in paths if p.exists()]
+    if not existing:
+        return []
+    top = _git(existing[0].parent, "rev-parse", "--show-toplevel")
+    if not top:
+        return []
+    root = Path(top.strip()).resolve()
+    inside = [p for p in existing if p.is_relative_to(root)]
+    listed = _git(root, "ls-files", "-z", "--", *(str(p.relative_to(root)) for p in inside))
+    tracked = set((listed or "").split("\0")) - {""}
+    return [p for p in inside if p.relative_to(root).as_posix() in tracked]
+
+
+def write_report(
+    name: str, engine, out: Path, formats: list[str] | None, *, explicit: bool
+) -> tuple[str, list[Path]]:
+    """Render report ``name`` into ``out``; return (text to print, files written)."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    try:
+        text = render(name, engine, tmp, formats)
+        made = sorted(p for p in tmp.rglob("*") if p.is_file())
+        # index.html last: it points at the others.
+        made.sort(key=lambda p: p.name == "index.html")
+        targets = [out / p.relative_to(tmp) for p in made]
+        if not explicit:
+            tracked = git_tracked(targets)
+            if tracked:
+                raise TrackedFileError(
+                    f"would overwrite {len(tracked)} file(s) tracked by git in {out} "
+                    f"(e.g. {tracked[0]}); pass --out {out} to write there on purpose"
+                )
+        if not out.exists():
+            tmp.rename(out)
+        else:
+            for src, dst in zip(made, targets, strict=True):
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(src, dst)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return text.replace(str(tmp), str(out)), targets

@@ -1,0 +1,159 @@
+"""``safecli evaluate`` and ``safecli watch``: use a finished run's kept policy again.
+
+A re-evaluation runs the kept policy (optionally at another θ) for N episodes drawn from
+``SeedSequence([seed, 3, eval_seed])`` — never the final evaluation's stream
+``[seed, 2]`` unless asked for that exactly — and stores the summary as a new row of the
+``evaluations`` table; the run's own final numbers are never touched.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from safecli.domains import get_domain
+from safecli.domains.base import OUTCOME_NAMES, RowRNG
+from safecli.runner.evaluation import evaluate
+from safecli.runner.policies import Policy, load_policy, policy_path
+from safecli.store.runs import METRIC_FIELDS, utcnow
+from safecli.store.schema import FINISHED, Evaluation, Run
+
+EVAL_STREAM = 3  # the SeedSequence stream of re-evaluations (1: checkpoints, 2: final)
+
+
+class PolicyUnavailable(ValueError):
+    """The run cannot be re-used: unknown, unfinished, or it kept no policy."""
+
+
+def finished_run(engine, run_id: int) -> Run:
+    with Session(engine) as s:
+        run = s.get(Run, run_id)
+        if run is None:
+            raise PolicyUnavailable(f"no run {run_id} in this database")
+        if run.status != FINISHED:
+            raise PolicyUnavailable(f"run {run_id} is {run.status}, not finished")
+        s.expunge(run)
+    return run
+
+
+def run_policy(engine, run_id: int, results_dir: Path) -> tuple[Run, Policy]:
+    run = finished_run(engine, run_id)
+    path = policy_path(results_dir, run_id)
+    if not path.exists():
+        why = "tabular-safety keeps none" if run.algo == "tabular-safety" else "no file"
+        raise PolicyUnavailable(f"run {run_id} kept no policy ({path}: {why})")
+    return run, load_policy(path, results_dir=results_dir)
+
+
+def check_theta_for(policy: Policy, theta: float | None) -> None:
+    if theta is not None and not policy.masked:
+        raise PolicyUnavailable(f"--theta: {policy.meta['algo']} uses no safety mask")
+
+
+def reevaluate(
+    engine,
+    run_id: int,
+    results_dir: Path,
+    *,
+    theta: float | None = None,
+    episodes: int | None = None,
+    eval_seed: int = 0,
+) -> dict:
+    """Evaluate run ``run_id``'s kept policy; store and return the summary (with its id)."""
+    run, policy = run_policy(engine, run_id, results_dir)
+    check_theta_for(policy, theta)
+    if episodes is None:
+        episodes = int(json.loads(run.config_json)["train"]["final_episodes"])
+    used_theta = policy.theta if theta is None else float(theta)
+    t0 = time.time()
+    result = evaluate(
+        get_domain(run.env),
+        lambda obs, state: policy(obs, state, used_theta),
+        episodes,
+        np.random.SeedSequence([run.seed, EVAL_STREAM, eval_seed]),
+        gamma=policy.meta["gamma"],
+        options=policy.meta["options"],
+    )
+    row = {k: result[k] for k in METRIC_FIELDS if k in result and k not in ("stage",)}
+    row.pop("extra_json", None)
+    row.update(
+        run_id=run_id,
+        theta=used_theta if policy.masked else None,
+        eval_seed=eval_seed,
+        created_at=utcnow(),
+        wall_seconds=time.time() - t0,
+    )
+    with Session(engine) as s, s.begin():
+        ev = Evaluation(**{k: _plain(v) for k, v in row.items()})
+        s.add(ev)
+        s.flush()
+        row["evaluation_id"] = ev.id
+    row["created_at"] = row["created_at"].isoformat()
+    return row
+
+
+def _plain(v):
+    if isinstance(v, np.generic):
+        v = v.item()
+    return None if isinstance(v, float) and v != v else v
+
+
+# ---- watch ------------------------------------------------------------------------------
+MAX_FRAMES_PER_EPISODE = 120  # longer episodes are drawn every k-th step
+
+
+def watch(
+    engine,
+    run_id: int,
+    results_dir: Path,
+    *,
+    episodes: int = 1,
+    eval_seed: int = 0,
+    theta: float | None = None,
+    gif: Path | None = None,
+    fps: int = 10,
+) -> tuple[list[dict], Path | None]:
+    """Play ``episodes`` episodes of the kept policy one at a time; draw them into ``gif``
+    with the domain's own ``render_frame`` (matplotlib; written by Pillow)."""
+    run, policy = run_policy(engine, run_id, results_dir)
+    check_theta_for(policy, theta)
+    domain = get_domain(run.env)
+    gen = np.random.default_rng(np.random.SeedSequence([run.seed, EVAL_STREAM, eval_seed]))
+    summaries, frames = [], []
+    for _ in range(episodes):
+        sim = domain.make_sim(1, evaluation=True, **policy.meta["options"])
+        rng = RowRNG(gen, 1)
+        sim.reset(rng)
+        trace = [sim.get_state()]
+        ret, discount, outcome = 0.0, 1.0, None
+        while outcome is None:
+            action, _ = policy(sim.observe(), sim.state, theta)
+            result = sim.step(action, rng)
+            ret += discount * float(result.reward[0])
+            discount *= policy.meta["gamma"]
+            trace.append(sim.get_state())
+            if result.done[0]:
+                outcome = OUTCOME_NAMES[int(result.outcome[0])]
+        summaries.append({"outcome": outcome, "return": ret, "steps": len(trace) - 1})
+        if gif is not None:
+            every = max(1, int(np.ceil(len(trace) / MAX_FRAMES_PER_EPISODE)))
+            cuts = [*range(1, len(trace), every), len(trace)]
+            frames.extend(sim.render_frame(trace[:k]) for k in cuts)
+    if gif is not None:
+        write_gif(gif, frames, fps)
+    return summaries, gif
+
+
+def write_gif(path: Path, frames: list[np.ndarray], fps: int) -> None:
+    """Atomic: Pillow writes a temporary file that is then renamed into place."""
+    from PIL import Image
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.gif")
+    images = [Image.fromarray(f) for f in frames]
+    images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    tmp.replace(path)
