@@ -527,6 +527,9 @@ def watch(
     episodes: Annotated[int, typer.Option("--episodes", help="Episodes to play.")] = 1,
     theta: Annotated[float | None, typer.Option("--theta", help="Mask θ.")] = None,
     eval_seed: Annotated[int, typer.Option("--eval-seed")] = 0,
+    frames: Annotated[
+        int, typer.Option("--frames", help="Most frames drawn per episode (every k-th step).")
+    ] = 40,
     db: DbOption = None,
 ) -> None:
     """Play episodes of a finished run's kept policy and draw them into a GIF."""
@@ -534,6 +537,8 @@ def watch(
     from safecli.runner.reevaluate import watch as play
 
     theta = _finished_policy_checks(theta, episodes)
+    if frames < 1:
+        raise UsageError("--frames must be >= 1")
     if gif is not None and gif.suffix.lower() != ".gif":
         raise UsageError(f"--gif {gif}: the file name must end in .gif")
     engine = _engine(db, create=False)
@@ -548,6 +553,7 @@ def watch(
             eval_seed=eval_seed,
             theta=theta,
             gif=target,
+            frames_per_episode=frames,
         )
     except PolicyUnavailable as e:
         raise UsageError(str(e)) from None
@@ -681,9 +687,8 @@ def runs_rm(
         raise UsageError("refusing to remove runs without --yes (no terminal to ask on)")
     for r in df.itertuples():
         typer.echo(f"{r.run_id}: {r.env}/{r.algo} seed {r.seed} ({r.status})", err=True)
-    if not yes:
-        if not typer.confirm(f"remove these {len(df)} run(s) and their files?", err=True):
-            raise typer.Exit(1)
+    if not yes and not typer.confirm(f"remove these {len(df)} run(s) and their files?", err=True):
+        raise typer.Exit(1)
     removed = remove_runs(engine, df, _results_dir(db))
     typer.echo(f"removed {len(df)} run(s)")
     for f in removed:

@@ -2,8 +2,10 @@
 
 Layers (later wins): ``[defaults]`` → ``[domains.D]`` → ``[presets.P.defaults]`` →
 ``[presets.P.domains.D]``; algorithm knobs: ``[algos.A]`` → ``[domains.D.algos.A]`` →
-``[presets.P.algos.A]``. Every key is checked against the dataclass fields below: an
-unknown key or a value of the wrong type raises `ConfigError` naming the key and the file.
+``[presets.P.algos.A]`` → ``[presets.P.domains.D.algos.A]`` (a preset's knobs win over a
+domain's, so a budget preset like ``quick`` is quick on every domain). Every key is
+checked against the dataclass fields below: an unknown key or a value of the wrong type
+raises `ConfigError` naming the key and the file.
 """
 
 from __future__ import annotations
@@ -232,7 +234,7 @@ class Experiments:
             self.defaults,
             _without(self.domains.get(env, {}), "algos"),
             p.get("defaults", {}),
-            p.get("domains", {}).get(env, {}),
+            _without(p.get("domains", {}).get(env, {}), "algos"),
         ]
         merged: dict[str, Any] = {}
         for layer in layers:
@@ -252,6 +254,7 @@ class Experiments:
             **self.algos.get(algo, {}),
             **self.domains.get(env, {}).get("algos", {}).get(algo, {}),
             **p.get("algos", {}).get(algo, {}),
+            **p.get("domains", {}).get(env, {}).get("algos", {}).get(algo, {}),
         }
         where = f"{self.path}: [algos.{algo}] (domain {env}, preset {preset})"
         settings = _build(AlgoSettings, merged, where)
@@ -347,9 +350,13 @@ def load_experiments(path: str | Path) -> Experiments:
         bad = set(preset) - _PRESET_KEYS
         if bad:
             raise ConfigError(f"{path}: [presets.{pname}]: unknown key(s) {sorted(bad)}")
-        for name in preset.get("domains", {}):
+        for name, layer in preset.get("domains", {}).items():
             if name not in DOMAINS:
                 raise ConfigError(f"{path}: [presets.{pname}.domains.{name}]: unknown domain")
+            for algo in layer.get("algos", {}) if isinstance(layer, dict) else ():
+                if algo not in ALGORITHMS:
+                    where = f"[presets.{pname}.domains.{name}.algos.{algo}]"
+                    raise ConfigError(f"{path}: {where}: unknown algorithm")
         for name in preset.get("algos", {}):
             if name not in ALGORITHMS:
                 raise ConfigError(f"{path}: [presets.{pname}.algos.{name}]: unknown algorithm")
@@ -370,10 +377,17 @@ def load_experiments(path: str | Path) -> Experiments:
 
 
 def default_config_path() -> Path:
-    """``./experiments.toml`` if present, else the one at the root of this checkout."""
+    """``./experiments.toml`` of the working directory if present (a user's own copy
+    always wins), else the one installed with the package (importlib.resources; a wheel
+    carries it), else the one at the root of this source checkout (editable installs)."""
     local = Path("experiments.toml")
     if local.exists():
         return local
+    import importlib.resources
+
+    packaged = importlib.resources.files("safecli") / "experiments.toml"
+    if packaged.is_file():
+        return Path(str(packaged))
     return Path(__file__).resolve().parents[1] / "experiments.toml"
 
 

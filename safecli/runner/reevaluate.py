@@ -103,7 +103,7 @@ def _plain(v):
 
 
 # ---- watch ------------------------------------------------------------------------------
-MAX_FRAMES_PER_EPISODE = 120  # longer episodes are drawn every k-th step
+FRAMES_PER_EPISODE = 40  # default; longer episodes are drawn every k-th step
 
 
 def watch(
@@ -116,6 +116,7 @@ def watch(
     theta: float | None = None,
     gif: Path | None = None,
     fps: int = 10,
+    frames_per_episode: int = FRAMES_PER_EPISODE,
 ) -> tuple[list[dict], Path | None]:
     """Play ``episodes`` episodes of the kept policy one at a time; draw them into ``gif``
     with the domain's own ``render_frame`` (matplotlib; written by Pillow)."""
@@ -140,7 +141,7 @@ def watch(
                 outcome = OUTCOME_NAMES[int(result.outcome[0])]
         summaries.append({"outcome": outcome, "return": ret, "steps": len(trace) - 1})
         if gif is not None:
-            every = max(1, int(np.ceil(len(trace) / MAX_FRAMES_PER_EPISODE)))
+            every = max(1, int(np.ceil(len(trace) / frames_per_episode)))
             cuts = [*range(1, len(trace), every), len(trace)]
             frames.extend(sim.render_frame(trace[:k]) for k in cuts)
     if gif is not None:
