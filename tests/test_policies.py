@@ -104,3 +104,16 @@ def test_policy_api_on_a_batch(trained):
         else:  # vi-dqn: the mask needs simulator states
             with pytest.raises(ValueError, match="simulator state"):
                 policy.p_safe(obs)
+
+
+def test_results_folder_of_a_database_and_the_older_layout(tmp_path):
+    from safecli.runner.paths import legacy_file, results_dir_for
+
+    assert results_dir_for(f"sqlite:///{tmp_path}/x.db") == tmp_path / "x.results"
+    assert results_dir_for("sqlite:///results/safecli.db") == Path("results/safecli.results")
+    new = tmp_path / "x.results" / "checkpoints" / "h-seeds-0.pt"
+    assert legacy_file(new, tmp_path / "x.results") is None
+    old = tmp_path / "checkpoints" / "h-seeds-0.pt"
+    old.parent.mkdir()
+    old.write_bytes(b"")
+    assert legacy_file(new, tmp_path / "x.results") == old

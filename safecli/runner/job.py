@@ -27,6 +27,7 @@ from safecli.config import RunSpec, relevant_algo_settings, train_identity
 from safecli.domains import get_domain
 from safecli.runner import checkpoints, policies, provenance
 from safecli.runner.evaluation import evaluate
+from safecli.runner.paths import legacy_file
 from safecli.store import runs as store
 from safecli.store.engine import StoreError, make_engine
 from safecli.store.schema import FINAL, ROLLOUT, TRAIN, Metric
@@ -173,6 +174,8 @@ def _train_and_record(job: Job, engine, seeds: list[int], ids: list[int], beat: 
     ckpt_file = checkpoint_path(job.results_dir, spec.config_hash, seeds)
     stage1_file = Path(job.results_dir) / "stage1" / f"{stage1_key(spec, seeds)}.pt"
     state = checkpoints.load(ckpt_file)
+    if state is None and (legacy := legacy_file(ckpt_file, job.results_dir)) is not None:
+        state = checkpoints.load(legacy)  # interrupted under an older safecli's layout
     if state is not None:
         trainer.load_state_dict(state["trainer"])
     elif spec.algo == "two-dqn" and stage1_file.exists():
@@ -224,6 +227,8 @@ def _train_and_record(job: Job, engine, seeds: list[int], ids: list[int], beat: 
             policies.save(policies.policy_path(job.results_dir, run_id), kept)
     store.upsert_metrics(engine, final_rows)
     checkpoints.remove(ckpt_file)
+    if (legacy := legacy_file(ckpt_file, job.results_dir)) is not None:
+        checkpoints.remove(legacy)
 
 
 def _row(run_id: int, step: int, phase: str, stage: int, summary: dict, t_start: float) -> dict:

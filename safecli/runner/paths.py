@@ -37,3 +37,13 @@ def results_dir_of_url(url) -> Path:
 def reports_dir_for(db: str | None) -> Path:
     """Where ``safecli report`` writes unless ``--out`` says otherwise."""
     return results_dir_for(db) / "reports"
+
+
+def legacy_file(path: Path, results_dir: str | Path) -> Path | None:
+    """Where an older safecli kept ``path`` (a file under ``results_dir``): in the folder
+    holding the database itself. Lets a run interrupted before the update resume."""
+    results_dir = Path(results_dir)
+    if not results_dir.name.endswith(RESULTS_SUFFIX):
+        return None
+    old = results_dir.parent / Path(path).relative_to(results_dir)
+    return old if old.exists() else None
