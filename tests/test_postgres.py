@@ -1,5 +1,5 @@
 """PostgreSQL as the store, against a real server: schema, upserts, claims, staleness,
-schema versions, and the password kept out of everything the user or the store sees."""
+schema revisions, and the password kept out of everything the user or the store sees."""
 
 # ruff: noqa: F811  (the fixtures imported from pg_fixtures are used as arguments)
 
@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from sqlalchemy import create_engine, func, select, text, update
 
+from safecli.store import migrations
 from safecli.store import runs as store
 from safecli.store.engine import StoreError, make_engine
 from safecli.store.schema import Metric, Run, RunArray, SchemaInfo
@@ -77,7 +78,10 @@ def test_schema_creation_is_idempotent_across_concurrent_processes(pg_url):
         tables = conn.execute(
             text("SELECT count(*) FROM information_schema.tables WHERE table_schema = 'public'")
         ).scalar()
-    assert tables == 4
+        revisions = conn.execute(text("SELECT version_num FROM alembic_version")).scalars().all()
+    # runs, metrics, run_arrays, evaluations, schema_info, and Alembic's alembic_version
+    assert tables == 6
+    assert revisions == [migrations.head()]  # stamped once, at the newest revision
     engine.dispose()
 
 
@@ -122,19 +126,21 @@ def test_bound_parameters_store_hostile_text_verbatim(pg_url):
     engine.dispose()
 
 
-@pytest.mark.parametrize("found,word", [(99, "newer"), (0, "older")])
-def test_database_of_another_schema_version_is_refused(pg_url, found, word):
+@pytest.mark.parametrize(
+    "found,needle",
+    [("9999", "is newer than this safecli's"), ("0002", "run `safecli db upgrade")],
+)
+def test_database_of_another_schema_revision_is_refused(pg_url, found, needle):
     engine = make_engine(pg_url)
     with engine.begin() as conn:
-        conn.execute(update(SchemaInfo).values(value=str(found)))
+        conn.execute(text("UPDATE alembic_version SET version_num = :v"), {"v": found})
     engine.dispose()
-    with pytest.raises(StoreError, match=word):
+    with pytest.raises(StoreError, match=needle.replace("`", ".")):
         make_engine(pg_url)
-    args = ["status"] if word == "older" else ["run", "--env", "continuum", "--algo", "dqn"]
-    res = invoke(*args, "--db", pg_url)
+    res = invoke("run", "--env", "continuum", "--algo", "dqn", "--db", pg_url)
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and f"schema version {found} is {word}" in lines[0]
+    assert len(lines) == 1 and needle in lines[0]
     assert PG_PASSWORD not in res.stderr and "Traceback" not in res.stderr
 
 

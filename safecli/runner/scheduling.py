@@ -38,8 +38,9 @@ def stage1_waves(jobs: list[Job]) -> list[list[Job]]:
 
 
 def plan_engine(url: str):
-    """The store as a dry run reads it: None when a SQLite file does not exist yet (every
-    run is still to do), else opened without creating anything, at the newest schema."""
+    """The store as a dry run reads it: None when the database does not exist or has no
+    tables yet (every run is still to do), else opened without creating anything, at the
+    newest schema."""
     from sqlalchemy.engine import make_url
 
     from safecli.store import migrations
@@ -50,9 +51,16 @@ def plan_engine(url: str):
     on_disk = parsed.get_backend_name() == "sqlite" and database not in ("", ":memory:")
     if on_disk and not Path(database).exists():
         return None
-    engine = make_engine(url, create=False)
-    with engine.connect() as conn:
-        st = migrations.status(conn)
+    engine = make_engine(url, create=False, check=False)
+    try:
+        with engine.connect() as conn:
+            st = migrations.status(conn)
+    except migrations.SchemaMismatch as e:
+        engine.dispose()
+        raise StoreError(str(e)) from None
+    if st.current is None:  # a server database without tables yet
+        engine.dispose()
+        return None
     if st.pending:
         engine.dispose()
         raise StoreError(
