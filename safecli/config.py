@@ -2,8 +2,10 @@
 
 Layers (later wins): ``[defaults]`` → ``[domains.D]`` → ``[presets.P.defaults]`` →
 ``[presets.P.domains.D]``; algorithm knobs: ``[algos.A]`` → ``[domains.D.algos.A]`` →
-``[presets.P.algos.A]``. Every key is checked against the dataclass fields below: an
-unknown key or a value of the wrong type raises `ConfigError` naming the key and the file.
+``[presets.P.algos.A]`` → ``[presets.P.domains.D.algos.A]`` (a preset's knobs win over a
+domain's, so a budget preset like ``quick`` is quick on every domain). Every key is
+checked against the dataclass fields below: an unknown key or a value of the wrong type
+raises `ConfigError` naming the key and the file.
 """
 
 from __future__ import annotations
@@ -155,13 +157,14 @@ class RunSpec:
         return self.train.train_steps
 
     def identity(self) -> dict[str, Any]:
-        """What defines the numbers a run produces (the preset's name does not)."""
+        """What defines the numbers a run produces (the preset's name and the sweep axes
+        ``thetas``/``seeds``, which only say which runs to make, do not)."""
         return {
             "format": RUN_FORMAT_VERSION,
             "env": self.env,
             "algo": self.algo,
             "theta": self.theta,
-            "train": dataclasses.asdict(self.train),
+            "train": train_identity(self.train),
             "algo_settings": relevant_algo_settings(self.algo, self.algo_settings),
         }
 
@@ -169,6 +172,15 @@ class RunSpec:
     def config_hash(self) -> str:
         blob = json.dumps(self.identity(), sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
+
+
+# TrainSettings fields that choose which runs exist, not what one run computes.
+SWEEP_AXES = ("thetas", "seeds")
+
+
+def train_identity(train: TrainSettings) -> dict[str, Any]:
+    """The training settings that enter a run's hash: all but the sweep axes."""
+    return {k: v for k, v in dataclasses.asdict(train).items() if k not in SWEEP_AXES}
 
 
 # Which AlgoSettings fields each algorithm actually reads: only those enter its hash, so
@@ -233,7 +245,7 @@ class Experiments:
             self.defaults,
             _without(self.domains.get(env, {}), "algos"),
             p.get("defaults", {}),
-            p.get("domains", {}).get(env, {}),
+            _without(p.get("domains", {}).get(env, {}), "algos"),
         ]
         merged: dict[str, Any] = {}
         for layer in layers:
@@ -254,6 +266,7 @@ class Experiments:
             **self.algos.get(algo, {}),
             **self.domains.get(env, {}).get("algos", {}).get(algo, {}),
             **p.get("algos", {}).get(algo, {}),
+            **p.get("domains", {}).get(env, {}).get("algos", {}).get(algo, {}),
         }
         where = f"{self.path}: [algos.{algo}] (domain {env}, preset {preset})"
         settings = _build(AlgoSettings, merged, where)
@@ -374,9 +387,13 @@ def load_experiments(path: str | Path) -> Experiments:
         bad = set(preset) - _PRESET_KEYS
         if bad:
             raise ConfigError(f"{path}: [presets.{pname}]: unknown key(s) {sorted(bad)}")
-        for name in preset.get("domains", {}):
+        for name, layer in preset.get("domains", {}).items():
             if name not in DOMAINS:
                 raise ConfigError(f"{path}: [presets.{pname}.domains.{name}]: unknown domain")
+            for algo in layer.get("algos", {}) if isinstance(layer, dict) else ():
+                if algo not in ALGORITHMS:
+                    where = f"[presets.{pname}.domains.{name}.algos.{algo}]"
+                    raise ConfigError(f"{path}: {where}: unknown algorithm")
         for name in preset.get("algos", {}):
             if name not in ALGORITHMS:
                 raise ConfigError(f"{path}: [presets.{pname}.algos.{name}]: unknown algorithm")
@@ -397,10 +414,17 @@ def load_experiments(path: str | Path) -> Experiments:
 
 
 def default_config_path() -> Path:
-    """``./experiments.toml`` if present, else the one at the root of this checkout."""
+    """``./experiments.toml`` of the working directory if present (a user's own copy
+    always wins), else the one installed with the package (importlib.resources; a wheel
+    carries it), else the one at the root of this source checkout (editable installs)."""
     local = Path("experiments.toml")
     if local.exists():
         return local
+    import importlib.resources
+
+    packaged = importlib.resources.files("safecli") / "experiments.toml"
+    if packaged.is_file():
+        return Path(str(packaged))
     return Path(__file__).resolve().parents[1] / "experiments.toml"
 
 

@@ -9,7 +9,6 @@ the same rows with the same numbers, so nothing is lost or duplicated.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import errno
 import hashlib
 import json
@@ -26,10 +25,11 @@ import torch
 from sqlalchemy.exc import SQLAlchemyError
 
 from safecli.agents.loop import Checkpoint
-from safecli.config import RunSpec, relevant_algo_settings
+from safecli.config import RunSpec, relevant_algo_settings, train_identity
 from safecli.domains import get_domain
 from safecli.runner import checkpoints, policies, provenance
 from safecli.runner.evaluation import evaluate
+from safecli.runner.paths import legacy_file
 from safecli.store import runs as store
 from safecli.store.dbfile import DatabaseFile
 from safecli.store.engine import StoreError, make_engine
@@ -177,7 +177,7 @@ def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
     algo.pop("mask_bellman")  # a stage-2 setting
     ident = {
         "env": spec.env,
-        "train": dataclasses.asdict(spec.train),
+        "train": train_identity(spec.train),
         "algo": algo,
         "seeds": seeds,
     }
@@ -215,7 +215,10 @@ def _train_and_record(
     trainer = new_trainer()
     ckpt_file = checkpoint_path(job.results_dir, spec.config_hash, seeds)
     stage1_file = Path(job.results_dir) / "stage1" / f"{stage1_key(spec, seeds)}.pt"
-    resumed = _resume(trainer, checkpoints.load(ckpt_file), ckpt_file)
+    resume_file = ckpt_file
+    if not ckpt_file.exists() and (legacy := legacy_file(ckpt_file, job.results_dir)):
+        resume_file = legacy  # interrupted under an older safecli's layout: resume from there
+    resumed = _resume(trainer, checkpoints.load(resume_file), resume_file)
     if resumed is None:
         trainer = new_trainer()  # a half-loaded trainer is not a fresh one
     two_dqn_stage1 = not resumed and spec.algo == "two-dqn" and stage1_file.exists()
@@ -274,6 +277,8 @@ def _train_and_record(
     db_file.check()
     store.upsert_metrics(engine, final_rows)
     checkpoints.remove(ckpt_file)
+    if (legacy := legacy_file(ckpt_file, job.results_dir)) is not None:
+        checkpoints.remove(legacy)
 
 
 def _row(run_id: int, step: int, phase: str, stage: int, summary: dict, t_start: float) -> dict:

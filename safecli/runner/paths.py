@@ -14,21 +14,21 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from sqlalchemy.engine import make_url
-
 RESULTS_SUFFIX = ".results"
 
 
 def results_dir_for(db: str | None) -> Path:
     """The results folder of database URL ``db`` (None: ``SAFECLI_DB`` or the default)."""
-    from safecli.store.engine import resolve_url
+    from safecli.store.engine import parse_url, resolve_url
 
-    return results_dir_of_url(make_url(resolve_url(db)))
+    return results_dir_of_url(parse_url(resolve_url(db)))
 
 
 def results_dir_of_url(url) -> Path:
-    database = url.database
-    if url.get_backend_name() == "sqlite" and database not in (None, "", ":memory:"):
+    from safecli.store.urls import sqlite_path
+
+    database = sqlite_path(url)  # the file itself, for ``file:PATH?uri=true`` URLs too
+    if database:
         path = Path(database)
         return path.with_name(path.stem + RESULTS_SUFFIX)
     return Path(os.environ.get("SAFECLI_RESULTS", "results"))
@@ -37,3 +37,13 @@ def results_dir_of_url(url) -> Path:
 def reports_dir_for(db: str | None) -> Path:
     """Where ``safecli report`` writes unless ``--out`` says otherwise."""
     return results_dir_for(db) / "reports"
+
+
+def legacy_file(path: Path, results_dir: str | Path) -> Path | None:
+    """Where an older safecli kept ``path`` (a file under ``results_dir``): in the folder
+    holding the database itself. Lets a run interrupted before the update resume."""
+    results_dir = Path(results_dir)
+    if not results_dir.name.endswith(RESULTS_SUFFIX):
+        return None
+    old = results_dir.parent / Path(path).relative_to(results_dir)
+    return old if old.exists() else None

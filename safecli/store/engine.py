@@ -13,10 +13,9 @@ from urllib.parse import quote
 from sqlalchemy import Engine, create_engine, event, inspect, select, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import ArgumentError, DatabaseError, OperationalError, SQLAlchemyError
-from sqlalchemy.orm import Session
 
 from safecli.store import urls
-from safecli.store.schema import SCHEMA_VERSION, Base, SchemaInfo
+from safecli.store.schema import Base, SchemaInfo
 
 DEFAULT_DB = "sqlite:///results/safecli.db"
 SQLITE_BUSY_TIMEOUT_MS = 60_000
@@ -45,8 +44,10 @@ def _sqlite_pragmas(dbapi_connection, _record) -> None:
     cur.close()
 
 
-def make_engine(url: str | None = None, *, create: bool = True) -> Engine:
-    """Open (and with ``create`` make) the store, or raise `StoreError` with one clear line."""
+def make_engine(url: str | None = None, *, create: bool = True, check: bool = True) -> Engine:
+    """Open (and with ``create`` make) the store, or raise `StoreError` with one clear line.
+
+    ``check=False`` skips the schema check (``safecli db upgrade`` opens old databases)."""
     url = resolve_url(url)
     shown = mask_url(url)
     parsed = parse_url(url)
@@ -82,7 +83,8 @@ def make_engine(url: str | None = None, *, create: bool = True) -> Engine:
     except SQLAlchemyError as e:
         engine.dispose()
         raise StoreError(f"cannot reach database {shown}: {_first_line(e, url)}") from None
-    ensure_schema(engine, create=create)
+    if check:
+        ensure_schema(engine, create=create)
     return engine
 
 
@@ -160,6 +162,13 @@ def _check_not_foreign(conn, shown: str) -> bool:
             f"database {shown} holds tables safecli did not make ({', '.join(foreign[:5])}); "
             "use an empty database or a new file"
         )
+    versioned = (
+        "schema_info" in names
+        and conn.execute(select(SchemaInfo.value).where(SchemaInfo.key == "schema_version")).first()
+        is not None
+    ) or "alembic_version" in names
+    if versioned:
+        return True  # an older revision may lack later columns: migrations, not refusal
     for name in sorted(names & ours):
         have = {c["name"] for c in inspector.get_columns(name)}
         want = set(Base.metadata.tables[name].columns.keys())
@@ -168,62 +177,58 @@ def _check_not_foreign(conn, shown: str) -> bool:
                 f"database {shown}: table {name!r} is not safecli's (columns differ); "
                 "use an empty database or a new file"
             )
-    versioned = (
-        "schema_info" in names
-        and conn.execute(select(SchemaInfo.value).where(SchemaInfo.key == "schema_version")).first()
-        is not None
-    )
-    if not versioned:
-        for name in sorted(names & ours):
-            if conn.execute(select(Base.metadata.tables[name]).limit(1)).first() is not None:
-                raise StoreError(
-                    f"database {shown}: table {name!r} holds rows but no safecli schema "
-                    "version; use an empty database or a new file"
-                )
-    return versioned
+    for name in sorted(names & ours):
+        if conn.execute(select(Base.metadata.tables[name]).limit(1)).first() is not None:
+            raise StoreError(
+                f"database {shown}: table {name!r} holds rows but no safecli schema "
+                "version; use an empty database or a new file"
+            )
+    return False
 
 
 def _create_tables(engine: Engine) -> None:
-    """Check, create missing tables and stamp the schema version in one locked transaction,
-    so that workers starting together on a fresh database do not race each other's CREATE
-    TABLE (a duplicate-table error) or see tables without their version row."""
+    """Check, then create a fresh database's tables at the newest schema, in one locked
+    transaction, so that workers starting together on a fresh database do not race each
+    other's CREATE TABLE (a duplicate-table error) or see tables without their version
+    record; an existing safecli database is left as it is (migrations upgrade it)."""
+    from safecli.store import migrations
+
     shown = mask_url(str(engine.url))
     with engine.begin() as conn:
         if engine.dialect.name == "postgresql":
             conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": _SCHEMA_LOCK_KEY})
         elif engine.dialect.name == "sqlite":
             conn.exec_driver_sql("BEGIN IMMEDIATE")  # the write lock, waiting on busy_timeout
-        if _check_not_foreign(conn, shown):
-            return
-        Base.metadata.create_all(conn, checkfirst=True)
-        conn.execute(
-            SchemaInfo.__table__.insert().values(key="schema_version", value=str(SCHEMA_VERSION))
-        )
+        _check_not_foreign(conn, shown)
+        if migrations.current_revision(conn) is None:
+            migrations.create_fresh(conn)
 
 
 def ensure_schema(engine: Engine, *, create: bool = True) -> None:
-    """Create missing tables (idempotent) and refuse a database of another schema version
-    or of another application."""
+    """Create a fresh database at the newest schema; refuse one of another application or
+    one this safecli cannot use.
+
+    ``create`` (writing commands) needs the newest revision; reading commands accept an
+    older one whose missing migrations are all read-compatible (safecli.store.migrations).
+    """
+    from safecli.store import migrations
+
     shown = mask_url(str(engine.url))
     try:
         if create:
             _create_tables(engine)
-        else:
-            with engine.connect() as conn:
-                if not _check_not_foreign(conn, shown):
-                    raise StoreError(f"database {shown} has no safecli schema")
-        with Session(engine) as s:
-            row = s.execute(
-                select(SchemaInfo).where(SchemaInfo.key == "schema_version")
-            ).scalar_one()
-            found = int(row.value)
+        with engine.connect() as conn:
+            if not create and not _check_not_foreign(conn, shown):
+                raise StoreError(f"database {shown} has no safecli schema")
+            st = migrations.status(conn)
     except (OperationalError, DatabaseError) as e:
         raise StoreError(f"cannot use database {shown}: {_first_line(e, engine.url)}") from None
-    except ValueError:
-        raise StoreError(f"database {shown}: unreadable schema version") from None
-    if found != SCHEMA_VERSION:
-        newer = "newer" if found > SCHEMA_VERSION else "older"
+    except migrations.SchemaMismatch as e:
+        raise StoreError(f"database {shown}: {e}") from None
+    if st.current is None:
+        raise StoreError(f"database {shown} has no safecli schema")
+    if st.pending and (create or not st.read_compatible):
         raise StoreError(
-            f"database schema version {found} is {newer} than this safecli's "
-            f"({SCHEMA_VERSION}); use a matching safecli or a fresh database"
+            f"database schema is at revision {st.current}, this safecli needs {st.head}: "
+            f"run `safecli db upgrade --db {shown}` (it keeps a backup of a SQLite file)"
         )
