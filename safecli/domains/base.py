@@ -179,6 +179,11 @@ class BatchedSim(ABC):
 
     def take(self, rows: np.ndarray) -> BatchedSim:
         """A new simulator holding copies of ``rows`` only (used to shrink evaluations)."""
+        return self.clone(rows)
+
+    def clone(self, rows: np.ndarray) -> BatchedSim:
+        """Independent copies of ``rows`` (a row may repeat; the parent is left as it is),
+        built through `set_state`: Monte-Carlo rollouts restart from recorded states."""
         rows = np.asarray(rows, dtype=np.int64)
         sub = type(self)(len(rows), self.max_steps, **self.options)
         sub.set_state({k: v[rows] for k, v in self.state.items()})
