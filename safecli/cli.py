@@ -311,7 +311,9 @@ class ReportFormat(StrEnum):
 @app.command()
 @_guard
 def report(
-    name: Annotated[str, typer.Argument(help="table1, fig1, fig2, fig3, fig4, fig5, fig7 or all.")],
+    name: Annotated[
+        str, typer.Argument(help="table1, fig1, fig2, fig3, fig4, fig5, fig7, all or mask.")
+    ],
     fmt: Annotated[
         list[ReportFormat] | None,
         typer.Option("--format", help="Table format(s): md, csv, json, tex (default md; printed)."),
@@ -319,10 +321,36 @@ def report(
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("reports"),
     db: DbOption = None,
     config: ConfigOption = None,
+    env: Annotated[
+        list[str] | None, typer.Option("--env", help="mask: domain(s), comma-separated.")
+    ] = None,
+    episodes: Annotated[
+        int, typer.Option("--episodes", help="mask: recorded test episodes per seed.")
+    ] = 1000,
+    pairs: Annotated[
+        int, typer.Option("--pairs", help="mask: (state, action) pairs per seed to roll out.")
+    ] = 200,
+    rollouts: Annotated[
+        int, typer.Option("--rollouts", help="mask: Monte-Carlo rollouts per pair.")
+    ] = 20,
 ) -> None:
-    """Render a table or figure of the paper from the database."""
+    """Render a table or figure of the paper from the database, or (``mask``) diagnose the
+    kept policies' safety masks."""
     from safecli.report import render
 
+    if name == "mask":
+        if min(episodes, pairs, rollouts) < 1:
+            raise UsageError("--episodes, --pairs and --rollouts must be at least 1")
+        envs = _resolve_envs(_split(env)) if env else None
+        from safecli.diagnostics.diagnose import Budget
+        from safecli.report.mask_report import mask_report
+
+        engine = _engine(db, create=False)
+        budget = Budget(episodes=episodes, pairs=pairs, rollouts=rollouts)
+        typer.echo(mask_report(engine, out, _results_dir(db), envs=envs, budget=budget))
+        return
+    if env:
+        raise UsageError("--env applies to 'report mask' only")
     engine = _engine(db, create=False)
     formats = [f.value for f in fmt] if fmt else None
     try:
