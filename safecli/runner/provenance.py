@@ -31,6 +31,10 @@ def collect() -> dict:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             versions[name] = None
+    from safecli import numerics
+
+    # Flat strings beside the package versions: what decides the CPU's rounding.
+    versions.update(numerics.provenance())
     commit = _git("rev-parse", "HEAD")
     status = _git("status", "--porcelain", "--untracked-files=no")
     return {
