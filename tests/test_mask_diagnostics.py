@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import json
+import sqlite3
 
 import numpy as np
 import pytest
@@ -167,6 +168,8 @@ def test_the_trace_is_the_runners_evaluation_step_for_step(tmp_path):
 
 @pytest.fixture(scope="module")
 def trained_db(tmp_path_factory):
+    """Navigation has no model, so no value iteration is solved here (seconds, not minutes);
+    the VI comparison is exercised by the in-process test below."""
     from tests.conftest import TINY_TOML, run_cli
 
     tmp = tmp_path_factory.mktemp("mask")
@@ -176,7 +179,7 @@ def trained_db(tmp_path_factory):
     res = run_cli(
         "run",
         "--env",
-        "continuum",
+        "navigation",
         "--algo",
         "dqn,two-dqn",
         "--preset",
@@ -207,7 +210,7 @@ def test_report_mask_diagnoses_every_kept_masked_policy(trained_db, tmp_path):
         "--out",
         str(out),
         "--env",
-        "continuum",
+        "navigation",
         "--episodes",
         "30",
         "--pairs",
@@ -221,12 +224,42 @@ def test_report_mask_diagnoses_every_kept_masked_policy(trained_db, tmp_path):
     assert cell["algo"] == "two-dqn" and [r["kept"] for r in cell["runs"]] == [True, True]
     pooled = cell["pooled"]
     assert pooled["seeds"] == 2 and pooled["episodes"] == 60
-    assert 0 <= pooled["vs_vi"]["false_safe_rate"] <= 1
+    assert "vs_vi" not in pooled  # no model of Navigation
     assert sum(b["pairs"] for b in pooled["calibration"]) == 24
     assert sum(b["rollouts"] for b in pooled["calibration"]) == 24 * 4
     assert [r["k"] for r in pooled["before_crash"]] == [1, 2, 3, 4, 5]
     assert (out / "mask_calibration.png").stat().st_size > 0
-    assert "## continuum / two-dqn" in (out / "mask.md").read_text()
+    assert "## navigation / two-dqn" in (out / "mask.md").read_text()
+
+
+def test_vi_comparison_of_a_kept_policy_pools_over_seeds(trained_db):
+    from safecli.diagnostics.diagnose import Budget, diagnose
+    from safecli.diagnostics.policy import PolicyView
+    from safecli.report.mask_report import pool_cell
+    from safecli.runner.policies import load_run_policy
+
+    class Half:  # a "model" that calls every action 50 % safe: all pairs VI-unsafe at θ
+        def p_safe(self, state):
+            return np.full((len(state["t"]), 4), 0.5)
+
+    con = sqlite3.connect(trained_db)
+    (run_id,) = con.execute("SELECT id FROM runs WHERE algo = 'two-dqn' AND seed = 0").fetchone()
+    con.close()
+    view = PolicyView(load_run_policy(run_id, f"sqlite:///{trained_db}"))
+    assert view.learned_mask
+    d = diagnose(
+        get_domain("navigation"),
+        view,
+        0,
+        truth=Half(),
+        budget=Budget(episodes=10, pairs=5, rollouts=2),
+    )
+    v = d["vs_vi"]
+    assert v["vi_safe_pairs"] == 0 and v["vi_fallback_rate"] == 1.0
+    assert v["false_safe"] == v["pairs"] - round(v["pairs"] * (1 - v["allowed_per_state"] / 4))
+    both = pool_cell([d, d])
+    assert both["vs_vi"]["false_safe"] == 2 * v["false_safe"]
+    assert both["vs_vi"]["false_safe_rate"] == pytest.approx(v["false_safe_rate"])
 
 
 @pytest.mark.parametrize(

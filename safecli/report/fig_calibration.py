@@ -3,7 +3,8 @@
 One panel per domain, one series per masked cell. P_safe is near 1 almost everywhere, so
 both axes show the failure probability ``1 − P`` on a log scale: the predicted one (the
 bin's mean of ``1 − P_safe``) against the share of Monte-Carlo rollouts that did not reach
-a goal, with its 95 % Wilson interval. Points above the diagonal: the mask is optimistic.
+a goal, with its 95 % Wilson interval (and, dotted, the share that ended unsafe). Points
+above the diagonal: the mask is optimistic.
 """
 
 from __future__ import annotations
@@ -42,6 +43,10 @@ def calibration_figure(report: list[dict], out: Path) -> list[Path]:
                 label=label,
                 color=ALGO_COLOUR.get(e["algo"]),
             )
+            # Collisions alone: where the safest policy mostly times out (Urban's
+            # standstill), the goal-based curve shows timeouts, this one the crash risk.
+            crash = np.array([max(r["unsafe_rate"], FLOOR) for r in rows])
+            ax.plot(x, crash, "x:", color=ALGO_COLOUR.get(e["algo"]), label=f"{label}: unsafe")
         ax.plot([FLOOR, 1], [FLOOR, 1], color="0.6", lw=1, ls="--")
         ax.set_xscale("log")
         ax.set_yscale("log")
