@@ -312,7 +312,7 @@ class ReportFormat(StrEnum):
 def report(
     name: Annotated[
         str,
-        typer.Argument(help="table1, fig1 … fig7, aggregate, claims or all."),
+        typer.Argument(help="table1, fig1 … fig7, aggregate, claims, mask or all."),
     ],
     fmt: Annotated[
         list[ReportFormat] | None,
@@ -333,19 +333,46 @@ def report(
     ] = "screen",
     db: DbOption = None,
     config: ConfigOption = None,
+    env: Annotated[
+        list[str] | None, typer.Option("--env", help="mask: domain(s), comma-separated.")
+    ] = None,
+    episodes: Annotated[
+        int, typer.Option("--episodes", help="mask: recorded test episodes per seed.")
+    ] = 1000,
+    pairs: Annotated[
+        int, typer.Option("--pairs", help="mask: (state, action) pairs per seed to roll out.")
+    ] = 200,
+    rollouts: Annotated[
+        int, typer.Option("--rollouts", help="mask: Monte-Carlo rollouts per pair.")
+    ] = 20,
 ) -> None:
-    """Render a table or figure of the paper from the database."""
+    """Render a table or figure of the paper from the database, or (``mask``) diagnose the
+    kept policies' safety masks."""
     from safecli.report import REPORTS
     from safecli.report.output import TrackedFileError, write_report
     from safecli.report.plotting import STYLES
     from safecli.report.plotting import style as figure_style
     from safecli.runner.paths import reports_dir_for
 
-    if name not in REPORTS:
-        raise UsageError(f"unknown report {name!r} (available: {', '.join(REPORTS)})")
     validation.database(db, writes=False)
     if out is not None:
         validation.writable_dir(out, "--out")
+    if name == "mask":
+        if min(episodes, pairs, rollouts) < 1:
+            raise UsageError("--episodes, --pairs and --rollouts must be at least 1")
+        envs = _resolve_envs(validation.names(env, "--env")) if env else None
+        from safecli.diagnostics.diagnose import Budget
+        from safecli.report.mask_report import mask_report
+
+        engine = _engine(db, create=False)
+        budget = Budget(episodes=episodes, pairs=pairs, rollouts=rollouts)
+        target = out or reports_dir_for(db)
+        typer.echo(mask_report(engine, target, _results_dir(db), envs=envs, budget=budget))
+        return
+    if env:
+        raise UsageError("--env applies to 'report mask' only")
+    if name not in REPORTS:
+        raise UsageError(f"unknown report {name!r} (available: {', '.join(REPORTS)}, mask)")
     if style not in STYLES:
         raise UsageError(f"unknown --style {style!r} (available: {', '.join(STYLES)})")
     engine = _engine(db, create=False)
