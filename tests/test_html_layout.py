@@ -41,8 +41,8 @@ def test_best_cells_bold_and_per_seed_intervals():
         theta=None,
         return_ci=None,
         unsafe_ci=None,
-        seeds=2,
-        seeds_planned=2,
+        seeds=3,  # 3+: no "n < 3" note beside the bold mean
+        seeds_planned=3,
         episodes=200,
         partial=False,
         unsafe_wilson_per_seed=[[0.1, 2.0], [0.5, 3.0]],
