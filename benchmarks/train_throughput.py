@@ -1,19 +1,26 @@
-"""Training throughput: our seed-batched DQN vs Stable-Baselines3 DQN, same run, same
-machine, same domain, network, batch size, learning rate, buffer and update frequency.
+"""Training throughput: our seed-batched DQN against two peers in the same run, on the
+same machine, domain, network, batch size, learning rate, buffer and update frequency:
+Stable-Baselines3's DQN and a fully compiled JAX DQN (`jax_peer.py`, the purejaxrl way;
+run in a subprocess so its one-thread XLA flags apply, skipped without the `[bench]` extra).
 
-Prints one JSON object per measurement and, last, a summary object with
-``sb3_steps_per_s``, ``ours_1seed_steps_per_s``, ``ours_8seeds_aggregate_steps_per_s``,
-``ratio_1seed`` and ``ratio_8seeds`` (ours over SB3 DQN run 8 times in sequence, whose
-aggregate rate equals one run's). Both sides use one torch thread. Never asserts.
+Prints one JSON object per measurement and, last, a summary with ``sb3_steps_per_s``,
+``ours_{1seed,8seeds,32seeds}...``, the JAX peer's rates, ``ratio_*`` (ours over SB3 run
+N times in sequence, whose aggregate equals one run's) and ``ratio_jax_*``, plus the
+arithmetic limit: the FLOPs of one seed-step over the measured batched-GEMM rate. Every
+side uses one thread. Rates per CPU second are printed beside wall-clock ones: on a
+loaded machine they are the fairer figure for one-thread code. Never asserts.
 
-    python benchmarks/train_throughput.py [--env continuum] [--steps 20000]
+    python benchmarks/train_throughput.py [--env continuum] [--steps 20000] [--seeds 1,8,32]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import torch
@@ -48,16 +55,55 @@ def ours(env: str, steps: int, n_seeds: int) -> dict:
     trainer = TRAINERS["dqn"](
         domain, settings(steps, domain.gamma), AlgoSettings(), None, list(range(n_seeds))
     )
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     trainer.train(lambda ck: None)  # one checkpoint at the end; its callback does nothing
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return _rates("safecli", n_seeds, steps, dt, cpu)
+
+
+def _rates(impl: str, n_seeds: int, steps: int, dt: float, cpu: float) -> dict:
     return {
-        "impl": "safecli",
+        "impl": impl,
         "seeds": n_seeds,
         "steps": steps,
         "seconds": dt,
+        "cpu_seconds": cpu,
         "aggregate_steps_per_s": steps * n_seeds / dt,
+        "aggregate_steps_per_cpu_s": steps * n_seeds / cpu,
     }
+
+
+def flops_per_seed_step(hidden: tuple[int, ...], obs_dim: int, n_actions: int, batch: int) -> float:
+    """One gradient step's multiply-adds ×2: online forward + backward (≈ 2× forward) and
+    the target forward on the minibatch, plus the acting forward on one row."""
+    sizes = (obs_dim, *hidden, n_actions)
+    per_row = 2 * sum(a * b for a, b in zip(sizes, sizes[1:], strict=False))
+    return per_row * (4 * batch + 1)
+
+
+def batched_gemm_rate(n: int = 8, width: int = 64, batch: int = 64, reps: int = 2000) -> float:
+    """FLOP/s of the trainer's dominant kernel: N seeds' (batch × width) @ (width × width)."""
+    a, b = torch.randn(n, batch, width), torch.randn(n, width, width)
+    out = torch.empty(n, batch, width)
+    for _ in range(50):
+        torch.bmm(a, b, out=out)
+    c0 = time.process_time()
+    for _ in range(reps):
+        torch.bmm(a, b, out=out)
+    return 2 * n * batch * width * width * reps / (time.process_time() - c0)
+
+
+def jax_peer(steps: int, seeds: list[int]) -> list[dict]:
+    """The compiled JAX peer's measurements, or [] where jax/optax are not installed."""
+    script = Path(__file__).with_name("jax_peer.py")
+    cmd = [sys.executable, str(script), "--steps", str(steps), "--seeds", ",".join(map(str, seeds))]
+    try:
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    except subprocess.CalledProcessError as err:
+        print(json.dumps({"impl": "jax-peer", "skipped": err.stderr.strip().splitlines()[-1:]}))
+        return []
+    rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    return [r for r in rows if r.get("impl") == "jax-peer"]
 
 
 def sb3(env: str, steps: int) -> dict:
@@ -85,44 +131,63 @@ def sb3(env: str, steps: int) -> dict:
         seed=0,
         verbose=0,
     )
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=steps)
-    dt = time.perf_counter() - t0
-    return {
-        "impl": "stable-baselines3",
-        "seeds": 1,
-        "steps": steps,
-        "seconds": dt,
-        "aggregate_steps_per_s": steps / dt,
-    }
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return _rates("stable-baselines3", 1, steps, dt, cpu)
+
+
+def _key(n: int) -> str:
+    return "1seed" if n == 1 else f"{n}seeds_aggregate"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="continuum")
     ap.add_argument("--steps", type=int, default=20_000)
+    ap.add_argument("--seeds", default="1,8,32", help="comma list of seed counts for ours/JAX")
+    ap.add_argument("--no-jax", action="store_true", help="skip the JAX peer")
     args = ap.parse_args()
+    seed_counts = [int(x) for x in args.seeds.split(",")]
     torch.set_num_threads(1)
+    summary: dict = {"env": args.env, "steps": args.steps}
     base = sb3(args.env, args.steps)
     print(json.dumps(base), flush=True)
-    one = ours(args.env, args.steps, 1)
-    print(json.dumps(one), flush=True)
-    eight = ours(args.env, args.steps, 8)
-    print(json.dumps(eight), flush=True)
-    sb3_rate = base["aggregate_steps_per_s"]
-    print(
-        json.dumps(
-            {
-                "env": args.env,
-                "steps": args.steps,
-                "sb3_steps_per_s": round(sb3_rate, 1),
-                "ours_1seed_steps_per_s": round(one["aggregate_steps_per_s"], 1),
-                "ours_8seeds_aggregate_steps_per_s": round(eight["aggregate_steps_per_s"], 1),
-                "ratio_1seed": round(one["aggregate_steps_per_s"] / sb3_rate, 2),
-                "ratio_8seeds": round(eight["aggregate_steps_per_s"] / sb3_rate, 2),
-            }
+    summary["sb3_steps_per_s"] = round(base["aggregate_steps_per_s"], 1)
+    summary["sb3_steps_per_cpu_s"] = round(base["aggregate_steps_per_cpu_s"], 1)
+    mine = {}
+    for n in seed_counts:
+        mine[n] = ours(args.env, args.steps, n)
+        print(json.dumps(mine[n]), flush=True)
+    peer = {} if args.no_jax else {r["seeds"]: r for r in jax_peer(args.steps, seed_counts)}
+    for r in peer.values():
+        print(json.dumps(r), flush=True)
+    domain = get_domain(args.env)
+    s = settings(args.steps, domain.gamma)
+    sim = domain.sim_cls
+    flops = flops_per_seed_step(s.hidden, sim.obs_dim, sim.n_actions, s.batch_size)
+    gemm = batched_gemm_rate()
+    summary["flops_per_seed_step"] = flops
+    summary["batched_gemm_gflops"] = round(gemm / 1e9, 1)
+    summary["arithmetic_limit_seed_steps_per_s"] = round(gemm / flops, 1)
+    for n in seed_counts:
+        k = _key(n)
+        ours_rate = mine[n]["aggregate_steps_per_s"]
+        summary[f"ours_{k}_steps_per_s"] = round(ours_rate, 1)
+        summary[f"ours_{k}_steps_per_cpu_s"] = round(mine[n]["aggregate_steps_per_cpu_s"], 1)
+        summary[f"ratio_{k.split('_')[0]}"] = round(ours_rate / base["aggregate_steps_per_s"], 2)
+        summary[f"ours_{k}_share_of_arithmetic_limit"] = round(
+            mine[n]["aggregate_steps_per_cpu_s"] / (gemm / flops), 3
         )
-    )
+        if n in peer:
+            jax_rate = peer[n]["aggregate_steps_per_s"]
+            summary[f"jax_{k}_steps_per_s"] = round(jax_rate, 1)
+            summary[f"jax_{k}_steps_per_cpu_s"] = round(peer[n]["aggregate_steps_per_cpu_s"], 1)
+            summary[f"ratio_jax_{k.split('_')[0]}"] = round(ours_rate / jax_rate, 2)
+            summary[f"ratio_jax_{k.split('_')[0]}_per_cpu_s"] = round(
+                mine[n]["aggregate_steps_per_cpu_s"] / peer[n]["aggregate_steps_per_cpu_s"], 2
+            )
+    print(json.dumps(summary))
 
 
 if __name__ == "__main__":
