@@ -2,8 +2,9 @@
 
 Layers (later wins): ``[defaults]`` → ``[domains.D]`` → ``[presets.P.defaults]`` →
 ``[presets.P.domains.D]``; algorithm knobs: ``[algos.A]`` → ``[domains.D.algos.A]`` →
-``[presets.P.algos.A]``. Every key is checked against the dataclass fields below: an
-unknown key or a value of the wrong type raises `ConfigError` naming the key and the file.
+``[presets.P.algos.A]`` → ``[presets.P.domains.D.algos.A]``. Every key is checked against
+the dataclass fields below: an unknown key or a value of the wrong type raises
+`ConfigError` naming the key and the file.
 """
 
 from __future__ import annotations
@@ -94,6 +95,19 @@ class AlgoSettings:
     # squared error for P's errors in [-1, 1]) or "cross-entropy" (against the bootstrapped
     # target; its gradient does not vanish as the sigmoid saturates near 0 or 1).
     safety_loss: str = "squared"
+    # Issue 13's switches (Urban Driving first); each default is the paper's behaviour.
+    # Two-DQN stage 1's behaviour policy: "greedy-p" (ε-greedy on P_safe, the paper's
+    # reading), "allowed-progress" (ε-greedy with the domain's most progressive action the
+    # current mask allows at `stage1_theta`), "allowed-uniform" (a uniform allowed action).
+    stage1_behaviour: str = "greedy-p"
+    stage1_theta: float = 0.99  # fixed, so stage 1 stays shared by every θ's stage 2
+    # P_safe's meaning: "eventually" reach the goal (the paper), or reach it "within" the
+    # episode's remaining horizon (time remaining as an extra input; a time-limit cut is a
+    # failure for P_safe, not bootstrapped).
+    safety_horizon: str = "eventually"
+    safety_double_q: bool = False  # P_safe target P_target(s', argmax_a' P_online(s', a'))
+    # The safe set: "absolute" P ≥ θ (paper, argmax fallback) or "relative" P ≥ θ·max P.
+    mask_rule: str = "absolute"
 
     def validate(self, where: str) -> None:
         for name in (
@@ -112,6 +126,14 @@ class AlgoSettings:
             raise ConfigError(f"{where}.safety_loss must be one of {', '.join(SAFETY_LOSSES)}")
         if self.safety_loss == "cross-entropy" and not self.sigmoid:
             raise ConfigError(f"{where}: safety_loss = 'cross-entropy' needs sigmoid = true")
+        for name, allowed in (
+            ("stage1_behaviour", STAGE1_BEHAVIOURS),
+            ("safety_horizon", SAFETY_HORIZONS),
+            ("mask_rule", MASK_RULES),
+        ):
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"{where}.{name} must be one of {', '.join(allowed)}")
+        check_theta(self.stage1_theta, f"{where}.stage1_theta")
 
 
 def check_theta(theta: float, where: str = "theta") -> float:
@@ -173,6 +195,11 @@ ALGO_FIELDS: dict[str, tuple[str, ...]] = {
         "stage1_steps",
         "mask_bellman",
         "safety_loss",
+        "stage1_behaviour",
+        "stage1_theta",
+        "safety_horizon",
+        "safety_double_q",
+        "mask_rule",
     ),
     "joint-dqn": (
         "anneal_gamma_safe",
@@ -182,16 +209,29 @@ ALGO_FIELDS: dict[str, tuple[str, ...]] = {
         "beta_fraction",
         "mask_bellman",
         "safety_loss",
+        "safety_horizon",
+        "safety_double_q",
+        "mask_rule",
     ),
-    "vi-dqn": ("mask_bellman",),
+    "vi-dqn": ("mask_bellman", "mask_rule"),
     "tabular-safety": ("omega", "n_envs"),
 }
 
 
 # Knobs added after runs were already stored: they enter a hash only when set away from
 # their default, so adding one does not invalidate finished runs.
-LATER_FIELDS = ("safety_loss",)
+LATER_FIELDS = (
+    "safety_loss",
+    "stage1_behaviour",
+    "stage1_theta",
+    "safety_horizon",
+    "safety_double_q",
+    "mask_rule",
+)
 SAFETY_LOSSES = ("squared", "cross-entropy")
+STAGE1_BEHAVIOURS = ("greedy-p", "allowed-progress", "allowed-uniform")
+SAFETY_HORIZONS = ("eventually", "within")
+MASK_RULES = ("absolute", "relative")
 
 
 def relevant_algo_settings(algo: str, settings: AlgoSettings) -> dict[str, Any]:
@@ -222,7 +262,7 @@ class Experiments:
             self.defaults,
             _without(self.domains.get(env, {}), "algos"),
             p.get("defaults", {}),
-            p.get("domains", {}).get(env, {}),
+            _without(p.get("domains", {}).get(env, {}), "algos"),
         ]
         merged: dict[str, Any] = {}
         for layer in layers:
@@ -242,6 +282,7 @@ class Experiments:
             **self.algos.get(algo, {}),
             **self.domains.get(env, {}).get("algos", {}).get(algo, {}),
             **p.get("algos", {}).get(algo, {}),
+            **p.get("domains", {}).get(env, {}).get("algos", {}).get(algo, {}),
         }
         where = f"{self.path}: [algos.{algo}] (domain {env}, preset {preset})"
         settings = _build(AlgoSettings, merged, where)
@@ -337,9 +378,13 @@ def load_experiments(path: str | Path) -> Experiments:
         bad = set(preset) - _PRESET_KEYS
         if bad:
             raise ConfigError(f"{path}: [presets.{pname}]: unknown key(s) {sorted(bad)}")
-        for name in preset.get("domains", {}):
+        for name, layer in preset.get("domains", {}).items():
             if name not in DOMAINS:
                 raise ConfigError(f"{path}: [presets.{pname}.domains.{name}]: unknown domain")
+            for algo in layer.get("algos", {}):
+                if algo not in ALGORITHMS:
+                    where = f"[presets.{pname}.domains.{name}.algos.{algo}]"
+                    raise ConfigError(f"{path}: {where}: unknown algorithm")
         for name in preset.get("algos", {}):
             if name not in ALGORITHMS:
                 raise ConfigError(f"{path}: [presets.{pname}.algos.{name}]: unknown algorithm")

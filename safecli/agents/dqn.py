@@ -14,7 +14,7 @@ import torch
 from safecli.agents.exploration import draw_uniforms, epsilon_greedy, greedy_allowed
 from safecli.agents.learner import QLearner
 from safecli.agents.loop import ActResult, SeedBatchTrainer, Stage
-from safecli.agents.masking import allowed_actions, fallback_fired
+from safecli.agents.mask_rules import allowed_by_rule
 
 
 def init_seed(seed: int, learner: int) -> int:
@@ -54,7 +54,7 @@ class DQN(SeedBatchTrainer):
             return None, None
         p = p.numpy() if isinstance(p, torch.Tensor) else np.asarray(p)
         theta = self.theta if theta is None else theta
-        return allowed_actions(p, theta), fallback_fired(p, theta)
+        return allowed_by_rule(p, theta, self.algo.mask_rule)
 
     def act(self, stage: Stage, step: int, obs: torch.Tensor, epsilon: float) -> ActResult:
         values = self.q.values(obs)[:, 0]
@@ -70,6 +70,7 @@ class DQN(SeedBatchTrainer):
 
     def deployed_policy(self, seed_index: int, obs: np.ndarray, state: dict):
         sel = slice(seed_index, seed_index + 1)
+        obs = self.policy_obs(obs, state)
         obs_t = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))[None]
         values = self.q.values(obs_t, sel)
         allowed, fallback = self.mask(obs_t, state, sel)

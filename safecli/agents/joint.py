@@ -20,6 +20,7 @@ from safecli.agents.two_stage import gamma_safe, safety_learner
 
 class JointDQN(MaskedDQN):
     name = "joint-dqn"
+    reads_safety_horizon = True
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)

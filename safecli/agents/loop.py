@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from safecli.agents.replay import StackedReplay
+from safecli.agents.safety_learner import remaining_horizon, with_time
 from safecli.agents.schedules import linear
 from safecli.config import AlgoSettings, TrainSettings
 from safecli.domains.base import GOAL, OUTCOME_NAMES, STARTED_TERMINAL, DomainSpec, RowRNG
@@ -148,6 +149,7 @@ class SeedBatchTrainer(ABC):
     """N seeds of one (domain, algorithm, θ), each with its own env row, buffer and RNGs."""
 
     name: str = "abstract"
+    reads_safety_horizon: bool = False  # algorithms with a P_safe learner set this
 
     def __init__(
         self,
@@ -165,7 +167,12 @@ class SeedBatchTrainer(ABC):
         self.gamma = train.gamma if train.gamma is not None else domain.gamma
         self.mask_source = mask_source  # ground truth (VI-DQN) or None
         self.sim = domain.make_sim(self.n, **train.options)
-        self.obs_dim, self.n_actions = self.sim.obs_dim, self.sim.n_actions
+        # "within the remaining horizon" P_safe: every observation gains the time left.
+        self.time_input = self.reads_safety_horizon and algo.safety_horizon == "within"
+        if self.time_input and domain.train_max_steps is None:
+            raise ValueError(f"safety_horizon 'within' needs a time limit; {domain.name} has none")
+        self.obs_dim = self.sim.obs_dim + int(self.time_input)
+        self.n_actions = self.sim.n_actions
         gens = [spawn_generators(s) for s in self.seeds]
         self.env_rngs = [g[0] for g in gens]
         self.act_rngs = [g[1] for g in gens]
@@ -219,6 +226,25 @@ class SeedBatchTrainer(ABC):
     def on_stage_start(self, stage: Stage) -> None:  # noqa: B027 - optional hook
         """Called when a stage begins (also when a resume lands exactly on its start)."""
 
+    def observe(self) -> np.ndarray:
+        """The training simulator's observation, with the time left where P_safe needs it."""
+        obs = self.sim.observe()
+        if not self.time_input:
+            return obs
+        left = remaining_horizon(self.sim.state["t"], self.sim.max_steps, self.horizon)
+        return with_time(obs, left)
+
+    def policy_obs(self, obs: np.ndarray, state: dict) -> np.ndarray:
+        """An evaluation observation as the learners were trained on it."""
+        if not self.time_input:
+            return obs
+        left = remaining_horizon(state["t"], self.domain.eval_max_steps, self.horizon)
+        return with_time(obs, left)
+
+    @property
+    def horizon(self) -> int:
+        return self.domain.train_max_steps
+
     def next_allowed(self, stage: Stage, obs: torch.Tensor) -> np.ndarray | None:
         """Allowed actions at the next state, stored for a mask-restricted target."""
         return None
@@ -262,10 +288,10 @@ class SeedBatchTrainer(ABC):
             if step == 0:
                 self.on_stage_start(stage)
             eps = linear(self.hp.eps_start, stage.eps_end, stage.eps_fraction, step, stage.steps)
-            obs = torch.from_numpy(self.sim.observe())
+            obs = torch.from_numpy(self.observe())
             acted = self.act(stage, step, obs[:, None, :], eps)
             result = self.sim.step(acted.actions, self.env_rng)
-            next_obs = self.sim.observe()
+            next_obs = self.observe()
             safe_reward = (result.outcome == GOAL).astype(np.float32)
             next_allowed = self.next_allowed(stage, torch.from_numpy(next_obs)[:, None, :])
             self.replay.add(

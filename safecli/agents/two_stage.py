@@ -15,18 +15,19 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from safecli.agents.behaviour import needs_progress_order, progress_order, stage1_actions
 from safecli.agents.dqn import MaskedDQN, init_seed
-from safecli.agents.exploration import draw_uniforms, epsilon_greedy, greedy_allowed
-from safecli.agents.learner import QLearner
+from safecli.agents.exploration import draw_uniforms, greedy_allowed
 from safecli.agents.loop import ActResult, Stage
+from safecli.agents.safety_learner import SafetyLearner
 from safecli.agents.schedules import linear
 from safecli.config import stage1_budget
 
 
-def safety_learner(trainer, learner_index: int) -> QLearner:
+def safety_learner(trainer, learner_index: int) -> SafetyLearner:
     """The P_safe network: same shape as Q, sigmoid output, trained on safe rewards."""
-    t = trainer.hp
-    return QLearner(
+    t, a = trainer.hp, trainer.algo
+    return SafetyLearner(
         trainer.n,
         trainer.obs_dim,
         trainer.n_actions,
@@ -36,7 +37,9 @@ def safety_learner(trainer, learner_index: int) -> QLearner:
         reward_key="safe_rewards",
         sigmoid=trainer.algo.sigmoid,
         grad_clip=t.grad_clip,
-        loss="cross-entropy" if trainer.algo.safety_loss == "cross-entropy" else "huber",
+        loss="cross-entropy" if a.safety_loss == "cross-entropy" else "huber",
+        double_q=a.safety_double_q,
+        within_horizon=trainer.time_input,
     )
 
 
@@ -50,10 +53,14 @@ def gamma_safe(trainer, step: int, budget: int) -> float:
 
 class TwoDQN(MaskedDQN):
     name = "two-dqn"
+    reads_safety_horizon = True
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self.p = safety_learner(self, 1)
+        self.progress = None  # the domain's action order, for "allowed-progress" only
+        if needs_progress_order(self.algo.stage1_behaviour):
+            self.progress = progress_order(self.domain.name)
 
     def stages(self) -> list[Stage]:
         t, a = self.hp, self.algo
@@ -70,13 +77,17 @@ class TwoDQN(MaskedDQN):
     def p_safe(self, obs: torch.Tensor, state: dict, models: slice | None = None):
         return self.p.values(obs, models)
 
-    # Stage 1 acts ε-greedily on P_safe over all actions; stage 2 is masked DQN.
+    # Stage 1 acts ε-greedily by `stage1_behaviour` (the paper: on P_safe over all
+    # actions, see `safecli.agents.behaviour`); stage 2 is masked DQN.
     def act(self, stage: Stage, step: int, obs: torch.Tensor, epsilon: float) -> ActResult:
         if stage.number == 2:
             return super().act(stage, step, obs, epsilon)
         values = self.p.values(obs)[:, 0]
         u = draw_uniforms(self.act_rngs, 2)
-        return ActResult(epsilon_greedy(values, None, epsilon, u[:, 0], u[:, 1]))
+        a = self.algo
+        return ActResult(
+            stage1_actions(a.stage1_behaviour, values, a.stage1_theta, epsilon, u, self.progress)
+        )
 
     def learn(self, stage: Stage, step: int) -> None:
         if stage.number == 2:
@@ -92,6 +103,7 @@ class TwoDQN(MaskedDQN):
             return super().deployed_policy(seed_index, obs, state)
         # During stage 1 the policy being trained is the safest one: argmax P_safe.
         sel = slice(seed_index, seed_index + 1)
+        obs = self.policy_obs(obs, state)
         obs_t = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))[None]
         return greedy_allowed(self.p.values(obs_t, sel), None)[0].numpy(), {}
 

@@ -138,7 +138,8 @@ def checkpoint_path(results_dir: str, config_hash: str, seeds: list[int]) -> Pat
 def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
     """Two-DQN's stage 1 depends on the domain, the training settings and the seeds only."""
     algo = relevant_algo_settings("two-dqn", spec.algo_settings)
-    algo.pop("mask_bellman")  # a stage-2 setting
+    algo.pop("mask_bellman")  # stage-2 settings
+    algo.pop("mask_rule", None)  # (in the hash only away from its default)
     ident = {
         "env": spec.env,
         "train": dataclasses.asdict(spec.train),
