@@ -12,7 +12,9 @@ from safecli.agents.masking import allowed_actions
 from safecli.domains.base import RUNNING, UNSAFE, RowRNG
 from safecli.domains.urban import UrbanSim
 from safecli.domains.urban_geometry import EGO_LENGTH, EGO_MERGE_S, EGO_TO_WB_STRAIGHT, WB_STRAIGHT
+from safecli.groundtruth.base import cache_file
 from safecli.groundtruth.urban import (
+    UrbanModel,
     car_kernel,
     car_levels,
     collision_labels,
@@ -168,3 +170,30 @@ def test_mask_makes_a_speed_greedy_driver_collide_far_less(mask):
     masked = _speed_greedy_collisions(mask, masked=True)
     assert unmasked >= 30
     assert masked <= unmasked / 5
+
+
+# ---- the finite-horizon mask ("within H steps", `UrbanModel.horizon`) ---------------------
+@pytest.fixture(scope="module")
+def within(cache_dir):
+    return {h: load_or_solve_urban(cache_dir, horizon=h, **REDUCED) for h in (6, 30)}
+
+
+def test_cache_key_of_the_eventually_mask_is_unchanged():
+    assert "horizon" not in UrbanModel().params()
+    a = cache_file("c", "urban", UrbanModel().params())
+    assert a != cache_file("c", "urban", UrbanModel(horizon=100).params())
+
+
+def test_within_h_rises_with_h_to_at_most_eventually(mask, within):
+    q6, q30 = within[6].q_table, within[30].q_table
+    assert (q6 <= q30 + 1e-6).all()
+    assert (q30 <= mask.q_table + 1e-4).all()  # the eventually solve stops at tol 1e-5
+    assert q30.mean() > q6.mean() and within[30].summary()["block_sweeps"][0] == 30
+
+
+def test_goal_out_of_reach_within_h_is_zero(mask, within):
+    # From its start at rest the ego needs 13 steps at full throttle (the spec's check).
+    start = scene()
+    assert within[6].p_safe(start).max() == 0.0
+    p30, p_inf = within[30].p_safe(start).max(), mask.p_safe(start).max()
+    assert 0.5 < p30 <= p_inf + 1e-4

@@ -149,10 +149,17 @@ class UrbanModel:
     ped_box: tuple[float, float] = (1.0, 3.0)  # (along walking direction, across)
     tol: float = 1e-6
     max_sweeps: int = 2000  # per ego position
+    # None: P(goal *eventually*) (the paper's safety MDP). H: P(goal within H steps), the
+    # "within the remaining horizon" semantics of `AlgoSettings.safety_horizon`.
+    horizon: int | None = None
 
     def params(self) -> dict[str, Any]:
-        """The cache key's contents: every field plus the model version."""
-        return {**asdict(self), "version": MODEL_VERSION}
+        """The cache key's contents: every field plus the model version (``horizon`` only
+        when set, so the caches of the "eventually" masks keep their names)."""
+        params = {**asdict(self), "version": MODEL_VERSION}
+        if self.horizon is None:
+            del params["horizon"]
+        return params
 
 
 def speed_grid(resolution: float, v_max: float) -> np.ndarray:
@@ -541,6 +548,47 @@ def value_iteration(
     return q_all.view(n_c, n_p, n_a, n_e), sweeps[::-1], worst
 
 
+def finite_horizon_iteration(grid: UrbanGrid, ops: _Operators, horizon: int) -> torch.Tensor:
+    """``Q_H[C, P, A, E]``: the probability of reaching the goal within ``horizon`` steps.
+
+    ``V_0`` is 1 at goals and 0 elsewhere; ``V_h = max_a Q_h`` with ``Q_h`` one backup of
+    ``V_{h−1}`` over the whole grid (Jacobi). Position-by-position solving does not apply:
+    a state's value at h depends on its own block at h − 1, not on a fixed point. The same
+    operators as `value_iteration`, so ``Q_H`` rises to its fixed point as H grows.
+    """
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
+    n_e, n_c, n_p, n_a = grid.n_ego, grid.n_car, grid.n_ped, N_ACTIONS
+    n_j = len(grid.speeds)
+    cp = n_c * n_p
+    v = torch.zeros(cp, n_e)
+    for blk in ops.blocks:
+        ops.apply_terminal(v[:, blk.lo : blk.lo + n_j].view(cp, 1, n_j), blk.lo, n_c, n_p)
+    q_all = torch.empty(cp, n_a, n_e)
+    for _ in range(horizon):
+        w_all = torch.sparse.mm(ops.ped, v)  # pedestrian moves
+        u_all = torch.sparse.mm(ops.car, w_all)  # car moves at level l_cp
+        wt_all = w_all.view(n_c, n_p, n_e)[ops.exc_cars].transpose(1, 2).reshape(-1, n_p)
+        v_new = torch.empty_like(v)
+        for blk in ops.blocks:
+            lo, here = blk.lo, slice(blk.lo, blk.lo + n_j)
+            q = torch.mm(u_all[:, here], blk.ego_self)
+            if blk.hi > lo + n_j:
+                q.add_(torch.mm(u_all[:, lo + n_j : blk.hi], blk.ego_ahead))
+            if blk.exc_ahead is not None:  # the (e, c) where the ego slows the car further
+                w = w_all[:, here].contiguous()
+                wt = w.view(n_c, n_p, n_j)[ops.exc_cars].transpose(1, 2).reshape(-1, n_p)
+                vals = torch.sparse.mm(blk.exc_ahead, wt_all).view(-1)
+                vals += torch.sparse.mm(blk.exc_self, wt).view(-1)
+                q.view(-1)[blk.exc_dst] = vals[blk.exc_src]
+            q = q.view(cp, n_a, n_j)
+            ops.apply_terminal(q, lo, n_c, n_p)  # terminal states answer their own value
+            q_all[:, :, here] = q
+            v_new[:, here] = q.max(1).values
+        v = v_new
+    return q_all.view(n_c, n_p, n_a, n_e)
+
+
 # ---- the solution ----------------------------------------------------------------------
 class UrbanVIMask(GroundTruth):
     """Solved Urban Driving mask: ``P_safe`` by multilinear interpolation of ``Q``."""
@@ -613,7 +661,11 @@ def solve_urban(threads: int = 1, **params: Any) -> UrbanVIMask:
         grid = UrbanGrid(model)
         ops = build_operators(grid, model)
         t_build = time.perf_counter() - t0
-        q, sweeps, delta = value_iteration(grid, ops, model.tol, model.max_sweeps)
+        if model.horizon is None:
+            q, sweeps, delta = value_iteration(grid, ops, model.tol, model.max_sweeps)
+        else:  # exactly H whole-grid sweeps: nothing to converge
+            q = finite_horizon_iteration(grid, ops, model.horizon)
+            sweeps, delta = [model.horizon] * len(ops.blocks), 0.0
         n_pos = len(sweeps)
         solve_seconds = time.perf_counter() - t0
     finally:
