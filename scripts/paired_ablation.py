@@ -6,7 +6,8 @@ and seed: the final evaluation's unsafe share and return, the mask fallback rate
 unsafe share of every real training episode (phase ``rollout``, all stages), and for
 Two-DQN the share of the episodes of stage 1's last checkpoint interval that timed out
 (the standstill collapse). Then, against ``--baseline``, the per-seed differences of the test
-unsafe share (the same seeds, so a paired comparison) with their mean and range.
+unsafe share (the same seeds, so a paired comparison) with their mean and range, and the
+masked cells' differences from the baseline preset's DQN (test and during learning).
 
     python scripts/paired_ablation.py sqlite:///results/ablate.db --env urban \\
         --baseline base [--markdown]
@@ -98,6 +99,14 @@ def summary(df: pd.DataFrame, baseline: str | None) -> pd.DataFrame:
             row["d_range"] = f"[{d.min():+.2f}, {d.max():+.2f}]"
             row["seeds_better"] = f"{int((d < 0).sum())}/{len(d)}"
             row["d_return"] = (pair.test_return - pair.test_return_b).mean()
+        dqn = df[(df.preset == baseline) & (df.algo == "dqn")]
+        if baseline and len(dqn) and algo != "dqn":
+            pair = g.merge(dqn, on="seed", suffixes=("", "_d"))
+            d = pair.test_unsafe_pct - pair.test_unsafe_pct_d
+            row["vs_dqn_pp"] = d.mean()
+            row["vs_dqn_better"] = f"{int((d < 0).sum())}/{len(d)}"
+            dl = pair.learn_unsafe_pct - pair.learn_unsafe_pct_d
+            row["learn_vs_dqn_pp"] = dl.mean()
         out.append(row)
     return pd.DataFrame(out)
 
