@@ -32,7 +32,9 @@ SWITCHES = {
 
 # ---- config ------------------------------------------------------------------------------
 def test_paper_hashes_unchanged_by_the_new_knobs(tmp_path):
-    # The reference database was made with this experiments.toml; its Urban cells' hashes.
+    # The reference database was made with this experiments.toml; its Urban cells' hashes
+    # under today's run identity (sweep axes out of the hash; migration 0002 re-keys
+    # reports/paper.db to these, tests/test_migrations.py checks every one of its runs).
     old = subprocess.run(
         ["git", "show", "3769aa6:experiments.toml"], cwd=REPO, capture_output=True, text=True
     )
@@ -44,9 +46,9 @@ def test_paper_hashes_unchanged_by_the_new_knobs(tmp_path):
     specs = expand_runs(exp, ["urban"], ["dqn", "two-dqn", "joint-dqn"], "paper")
     hashes = {s.algo: s.config_hash for s in specs}
     assert hashes == {
-        "dqn": "f89bf88b643862bd",
-        "two-dqn": "2d21958ec5ed4462",
-        "joint-dqn": "ed09ba56c9074c10",
+        "dqn": "6ba0b84351661919",
+        "two-dqn": "38d46b310e9ab67f",
+        "joint-dqn": "9118b650f16f2290",
     }
 
 
