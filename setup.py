@@ -15,7 +15,11 @@ class BuildWithExperiments(build_py):
     def run(self):
         super().run()
         source = Path(__file__).resolve().parent / "experiments.toml"
-        self.copy_file(str(source), str(Path(self.build_lib) / "safecli" / "experiments.toml"))
+        target = Path(self.build_lib) / "safecli" / "experiments.toml"
+        # An editable build copies no package files, so the folder may not exist yet (there
+        # the checkout's own experiments.toml is found instead; the copy is harmless).
+        self.mkpath(str(target.parent))
+        self.copy_file(str(source), str(target))
 
 
 setup(cmdclass={"build_py": BuildWithExperiments})
