@@ -313,6 +313,11 @@ class ReportFormat(StrEnum):
     tex = "tex"
 
 
+class Deploy(StrEnum):
+    last = "last"
+    best = "best"
+
+
 @app.command()
 @_guard
 def report(
@@ -322,6 +327,10 @@ def report(
         typer.Option("--format", help="Table format(s): md, csv, json, tex (default md; printed)."),
     ] = None,
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("reports"),
+    deploy: Annotated[
+        Deploy,
+        typer.Option("--deploy", help="table1: the last iterate, or the best checkpoint."),
+    ] = Deploy.last,
     db: DbOption = None,
     config: ConfigOption = None,
 ) -> None:
@@ -331,7 +340,7 @@ def report(
     engine = _engine(db, create=False)
     formats = [f.value for f in fmt] if fmt else None
     try:
-        printed = render(name, engine, out, formats)
+        printed = render(name, engine, out, formats, deploy.value)
     except KeyError as e:
         raise UsageError(str(e.args[0])) from None
     if printed:

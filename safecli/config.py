@@ -2,8 +2,9 @@
 
 Layers (later wins): ``[defaults]`` → ``[domains.D]`` → ``[presets.P.defaults]`` →
 ``[presets.P.domains.D]``; algorithm knobs: ``[algos.A]`` → ``[domains.D.algos.A]`` →
-``[presets.P.algos.A]``. Every key is checked against the dataclass fields below: an
-unknown key or a value of the wrong type raises `ConfigError` naming the key and the file.
+``[presets.P.algos.A]`` → ``[presets.P.domains.D.algos.A]``. Every key is checked against
+the dataclass fields below: an unknown key or a value of the wrong type raises
+`ConfigError` naming the key and the file.
 """
 
 from __future__ import annotations
@@ -54,6 +55,15 @@ class TrainSettings:
     # ±100 rewards under a Huber loss learn slowly, as DQN's reward clipping knew.
     reward_scale: float = 1.0
     options: dict[str, Any] = field(default_factory=dict)  # domain simulator options
+    # The reward learner's DQN variants (off = the paper's plain DQN; LATER_TRAIN_FIELDS):
+    double_q: bool = False  # target action chosen by the online network (van Hasselt 2016)
+    dueling: bool = False  # Q = V + A - mean(A) from a split output layer (Wang 2016)
+    prioritized: bool = False  # proportional prioritised replay, per seed (Schaul 2016)
+    per_alpha: float = 0.6  # priority exponent
+    per_beta: float = 0.4  # importance-weight exponent at the start, rising linearly to 1
+    # Also deploy the best checkpoint (highest checkpoint-evaluation return), scored on the
+    # final episodes as phase "final_best" beside the last iterate's "final".
+    deploy_best: bool = False
 
     def validate(self, where: str) -> None:
         positive = ["lr", "batch_size", "buffer_size", "train_freq", "target_update"]
@@ -71,6 +81,9 @@ class TrainSettings:
             raise ConfigError(f"{where}.learning_starts must be >= 0")
         if self.gamma is not None and not 0.0 < self.gamma <= 1.0:
             raise ConfigError(f"{where}.gamma must be in (0, 1]")
+        for name in ("per_alpha", "per_beta"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"{where}.{name} must be in [0, 1]")
         for t in self.thetas:
             check_theta(t, f"{where}.thetas")
 
@@ -150,7 +163,7 @@ class RunSpec:
             "env": self.env,
             "algo": self.algo,
             "theta": self.theta,
-            "train": dataclasses.asdict(self.train),
+            "train": relevant_train_settings(self.train),
             "algo_settings": relevant_algo_settings(self.algo, self.algo_settings),
         }
 
@@ -194,6 +207,19 @@ LATER_FIELDS = ("safety_loss",)
 SAFETY_LOSSES = ("squared", "cross-entropy")
 
 
+# The same rule for training settings added after runs were stored.
+LATER_TRAIN_FIELDS = ("double_q", "dueling", "prioritized", "per_alpha", "per_beta", "deploy_best")
+
+
+def relevant_train_settings(train: TrainSettings) -> dict[str, Any]:
+    default = TrainSettings()
+    out = dataclasses.asdict(train)
+    for k in LATER_TRAIN_FIELDS:
+        if out[k] == getattr(default, k):
+            del out[k]
+    return out
+
+
 def relevant_algo_settings(algo: str, settings: AlgoSettings) -> dict[str, Any]:
     default = AlgoSettings()
     return {
@@ -222,7 +248,7 @@ class Experiments:
             self.defaults,
             _without(self.domains.get(env, {}), "algos"),
             p.get("defaults", {}),
-            p.get("domains", {}).get(env, {}),
+            _without(p.get("domains", {}).get(env, {}), "algos"),
         ]
         merged: dict[str, Any] = {}
         for layer in layers:
@@ -242,6 +268,7 @@ class Experiments:
             **self.algos.get(algo, {}),
             **self.domains.get(env, {}).get("algos", {}).get(algo, {}),
             **p.get("algos", {}).get(algo, {}),
+            **p.get("domains", {}).get(env, {}).get("algos", {}).get(algo, {}),
         }
         where = f"{self.path}: [algos.{algo}] (domain {env}, preset {preset})"
         settings = _build(AlgoSettings, merged, where)
@@ -337,9 +364,13 @@ def load_experiments(path: str | Path) -> Experiments:
         bad = set(preset) - _PRESET_KEYS
         if bad:
             raise ConfigError(f"{path}: [presets.{pname}]: unknown key(s) {sorted(bad)}")
-        for name in preset.get("domains", {}):
+        for name, table in preset.get("domains", {}).items():
             if name not in DOMAINS:
                 raise ConfigError(f"{path}: [presets.{pname}.domains.{name}]: unknown domain")
+            for algo in table.get("algos", {}) if isinstance(table, dict) else ():
+                if algo not in ALGORITHMS:
+                    where = f"[presets.{pname}.domains.{name}.algos.{algo}]"
+                    raise ConfigError(f"{path}: {where}: unknown algorithm")
         for name in preset.get("algos", {}):
             if name not in ALGORITHMS:
                 raise ConfigError(f"{path}: [presets.{pname}.algos.{name}]: unknown algorithm")

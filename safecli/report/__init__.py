@@ -66,24 +66,30 @@ def render_figure(name: str, engine, out: Path) -> FigureResult:
     raise KeyError(f"unknown report {name!r} (available: {', '.join(REPORTS)})")
 
 
-def write_table1(engine, out: Path, formats: list[str]) -> tuple[str, list[Path], object]:
-    """Write Table 1 in every format; return (text of the first format, files, frame)."""
-    df = table1.table1_frame(engine)
+def write_table1(
+    engine, out: Path, formats: list[str], deploy: str = "last"
+) -> tuple[str, list[Path], object]:
+    """Write Table 1 in every format; return (text of the first format, files, frame).
+    ``deploy="best"``: the best checkpoint's numbers, written as ``table1_best.*``."""
+    df = table1.table1_frame(engine, deploy)
     out.mkdir(parents=True, exist_ok=True)
     files = []
+    stem = "table1" if deploy == "last" else "table1_best"
     for f in formats:
-        path = out / f"table1.{EXT[f]}"
+        path = out / f"{stem}.{EXT[f]}"
         path.write_text(TABLE_WRITERS[f](df))
         files.append(path)
     return TABLE_WRITERS[formats[0]](df), files, df
 
 
-def render(name: str, engine, out: Path, formats: list[str] | None = None) -> str:
+def render(
+    name: str, engine, out: Path, formats: list[str] | None = None, deploy: str = "last"
+) -> str:
     """Write report ``name`` under ``out``; return what should be printed."""
     out = Path(out)
     formats = formats or ["md"]
     if name == "table1":
-        return write_table1(engine, out, formats)[0]
+        return write_table1(engine, out, formats, deploy)[0]
     if name in FIGURES:
         return render_figure(name, engine, out).message()
     if name == "all":

@@ -6,6 +6,8 @@ unsafe episodes / episodes that started outside a terminal region (Continuum Wor
 starts inside a disc are counted apart, as the spec chooses). A cell whose seeds are not
 all finished, or whose runs evaluated fewer episodes than configured, is marked partial.
 Masked algorithms are shown at θ = 0.99 (the paper's) when several θ exist.
+``deploy="best"`` shows the best checkpoint's final evaluation (phase ``final_best``, runs
+with ``deploy_best``) instead of the last iterate's.
 """
 
 from __future__ import annotations
@@ -23,9 +25,12 @@ ALGO_ORDER = ["dqn", "two-dqn", "joint-dqn", "vi-dqn", "tabular-safety"]
 ENV_ORDER = ["subhunt", "continuum", "navigation", "urban", "highway"]
 
 
-def table1_frame(engine) -> pd.DataFrame:
+DEPLOY_PHASES = {"last": "final", "best": "final_best"}
+
+
+def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
     """Long table: one row per (preset, env, algo) with means, intervals and counts."""
-    finals = metrics_frame(engine, phase="final")
+    finals = metrics_frame(engine, phase=DEPLOY_PHASES[deploy])
     runs = runs_frame(engine, with_config=True)
     if runs.empty:
         return pd.DataFrame()
@@ -52,6 +57,7 @@ def table1_frame(engine) -> pd.DataFrame:
         rows.append(
             {
                 "preset": preset,
+                "deploy": deploy,
                 "env": env,
                 "algo": algo,
                 "theta": float(theta[0]) if len(theta) else None,
@@ -103,7 +109,8 @@ def to_markdown(df: pd.DataFrame) -> str:
     out = []
     for preset, p in df.groupby("preset", sort=False):
         algos = [a for a in ALGO_ORDER if a in set(p["algo"])]
-        out.append(f"### Table 1 — preset `{preset}`\n")
+        best = " (best checkpoint deployed)" if p["deploy"].iloc[0] == "best" else ""
+        out.append(f"### Table 1 — preset `{preset}`{best}\n")
         header = ["domain"] + [f"return: {a}" for a in algos] + [f"unsafe %: {a}" for a in algos]
         out.append("| " + " | ".join(header) + " |")
         out.append("|" + "---|" * len(header))
@@ -158,6 +165,7 @@ JSON_KEYS = [
     "partial",
     "seeds_planned",
     "unsafe_wilson_per_seed",
+    "deploy",
 ]
 
 

@@ -9,7 +9,6 @@ the same rows with the same numbers, so nothing is lost or duplicated.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import hashlib
 import json
 import threading
@@ -24,8 +23,9 @@ import torch
 from sqlalchemy.exc import SQLAlchemyError
 
 from safecli.agents.loop import Checkpoint
-from safecli.config import RunSpec, relevant_algo_settings
+from safecli.config import RunSpec, relevant_algo_settings, relevant_train_settings
 from safecli.domains import get_domain
+from safecli.runner import best as best_checkpoint
 from safecli.runner import checkpoints, provenance
 from safecli.runner.evaluation import evaluate
 from safecli.store import runs as store
@@ -139,9 +139,12 @@ def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
     """Two-DQN's stage 1 depends on the domain, the training settings and the seeds only."""
     algo = relevant_algo_settings("two-dqn", spec.algo_settings)
     algo.pop("mask_bellman")  # a stage-2 setting
+    train = relevant_train_settings(spec.train)
+    for k in ("double_q", "deploy_best"):  # stage-2 settings that leave the state's shapes
+        train.pop(k, None)
     ident = {
         "env": spec.env,
-        "train": dataclasses.asdict(spec.train),
+        "train": train,
         "algo": algo,
         "seeds": seeds,
     }
@@ -173,9 +176,12 @@ def _train_and_record(job: Job, engine, seeds: list[int], ids: list[int], beat: 
     )
     ckpt_file = checkpoint_path(job.results_dir, spec.config_hash, seeds)
     stage1_file = Path(job.results_dir) / "stage1" / f"{stage1_key(spec, seeds)}.pt"
+    best = best_checkpoint.tracker(trainer, spec.train.deploy_best)
     state = checkpoints.load(ckpt_file)
     if state is not None:
         trainer.load_state_dict(state["trainer"])
+        if best is not None and "best" in state:
+            best.load_state_dict(state["best"])
     elif spec.algo == "two-dqn" and stage1_file.exists():
         _start_from_stage1(trainer, stage1_file, engine, ids)
     t_start = time.time()
@@ -194,8 +200,12 @@ def _train_and_record(job: Job, engine, seeds: list[int], ids: list[int], beat: 
                 options=spec.train.options,
             )
             rows.append(_row(run_id, ck.step, TRAIN, ck.stage, result, t_start))
+            if best is not None:
+                best.observe(i, ck.step, ck.stage, result["return_mean"])
         store.upsert_metrics(engine, rows)
         full_state = {"trainer": ck.state()}
+        if best is not None:
+            full_state["best"] = best.state_dict()
         checkpoints.save_atomic(ckpt_file, full_state)
         if stage1_steps is not None and ck.step == stage1_steps:
             _save_stage1(stage1_file, full_state, engine, ids)
@@ -206,18 +216,25 @@ def _train_and_record(job: Job, engine, seeds: list[int], ids: list[int], beat: 
     trainer.train(on_checkpoint)
 
     final_rows = []
+    last_stage = trainer.stages()[-1].number
     for i, (seed, run_id) in enumerate(zip(seeds, ids, strict=True)):
-        result = evaluate(
-            domain,
-            lambda obs, st, i=i: trainer.deployed_policy(i, obs, st),
-            spec.train.final_episodes,
-            np.random.SeedSequence([seed, 2]),
-            gamma=trainer.gamma,
-            options=spec.train.options,
-        )
-        final_rows.append(
-            _row(run_id, trainer.global_step, FINAL, trainer.stages()[-1].number, result, t_start)
-        )
+
+        def final_eval(i=i, seed=seed):
+            return evaluate(
+                domain,
+                lambda obs, st: trainer.deployed_policy(i, obs, st),
+                spec.train.final_episodes,
+                np.random.SeedSequence([seed, 2]),
+                gamma=trainer.gamma,
+                options=spec.train.options,
+            )
+
+        step = trainer.global_step
+        final_rows.append(_row(run_id, step, FINAL, last_stage, final_eval(), t_start))
+        kept = best.evaluate(i, final_eval) if best is not None else None
+        if kept is not None:  # the best checkpoint, on the same final episodes
+            step, phase = kept["best_step"], best_checkpoint.FINAL_BEST
+            final_rows.append(_row(run_id, step, phase, last_stage, kept, t_start))
         for name, array in _report_arrays(spec, trainer, i).items():
             store.put_array(engine, run_id, name, array)
     store.upsert_metrics(engine, final_rows)
