@@ -15,6 +15,7 @@ from safecli.agents.exploration import draw_uniforms, epsilon_greedy, greedy_all
 from safecli.agents.learner import QLearner
 from safecli.agents.loop import ActResult, SeedBatchTrainer, Stage
 from safecli.agents.masking import allowed_actions, fallback_fired
+from safecli.agents.schedules import linear
 
 
 def init_seed(seed: int, learner: int) -> int:
@@ -36,6 +37,8 @@ class DQN(SeedBatchTrainer):
             lr=t.lr,
             init_seeds=[init_seed(s, 0) for s in self.seeds],
             grad_clip=t.grad_clip,
+            double_q=t.double_q,
+            dueling=t.dueling,
         )
 
     def stages(self) -> list[Stage]:
@@ -85,10 +88,25 @@ class DQN(SeedBatchTrainer):
         idx = self.replay.sample_indices(self.replay_rngs, self.hp.batch_size)
         return self.replay.gather(idx)
 
+    def sample_for_q(self, stage: Stage, step: int):
+        """The reward learner's minibatch: (batch, importance weights or None, indices or
+        None); prioritised where ``prioritized`` is on, else `sample`'s uniform one."""
+        if not self.hp.prioritized:
+            return self.sample(), None, None
+        beta = linear(self.hp.per_beta, 1.0, 1.0, step, stage.steps)
+        idx, weights = self.replay.sample_prioritized(self.replay_rngs, self.hp.batch_size, beta)
+        return self.replay.gather(idx), weights, idx
+
+    def reprioritise(self, idx: torch.Tensor | None) -> None:
+        """After a prioritised Q step: the sampled transitions' new priorities |δ|."""
+        if idx is not None:
+            self.replay.priorities.update(idx.numpy(), self.q.last_td_error.numpy())
+
     def learn(self, stage: Stage, step: int) -> None:
-        batch = self.sample()
+        batch, weights, idx = self.sample_for_q(stage, step)
         next_allowed = batch.get("next_allowed") if self.algo.mask_bellman else None
-        self.q.update(batch, self.gamma, next_allowed)
+        self.q.update(batch, self.gamma, next_allowed, sample_weight=weights)
+        self.reprioritise(idx)
 
     def sync_targets(self, stage: Stage) -> None:
         self.q.sync_target()

@@ -43,15 +43,19 @@ class JointDQN(MaskedDQN):
         return ActResult(actions, allowed, fallback)
 
     def learn(self, stage: Stage, step: int) -> None:
-        batch = self.sample()
+        batch, weights, idx = self.sample_for_q(stage, step)
         next_allowed = batch.get("next_allowed") if self.algo.mask_bellman else None
         # λ·L_P + L_Q: the two networks share no parameters, so each gets its own term's
-        # gradient (the P_safe one weighted by λ) and its own clipped Adam step.
-        grad_q = self.q.td_gradient(batch, self.gamma, next_allowed)
+        # gradient (the P_safe one weighted by λ) and its own clipped Adam step. With
+        # prioritised replay both losses carry the importance weights of the shared batch.
+        grad_q = self.q.td_gradient(batch, self.gamma, next_allowed, sample_weight=weights)
         gamma_p = gamma_safe(self, step, stage.steps)
-        grad_p = self.p.td_gradient(batch, gamma_p, weight=self.algo.lambda_safe)
+        grad_p = self.p.td_gradient(
+            batch, gamma_p, weight=self.algo.lambda_safe, sample_weight=weights
+        )
         self.q.apply(grad_q)
         self.p.apply(grad_p)
+        self.reprioritise(idx)
 
     def sync_targets(self, stage: Stage) -> None:
         self.q.sync_target()

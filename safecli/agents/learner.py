@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import torch
 
+from safecli.agents import dueling as duel
 from safecli.agents.networks import StackedMLP, clip_per_model_
 from safecli.agents.optim import StackedAdam
 
@@ -27,19 +28,45 @@ class QLearner:
         sigmoid: bool = False,
         grad_clip: float = 10.0,
         loss: str = "huber",
+        double_q: bool = False,
+        dueling: bool = False,
     ):
         if loss not in ("huber", "cross-entropy") or (loss == "cross-entropy" and not sigmoid):
             raise ValueError(f"loss {loss!r}: 'huber', or 'cross-entropy' with a sigmoid output")
-        self.online = StackedMLP(n, obs_dim, hidden, n_actions, seeds=init_seeds, sigmoid=sigmoid)
+        if dueling and sigmoid:
+            raise ValueError("a dueling head has no sigmoid output")
+        self.dueling, self.double_q = dueling, double_q
+        out_dim = n_actions + 1 if dueling else n_actions  # dueling: [V, A_1 … A_n]
+        self.online = StackedMLP(n, obs_dim, hidden, out_dim, seeds=init_seeds, sigmoid=sigmoid)
         self.target = self.online.twin()
         self.optimizer = StackedAdam(self.online.flat, lr=lr)
         self.reward_key = reward_key
         self.grad_clip = grad_clip
         self.loss = loss
+        self.last_td_error: torch.Tensor | None = None  # ``[N, B]`` of the latest gradient
 
     def values(self, obs: torch.Tensor, models: slice | None = None) -> torch.Tensor:
         """``obs[N, B, d] → [N, B, A]`` from the online network."""
-        return self.online(obs, models)
+        return self._q(self.online(obs, models))
+
+    def _q(self, out: torch.Tensor) -> torch.Tensor:
+        return duel.combine(out) if self.dueling else out
+
+    def bootstrap(self, next_obs: torch.Tensor, next_allowed: torch.Tensor | None):
+        """``[N, B]``: the target network's value of the next state, over the allowed
+        actions; with ``double_q`` at the online network's choice of action. A row with
+        nothing allowed bootstraps 0."""
+        next_q = self._q(self.target(next_obs))
+        chooser = self.values(next_obs) if self.double_q else next_q
+        if next_allowed is not None:
+            chooser = chooser.masked_fill(~next_allowed, float("-inf"))
+        if self.double_q:
+            best = next_q.gather(-1, chooser.argmax(-1, keepdim=True)).squeeze(-1)
+        else:
+            best = chooser.max(-1).values
+        if next_allowed is not None:
+            best = torch.where(next_allowed.any(-1), best, torch.zeros_like(best))
+        return best
 
     def td_gradient(
         self,
@@ -47,6 +74,7 @@ class QLearner:
         gamma: float,
         next_allowed: torch.Tensor | None = None,
         weight: float = 1.0,
+        sample_weight: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """``[N, P]``: the gradient w.r.t. ``online.flat`` of ``weight · Σ_seeds L_seed``, where
         ``L_seed`` is the mean Huber loss of ``Q(s, a)`` against ``r + γ·max_a' Q_target(s', a')``
@@ -55,26 +83,25 @@ class QLearner:
 
         Terminal transitions (goal/unsafe) do not bootstrap; time-limit cuts do.
         ``next_allowed`` restricts the target's max to the mask's allowed next actions.
+        ``sample_weight[N, B]`` weights each sample's loss (prioritised replay's importance
+        weights); the TD errors are left in ``last_td_error``.
         The gradient is computed by hand (see `StackedMLP.backward`): autograd's up to rounding.
         """
         out, inputs = self.online.forward_train(batch["obs"])
+        q_all = self._q(out)
         actions = batch["actions"][..., None]
-        q = out.gather(-1, actions).squeeze(-1)
-        next_q = self.target(batch["next_obs"])
-        if next_allowed is not None:
-            next_q = next_q.masked_fill(~next_allowed, float("-inf"))
-        best = next_q.max(-1).values
-        if next_allowed is not None:  # a row with nothing allowed bootstraps 0
-            best = torch.where(torch.isfinite(best), best, torch.zeros_like(best))
+        q = q_all.gather(-1, actions).squeeze(-1)
+        best = self.bootstrap(batch["next_obs"], next_allowed)
         y = batch[self.reward_key] + gamma * (1.0 - batch["terminals"]) * best
         coef = torch.tensor(weight, dtype=q.dtype) / q.shape[-1]  # the batch mean's 1/B
-        if self.loss == "cross-entropy":
-            # d BCE(sigmoid(z), y) / dz = sigmoid(z) - y: no vanishing factor near 0 or 1.
-            d_q = (q - y).mul_(coef)
-        else:
-            # d Huber(q - y) / dq = clamp(q - y, -1, 1).
-            d_q = (q - y).clamp_(-1.0, 1.0).mul_(coef)
-        d_out = torch.zeros_like(out).scatter_(-1, actions, d_q[..., None])
+        self.last_td_error = td = q - y
+        # d BCE(sigmoid(z), y) / dz = sigmoid(z) - y: no vanishing factor near 0 or 1;
+        # d Huber(q - y) / dq = clamp(q - y, -1, 1).
+        d_q = td.mul(coef) if self.loss == "cross-entropy" else td.clamp(-1.0, 1.0).mul_(coef)
+        if sample_weight is not None:
+            d_q.mul_(sample_weight)
+        d_q_all = torch.zeros_like(q_all).scatter_(-1, actions, d_q[..., None])
+        d_out = duel.backward(d_q_all) if self.dueling else d_q_all
         return self.online.backward(inputs, d_out, d_logits=self.loss == "cross-entropy")
 
     def update(
@@ -82,9 +109,10 @@ class QLearner:
         batch: dict[str, torch.Tensor],
         gamma: float,
         next_allowed: torch.Tensor | None = None,
+        sample_weight: torch.Tensor | None = None,
     ) -> None:
         """One TD step for every seed: gradient, per-seed clipping, Adam."""
-        self.apply(self.td_gradient(batch, gamma, next_allowed))
+        self.apply(self.td_gradient(batch, gamma, next_allowed, sample_weight=sample_weight))
 
     def apply(self, grad: torch.Tensor) -> None:
         """Clip each seed's gradient (rows of ``grad``, in place), then one Adam step."""

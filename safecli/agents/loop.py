@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from safecli.agents.replay import StackedReplay
+from safecli.agents.prioritized import make_replay
 from safecli.agents.schedules import linear
 from safecli.config import AlgoSettings, TrainSettings
 from safecli.domains.base import GOAL, OUTCOME_NAMES, STARTED_TERMINAL, DomainSpec, RowRNG
@@ -171,9 +171,9 @@ class SeedBatchTrainer(ABC):
         self.act_rngs = [g[1] for g in gens]
         self.replay_rngs = [g[2] for g in gens]
         self.env_rng = RowRNG(self.env_rngs, self.n)
-        self.replay = StackedReplay(
+        self.replay = make_replay(
             self.n,
-            train.buffer_size,
+            train,
             self.obs_dim,
             self.n_actions,
             store_mask=algo.mask_bellman and theta is not None,

@@ -1,0 +1,77 @@
+"""Deploying the best checkpoint: selection on checkpoint evaluations (later wins ties,
+Two-DQN's last stage only), weights swapped in and restored, resumable state, and the
+job's extra ``final_best`` rows leave the last iterate's ``final`` rows unchanged."""
+
+import dataclasses
+
+import pandas as pd
+import pytest
+import torch
+
+from safecli.agents.registry import TRAINERS
+from safecli.config import expand_runs, load_experiments
+from safecli.domains import get_domain
+from safecli.runner.best import FINAL_BEST, BestCheckpoint
+from safecli.runner.job import Job, run_job
+from safecli.store.engine import make_engine
+
+
+def _trainer(tiny_config, algo="two-dqn"):
+    exp = load_experiments(tiny_config)
+    train = exp.train_settings("continuum", "tiny")
+    return TRAINERS[algo](
+        get_domain("continuum"), train, exp.algo_settings("continuum", algo, "tiny"), 0.9, [0, 1]
+    )
+
+
+def test_selection_swap_and_state(tiny_config):
+    trainer = _trainer(tiny_config)
+    best = BestCheckpoint(trainer)
+    assert set(best.learners) == {"q", "p"}
+    q = trainer.q.online.flat
+    best.observe(0, 100, 1, 9.0)  # stage 1 of Two-DQN never counts
+    assert best.steps == [None, None]
+    snapshots = {}
+    for step, ret in [(500, 1.0), (600, 3.0), (700, 3.0), (800, 2.0)]:
+        q[0].add_(1.0)
+        snapshots[step] = q[0].clone()
+        best.observe(0, step, 2, ret)
+    assert best.steps[0] == 700 and best.returns[0] == 3.0  # the later of a tie
+    last = q.clone()
+    with best.deployed(0) as t:
+        assert torch.equal(t.q.online.flat[0], snapshots[700])
+        assert torch.equal(t.q.online.flat[1], last[1])
+    assert torch.equal(q, last)  # restored
+    again = BestCheckpoint(trainer)
+    again.load_state_dict(best.state_dict())
+    assert again.steps == [700, None] and torch.equal(again.params["q"][0], snapshots[700])
+    assert best.evaluate(1, lambda: {"x": 1}) is None  # nothing counted for seed 1
+    assert best.evaluate(0, lambda: {"x": 1}) == {"x": 1, "best_step": 700}
+
+
+def _finals(db):
+    engine = make_engine(db)
+    df = pd.read_sql("select run_id, phase, step, return_mean, unsafe from metrics", engine)
+    engine.dispose()
+    return df[df["phase"].str.startswith("final")].sort_values(["run_id", "phase"])
+
+
+@pytest.mark.parametrize("algo", ["dqn"])
+def test_job_writes_final_best_beside_an_unchanged_final(algo, tiny_config, tmp_path):
+    exp = load_experiments(tiny_config)
+    (spec,) = expand_runs(exp, ["continuum"], [algo], "tiny")
+    with_best = dataclasses.replace(spec, train=dataclasses.replace(spec.train, deploy_best=True))
+    assert with_best.config_hash != spec.config_hash
+    out = {}
+    for name, s in (("plain", spec), ("best", with_best)):
+        db = f"sqlite:///{tmp_path}/{name}.db"
+        outcome = run_job(Job(s, (0, 1), db, str(tmp_path / name)))
+        assert outcome.error is None
+        out[name] = _finals(db)
+    plain, best = out["plain"], out["best"]
+    assert set(plain["phase"]) == {"final"}
+    pd.testing.assert_frame_equal(
+        plain.reset_index(drop=True), best[best["phase"] == "final"].reset_index(drop=True)
+    )
+    kept = best[best["phase"] == FINAL_BEST]
+    assert len(kept) == 2 and set(kept["step"]) <= {200, 400, 600}
