@@ -140,7 +140,9 @@ def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
     algo = relevant_algo_settings("two-dqn", spec.algo_settings)
     algo.pop("mask_bellman")  # a stage-2 setting
     train = relevant_train_settings(spec.train)
-    for k in ("double_q", "deploy_best"):  # stage-2 settings that leave the state's shapes
+    # Stage-2 settings that leave the saved state's shapes alone: stage 1 learns P_safe
+    # from safe rewards only, and stage 2 empties the buffer that holds scaled rewards.
+    for k in ("reward_scale", "double_q", "deploy_best"):
         train.pop(k, None)
     ident = {
         "env": spec.env,
