@@ -11,6 +11,7 @@ import torch
 from safecli.agents.registry import TRAINERS
 from safecli.config import expand_runs, load_experiments
 from safecli.domains import get_domain
+from safecli.report.table1 import table1_frame
 from safecli.runner.best import FINAL_BEST, BestCheckpoint
 from safecli.runner.job import Job, run_job
 from safecli.store.engine import make_engine
@@ -75,3 +76,12 @@ def test_job_writes_final_best_beside_an_unchanged_final(algo, tiny_config, tmp_
     )
     kept = best[best["phase"] == FINAL_BEST]
     assert len(kept) == 2 and set(kept["step"]) <= {200, 400, 600}
+    # Table 1 shows either deployment; runs without deploy_best have no "best" numbers
+    engine = make_engine(f"sqlite:///{tmp_path}/best.db")
+    last, top = table1_frame(engine, "last"), table1_frame(engine, "best")
+    assert last["seeds"].tolist() == top["seeds"].tolist() == [2]
+    assert top["return_mean"][0] == pytest.approx(kept["return_mean"].mean())
+    engine.dispose()
+    engine = make_engine(f"sqlite:///{tmp_path}/plain.db")
+    assert table1_frame(engine, "best")["seeds"].tolist() == [0]
+    engine.dispose()
