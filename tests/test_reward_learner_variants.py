@@ -181,3 +181,36 @@ def test_per_domain_algorithm_knobs_under_a_preset(tmp_path):
     p.write_text("[defaults]\n[presets.s.domains.continuum.algos.three-dqn]\n")
     with pytest.raises(Exception, match="unknown algorithm"):
         load_experiments(p)
+
+
+def test_prioritized_run_resumes_exactly(tiny_config):
+    straight = _train([5], tiny_config, prioritized=True, dueling=True)
+
+    class Stop(Exception):
+        pass
+
+    saved = {}
+
+    def stop_at_200(ck):
+        if ck.step == 200:
+            saved["state"] = ck.state()
+            raise Stop
+
+    exp = load_experiments(tiny_config)
+    train = dataclasses.replace(
+        exp.train_settings("continuum", "tiny"),
+        train_steps=300,
+        checkpoint_every=100,
+        learning_starts=50,
+        prioritized=True,
+        dueling=True,
+    )
+    algo = exp.algo_settings("continuum", "dqn", "tiny")
+    make = lambda: TRAINERS["dqn"](get_domain("continuum"), train, algo, None, [5])  # noqa: E731
+    with pytest.raises(Stop):
+        make().train(stop_at_200)
+    resumed = make()
+    resumed.load_state_dict(saved["state"])
+    resumed.train(lambda ck: None)
+    assert torch.equal(resumed.q.online.flat, straight.q.online.flat)
+    assert np.array_equal(resumed.replay.priorities.tree, straight.replay.priorities.tree)
