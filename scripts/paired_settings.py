@@ -9,6 +9,8 @@ last iterate; ``best`` = phase ``final_best``, runs with ``deploy_best``): the s
 seed's unsafe % (of episodes not started in a terminal region) and return, their means,
 the learning-time unsafe % (all training episodes), and Δ = preset − baseline (last
 iterate), mean over the shared seeds with a 95 % percentile-bootstrap interval.
+``--compare P:A=Q:B`` (repeatable) adds the paired difference of cell (P, A) against
+cell (Q, B), e.g. ``strong-like:two-dqn=rs01:dqn``: a masked method against DQN.
 """
 
 from __future__ import annotations
@@ -76,6 +78,23 @@ def paired_table(df: pd.DataFrame, baseline: str) -> str:
     return "\n".join(out)
 
 
+def compare_cells(df: pd.DataFrame, spec: str) -> str:
+    """``P:A=Q:B``: per-seed and mean Δ unsafe / Δ return of (P, A) − (Q, B), last iterate."""
+    (pa, aa), (pb, ab) = (side.split(":") for side in spec.split("="))
+    last = df[df["deploy"] == "last"]
+    a = last[(last["preset"] == pa) & (last["algo"] == aa)].set_index("seed")
+    b = last[(last["preset"] == pb) & (last["algo"] == ab)].set_index("seed")
+    shared = a.index.intersection(b.index)
+    du = (a.loc[shared, "unsafe_pct"] - b.loc[shared, "unsafe_pct"]).to_numpy()
+    dr = (a.loc[shared, "return_mean"] - b.loc[shared, "return_mean"]).to_numpy()
+    ratio = a.loc[shared, "return_mean"].mean() / b.loc[shared, "return_mean"].mean()
+    return (
+        f"| {pa}:{aa} − {pb}:{ab} | {','.join(map(str, shared))} | "
+        + " ".join(f"{v:+.2f}" for v in du)
+        + f" | {_diff(du, 2)} | {_diff(dr, 3)} | {100 * ratio:.1f} % |"
+    )
+
+
 def _diff(d: np.ndarray, digits: int) -> str:
     if len(d) == 0 or np.allclose(d, 0):
         return "—"
@@ -89,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--env", required=True)
     ap.add_argument("--baseline", default="paper")
     ap.add_argument("--csv")
+    ap.add_argument("--compare", action="append", default=[], metavar="P:A=Q:B")
     a = ap.parse_args(argv)
     engine = make_engine(a.db, create=False)
     df = per_seed(engine, a.env)
@@ -98,6 +118,13 @@ def main(argv: list[str] | None = None) -> int:
     if a.csv:
         df.to_csv(a.csv, index=False)
     print(paired_table(df, a.baseline))
+    if a.compare:
+        print(
+            "\n| cells | seeds | Δ unsafe % per seed | Δ unsafe % [95 % CI] | Δ return [95 % CI] "
+            "| return ratio |\n|---|---|---|---|---|---|"
+        )
+        for spec in a.compare:
+            print(compare_cells(df, spec))
     return 0
 
 
