@@ -57,7 +57,6 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
         rows.append(
             {
                 "preset": preset,
-                "deploy": deploy,
                 "env": env,
                 "algo": algo,
                 "theta": float(theta[0]) if len(theta) else None,
@@ -71,6 +70,7 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
                 "episodes": int(cell["episodes"].sum()),
                 "partial": bool(partial),
                 "run_ids": [int(i) for i in cell_runs["run_id"]],
+                "deploy": deploy,  # last: the columns above keep their order
             }
         )
     df = pd.DataFrame(rows)
