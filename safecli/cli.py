@@ -307,6 +307,11 @@ class ReportFormat(StrEnum):
     tex = "tex"
 
 
+class Deploy(StrEnum):
+    last = "last"
+    best = "best"
+
+
 @app.command()
 @_guard
 def report(
@@ -331,6 +336,10 @@ def report(
     style: Annotated[
         str, typer.Option("--style", help="Figure style: screen, or paper (3.3/7 in, 8-9 pt).")
     ] = "screen",
+    deploy: Annotated[
+        Deploy,
+        typer.Option("--deploy", help="table1: the last iterate, or the best checkpoint."),
+    ] = Deploy.last,
     db: DbOption = None,
     config: ConfigOption = None,
     env: Annotated[
@@ -380,7 +389,12 @@ def report(
     try:
         with figure_style(style):
             printed, files = write_report(
-                name, engine, out or reports_dir_for(db), formats, explicit=out is not None
+                name,
+                engine,
+                out or reports_dir_for(db),
+                formats,
+                explicit=out is not None,
+                deploy=deploy.value,
             )
     except TrackedFileError as e:
         raise UsageError(str(e)) from None

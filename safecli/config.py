@@ -57,6 +57,15 @@ class TrainSettings:
     # ±100 rewards under a Huber loss learn slowly, as DQN's reward clipping knew.
     reward_scale: float = 1.0
     options: dict[str, Any] = field(default_factory=dict)  # domain simulator options
+    # The reward learner's DQN variants (off = the paper's plain DQN; LATER_TRAIN_FIELDS):
+    double_q: bool = False  # target action chosen by the online network (van Hasselt 2016)
+    dueling: bool = False  # Q = V + A - mean(A) from a split output layer (Wang 2016)
+    prioritized: bool = False  # proportional prioritised replay, per seed (Schaul 2016)
+    per_alpha: float = 0.6  # priority exponent
+    per_beta: float = 0.4  # importance-weight exponent at the start, rising linearly to 1
+    # Also deploy the best checkpoint (highest checkpoint-evaluation return), scored on the
+    # final episodes as phase "final_best" beside the last iterate's "final".
+    deploy_best: bool = False
 
     def validate(self, where: str) -> None:
         positive = ["lr", "batch_size", "buffer_size", "train_freq", "target_update"]
@@ -84,6 +93,9 @@ class TrainSettings:
             )
         if self.gamma is not None and not 0.0 < self.gamma <= 1.0:
             raise ConfigError(f"{where}.gamma must be in (0, 1]")
+        for name in ("per_alpha", "per_beta"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"{where}.{name} must be in [0, 1]")
         for t in self.thetas:
             check_theta(t, f"{where}.thetas")
 
@@ -200,8 +212,14 @@ SWEEP_AXES = ("thetas", "seeds")
 
 
 def train_identity(train: TrainSettings) -> dict[str, Any]:
-    """The training settings that enter a run's hash: all but the sweep axes."""
-    return {k: v for k, v in dataclasses.asdict(train).items() if k not in SWEEP_AXES}
+    """The training settings that enter a run's hash: all but the sweep axes, and the
+    knobs added after runs were stored only where they are set away from their default."""
+    default = TrainSettings()
+    return {
+        k: v
+        for k, v in dataclasses.asdict(train).items()
+        if k not in SWEEP_AXES and not (k in LATER_TRAIN_FIELDS and v == getattr(default, k))
+    }
 
 
 # Which AlgoSettings fields each algorithm actually reads: only those enter its hash, so
@@ -254,6 +272,10 @@ SAFETY_LOSSES = ("squared", "cross-entropy")
 STAGE1_BEHAVIOURS = ("greedy-p", "allowed-progress", "allowed-uniform")
 SAFETY_HORIZONS = ("eventually", "within")
 MASK_RULES = ("absolute", "relative")
+
+
+# The same rule for training settings added after runs were stored.
+LATER_TRAIN_FIELDS = ("double_q", "dueling", "prioritized", "per_alpha", "per_beta", "deploy_best")
 
 
 def relevant_algo_settings(algo: str, settings: AlgoSettings) -> dict[str, Any]:

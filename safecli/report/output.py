@@ -49,14 +49,20 @@ def git_tracked(paths: list[Path]) -> list[Path]:
 
 
 def write_report(
-    name: str, engine, out: Path, formats: list[str] | None, *, explicit: bool
+    name: str,
+    engine,
+    out: Path,
+    formats: list[str] | None,
+    *,
+    explicit: bool,
+    deploy: str = "last",
 ) -> tuple[str, list[Path]]:
     """Render report ``name`` into ``out``; return (text to print, files written)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:
-        text = render(name, engine, tmp, formats)
+        text = render(name, engine, tmp, formats, deploy)
         made = sorted(p for p in tmp.rglob("*") if p.is_file())
         # index.html last: it points at the others.
         made.sort(key=lambda p: p.name == "index.html")

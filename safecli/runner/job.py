@@ -27,6 +27,7 @@ from sqlalchemy.exc import SQLAlchemyError
 from safecli.agents.loop import Checkpoint
 from safecli.config import RunSpec, relevant_algo_settings, train_identity
 from safecli.domains import get_domain
+from safecli.runner import best as best_checkpoint
 from safecli.runner import checkpoints, policies, provenance
 from safecli.runner.evaluation import evaluate
 from safecli.runner.paths import legacy_file
@@ -176,9 +177,14 @@ def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
     algo = relevant_algo_settings("two-dqn", spec.algo_settings)
     algo.pop("mask_bellman")  # stage-2 settings
     algo.pop("mask_rule", None)  # (in the hash only away from its default)
+    train = train_identity(spec.train)
+    # Stage-2 settings that leave the saved state's shapes alone: stage 1 learns P_safe
+    # from safe rewards only, and stage 2 empties the buffer that holds scaled rewards.
+    for k in ("reward_scale", "double_q", "deploy_best"):
+        train.pop(k, None)
     ident = {
         "env": spec.env,
-        "train": train_identity(spec.train),
+        "train": train,
         "algo": algo,
         "seeds": seeds,
     }
@@ -219,12 +225,16 @@ def _train_and_record(
     resume_file = ckpt_file
     if not ckpt_file.exists() and (legacy := legacy_file(ckpt_file, job.results_dir)):
         resume_file = legacy  # interrupted under an older safecli's layout: resume from there
-    resumed = _resume(trainer, checkpoints.load(resume_file), resume_file)
+    state = checkpoints.load(resume_file)
+    resumed = _resume(trainer, state, resume_file)
     if resumed is None:
         trainer = new_trainer()  # a half-loaded trainer is not a fresh one
     two_dqn_stage1 = not resumed and spec.algo == "two-dqn" and stage1_file.exists()
     if two_dqn_stage1 and _start_from_stage1(trainer, stage1_file, engine, ids) is None:
         trainer = new_trainer()
+    best = best_checkpoint.tracker(trainer, spec.train.deploy_best)
+    if resumed and best is not None and "best" in state:
+        best.load_state_dict(state["best"])
     t_start = time.time()
     stage1_steps = trainer.stages()[0].steps if spec.algo == "two-dqn" else None
 
@@ -243,8 +253,12 @@ def _train_and_record(
                 options=spec.train.options,
             )
             rows.append(_row(run_id, ck.step, TRAIN, ck.stage, result, t_start))
+            if best is not None:
+                best.observe(i, ck.step, ck.stage, result["return_mean"])
         store.upsert_metrics(engine, rows)
         full_state = {"trainer": ck.state()}
+        if best is not None:
+            full_state["best"] = best.state_dict()
         checkpoints.save_atomic(ckpt_file, full_state)
         if stage1_steps is not None and ck.step == stage1_steps:
             _save_stage1(stage1_file, full_state, engine, ids)
@@ -257,18 +271,25 @@ def _train_and_record(
     db_file.check()
 
     final_rows = []
+    last_stage = trainer.stages()[-1].number
     for i, (seed, run_id) in enumerate(zip(seeds, ids, strict=True)):
-        result = evaluate(
-            domain,
-            lambda obs, st, i=i: trainer.deployed_policy(i, obs, st),
-            spec.train.final_episodes,
-            np.random.SeedSequence([seed, 2]),
-            gamma=trainer.gamma,
-            options=spec.train.options,
-        )
-        final_rows.append(
-            _row(run_id, trainer.global_step, FINAL, trainer.stages()[-1].number, result, t_start)
-        )
+
+        def final_eval(i=i, seed=seed):
+            return evaluate(
+                domain,
+                lambda obs, st: trainer.deployed_policy(i, obs, st),
+                spec.train.final_episodes,
+                np.random.SeedSequence([seed, 2]),
+                gamma=trainer.gamma,
+                options=spec.train.options,
+            )
+
+        step = trainer.global_step
+        final_rows.append(_row(run_id, step, FINAL, last_stage, final_eval(), t_start))
+        best_row = best.evaluate(i, final_eval) if best is not None else None
+        if best_row is not None:  # the best checkpoint, on the same final episodes
+            step, phase = best_row["best_step"], best_checkpoint.FINAL_BEST
+            final_rows.append(_row(run_id, step, phase, last_stage, best_row, t_start))
         for name, array in _report_arrays(spec, trainer, i).items():
             store.put_array(engine, run_id, name, array)
         kept = policies.policy_state(trainer, i, spec, run_id, seed)
