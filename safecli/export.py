@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from pathlib import Path
 
@@ -18,6 +19,19 @@ import pandas as pd
 FORMATS = ("csv", "parquet", "tensorboard")
 # Scalars written to TensorBoard per metric row (besides the derived percentages).
 SCALARS = ("return_mean", "return_std", "steps_mean", "mask_fallback_rate", "episodes")
+# The optional packages each format needs (the `export` extra), checked before writing.
+NEEDS = {"parquet": "pyarrow", "tensorboard": "tensorboard"}
+
+
+def require(fmt: str) -> None:
+    """Refuse, in one line, a format whose optional package is not installed."""
+    from safecli.validation import BadInput
+
+    package = NEEDS.get(fmt)
+    if package and importlib.util.find_spec(package) is None:
+        raise BadInput(
+            f"export --format {fmt} needs the {package} package: pip install 'safecli[export]'"
+        )
 
 
 def export_frame(engine) -> pd.DataFrame:
@@ -39,6 +53,7 @@ def export(engine, fmt: str, out: Path) -> list[Path]:
     """Write the export in ``fmt`` under ``out``; return the files written."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r} (available: {', '.join(FORMATS)})")
+    require(fmt)
     df = export_frame(engine)
     out.mkdir(parents=True, exist_ok=True)
     if fmt == "csv":

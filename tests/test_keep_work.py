@@ -127,7 +127,7 @@ def test_interrupted_report_leaves_the_old_files_whole(tmp_path, monkeypatch):
     (out / "table1.md").write_text("old\n")
     (out / "index.html").write_text("old index\n")
 
-    def half_done(name, engine, folder, formats):
+    def half_done(name, engine, folder, formats, *_):
         (Path(folder) / "table1.md").write_text("new but half")
         raise KeyboardInterrupt
 

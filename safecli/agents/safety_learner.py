@@ -2,7 +2,8 @@
 
 - ``double_q``: the target is ``P_target(s', argmax_a' P_online(s', a'))`` — the max over
   four noisy target values with γ_safe = 1 biases P_safe upwards (van Hasselt et al.).
-  It reuses `QLearner`'s mask-restricted max: the "allowed" set is the online argmax.
+  It is `QLearner`'s own double-Q bootstrap (the reward learner's switch), over the
+  mask-allowed next actions where the target is masked.
 - ``within_horizon``: P_safe(s, τ, a) is the probability of reaching the goal within the
   τ steps the episode has left. The trainer appends τ (as a fraction of the training
   horizon, see `remaining_horizon`) to every observation; a transition whose next state
@@ -37,20 +38,13 @@ def with_time(obs: np.ndarray, remaining: np.ndarray) -> np.ndarray:
 
 
 class SafetyLearner(QLearner):
-    def __init__(self, *args, double_q: bool = False, within_horizon: bool = False, **kwargs):
+    def __init__(self, *args, within_horizon: bool = False, **kwargs):
         super().__init__(*args, **kwargs)
-        self.double_q = double_q
         self.within_horizon = within_horizon
 
-    def td_gradient(self, batch, gamma, next_allowed=None, weight=1.0):
+    def td_gradient(self, batch, gamma, next_allowed=None, weight=1.0, sample_weight=None):
         if self.within_horizon:
             # The last input column is the time left at s': none left ends the try.
             out_of_time = (batch["next_obs"][..., -1] <= 0).to(batch["terminals"].dtype)
             batch = {**batch, "terminals": torch.maximum(batch["terminals"], out_of_time)}
-        if self.double_q:
-            online_next = self.online(batch["next_obs"])
-            if next_allowed is not None:
-                online_next = online_next.masked_fill(~next_allowed, float("-inf"))
-            best = online_next.argmax(-1, keepdim=True)
-            next_allowed = torch.zeros_like(online_next, dtype=torch.bool).scatter_(-1, best, True)
-        return super().td_gradient(batch, gamma, next_allowed, weight)
+        return super().td_gradient(batch, gamma, next_allowed, weight, sample_weight)
