@@ -35,6 +35,19 @@ ConfigOption = Annotated[
     Path | None, typer.Option("--config", help="experiments.toml to use.", show_default=False)
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Machine-readable JSON output.")]
+# What `status --json` and `runs list` show of each run (runs list adds its id).
+RUN_COLUMNS = (
+    "env",
+    "algo",
+    "theta",
+    "seed",
+    "preset",
+    "config_hash",
+    "status",
+    "step",
+    "total_steps",
+    "error",
+)
 
 
 # Bad input: reported as one line on stderr, exit code 2 (the one shared validation path).
@@ -227,24 +240,7 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
     engine = _engine(db, create=False)
     df = runs_frame(engine)
     if as_json:
-        rows = (
-            []
-            if df.empty
-            else df[
-                [
-                    "env",
-                    "algo",
-                    "theta",
-                    "seed",
-                    "preset",
-                    "config_hash",
-                    "status",
-                    "step",
-                    "total_steps",
-                    "error",
-                ]
-            ]
-        )
+        rows = [] if df.empty else df[list(RUN_COLUMNS)]
         payload = {
             "db": mask_url(resolve_url(db)),
             "runs": [] if df.empty else json.loads(rows.to_json(orient="records")),
@@ -680,19 +676,7 @@ def runs_list(
         if st not in STATUSES:
             raise UsageError(f"unknown status {st!r} (known: {', '.join(STATUSES)})")
     df = list_runs(_engine(db, create=False), wanted)
-    cols = [
-        "run_id",
-        "env",
-        "algo",
-        "theta",
-        "seed",
-        "preset",
-        "config_hash",
-        "status",
-        "step",
-        "total_steps",
-        "error",
-    ]
+    cols = ["run_id", *RUN_COLUMNS]
     rows = [] if df.empty else json.loads(df[cols].to_json(orient="records"))
     if as_json:
         typer.echo(json.dumps(rows, indent=2))
