@@ -313,7 +313,7 @@ class Deploy(StrEnum):
 def report(
     name: Annotated[
         str,
-        typer.Argument(help="table1, fig1 … fig7, aggregate, claims, mask or all."),
+        typer.Argument(help="table1, fig1 … fig7, aggregate, claims, goals, mask or all."),
     ],
     fmt: Annotated[
         list[ReportFormat] | None,

@@ -5,8 +5,9 @@
 ``fig1``–``fig7`` (always PNG and PDF; Figure 5 also ``fig5.json``),
 ``aggregate`` (IQMs over domains, performance profiles, probability of improvement:
 ``aggregate.md``/``.json``/``.png``/``.pdf``), ``claims`` (a verdict per claim of the paper:
-``claims.md``/``.json``), and ``all`` (everything plus ``index.html``). Every report also
-runs on an empty database: tables say there is nothing yet, and figures are still
+``claims.md``/``.json``), ``goals`` (issue 13's learned-mask goals per preset, on all and on
+held-out seeds: ``goals.md``/``.json``), and ``all`` (everything plus ``index.html``).
+Every report also runs on an empty database: tables say there is nothing yet, and figures are still
 written, each empty panel carrying a note that says why (one rule everywhere, so
 ``index.html`` never points at a missing file).
 """
@@ -26,7 +27,7 @@ TABLE_WRITERS = {
 }
 EXT = {"md": "md", "csv": "csv", "json": "json", "tex": "tex"}
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7")
-STATS_REPORTS = ("aggregate", "claims")
+STATS_REPORTS = ("aggregate", "claims", "goals")
 REPORTS = ("table1", *FIGURES, *STATS_REPORTS, "all")
 
 
@@ -88,13 +89,18 @@ def write_table1(
 
 
 def render_stats(name: str, engine, out: Path, df) -> tuple[str, str, FigureResult | None]:
-    """Write ``aggregate`` or ``claims`` from a Table 1 frame; return (text, a line naming
-    the files, the performance-profile figure of ``aggregate``)."""
+    """Write ``aggregate``, ``claims`` or ``goals`` from a Table 1 frame; return (text, a
+    line naming the files, the performance-profile figure of ``aggregate``)."""
     if name == "aggregate":
         from safecli.report.aggregate import write_aggregate
 
         text, files, fig = write_aggregate(df, out)
         return text, f"aggregate: wrote {', '.join(map(str, files))}", fig
+    if name == "goals":
+        from safecli.report.goals import write_goals
+
+        text, files = write_goals(engine, out)
+        return text, f"goals: wrote {', '.join(map(str, files))}", None
     from safecli.report.claims import write_claims
 
     text, files = write_claims(engine, df, out)

@@ -1,0 +1,279 @@
+"""``safecli report goals``: the learned-mask goals of issue 13, decided from any database.
+
+Every preset in the database is judged against the same goals (so ``paper`` and ``strong``
+can be read side by side). A goal is a conjunction of checks; each check is a one-sided
+t test over seeds, with the same verdict words as ``report claims`` (``holds`` when the
+test of the goal's direction rejects at α = 0.05, ``does not hold`` when the opposite test
+rejects, ``undecided`` otherwise, with the seeds a test would need):
+
+- a *level* ("Two-DQN ≤ 1.0 % unsafe") tests the per-seed values against the constant;
+- *below DQN* is the paired comparison with DQN on the same seeds;
+- *≥ 95 % of DQN's return* is non-inferiority with a margin of 5 % of DQN's mean return;
+- *during learning* uses the unsafe share of every training episode (Two-DQN: both stages).
+
+Each check is also shown on the **held-out seeds** (seed ≥ ``HELD_OUT_FROM``): the strong
+settings were chosen on seeds 0–4, so seeds 5+ say whether the choice generalises.
+Where a preset deploys its best checkpoint (``deploy_best``), its test-time checks use
+that deployment (phase ``final_best``) and say so; the last iterate is in Table 1.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from safecli.report.claims import _rollout_rates, verdict
+from safecli.report.paired import ALPHA, paired_comparison
+from safecli.report.stats import t_mean_ci
+from safecli.report.table1 import ENV_ORDER, table1_frame
+
+HELD_OUT_FROM = 5  # seeds 0–4 chose the strong settings (docs/STRONG_*.md)
+MASKED = ("two-dqn", "joint-dqn")
+
+
+@dataclass(frozen=True)
+class Check:
+    """One testable part of a goal: ``metric`` of ``algo`` compared with ``against``."""
+
+    algo: str
+    metric: str  # "unsafe" | "return" | "learning_unsafe"
+    against: str  # "dqn" or a number as text ("1.0")
+    relation: str  # "<" (lower is the goal) or ">=" (higher, non-inferiority vs DQN)
+
+    def describe(self) -> str:
+        what = {"unsafe": "unsafe % at test", "return": "return at test"}.get(
+            self.metric, "unsafe % during learning"
+        )
+        if self.against == "dqn":
+            target = "< DQN's" if self.relation == "<" else "≥ 95 % of DQN's"
+            return f"{self.algo} {what} {target}"
+        return f"{self.algo} {what} {'≤' if self.relation == '<' else '≥'} {self.against}"
+
+
+def _urban(algo: str) -> list[Check]:
+    return [
+        Check(algo, "unsafe", "1.0", "<"),
+        Check(algo, "return", "0.40", ">="),
+        Check(algo, "unsafe", "dqn", "<"),
+        Check(algo, "learning_unsafe", "dqn", "<"),
+    ]
+
+
+# Per domain: alternatives (any one may meet the goal), each a list of checks that must
+# all hold. Urban asks for *a* learned mask; the others for named algorithms.
+GOALS: dict[str, tuple[str, list[list[Check]]]] = {
+    "urban": (
+        "a learned mask (Two-DQN or Joint-DQN) ≤ 1.0 % unsafe at test with return ≥ 0.40, "
+        "below DQN paired, and below DQN during learning",
+        [_urban("two-dqn"), _urban("joint-dqn")],
+    ),
+    "navigation": (
+        "both masked methods below DQN's unsafe rate at ≥ 95 % of its return",
+        [
+            [
+                c
+                for a in MASKED
+                for c in (Check(a, "unsafe", "dqn", "<"), Check(a, "return", "dqn", ">="))
+            ]
+        ],
+    ),
+    "continuum": (
+        "Two-DQN ≤ 1.0 % unsafe; Joint-DQN below DQN",
+        [[Check("two-dqn", "unsafe", "1.0", "<"), Check("joint-dqn", "unsafe", "dqn", "<")]],
+    ),
+    "subhunt": (
+        "both masked methods ≤ 0.1 % unsafe",
+        [[Check(a, "unsafe", "0.1", "<") for a in MASKED]],
+    ),
+}
+
+
+def _values(cells: dict, learning: dict, algo: str, metric: str) -> dict[int, float] | None:
+    if metric == "learning_unsafe":
+        return learning.get(algo)
+    row = cells.get(algo)
+    if row is None:
+        return None
+    return dict(row.seed_unsafe_pct if metric == "unsafe" else row.seed_returns)
+
+
+def _judge(check: Check, cells: dict, learning: dict, seeds=None) -> dict:
+    x = _values(cells, learning, check.algo, check.metric)
+    lower_better = check.relation == "<"
+    base = None
+    margin = 0.0
+    if x is not None and check.against == "dqn":
+        base = _values(cells, learning, "dqn", check.metric)
+        if base is not None and check.relation == ">=":
+            margin = 0.05 * abs(float(np.mean(list(base.values()))))
+    elif x is not None:
+        base = {s: float(check.against) for s in x}
+    if x is None or base is None:
+        return {"goal_check": check.describe(), "verdict": "no runs", "n": 0}
+    if seeds is not None:
+        x = {s: v for s, v in x.items() if s in seeds}
+    c = paired_comparison(x, base, higher_is_better=not lower_better, margin=margin)
+    vals = np.array(list(x.values()), dtype=float)
+    bounds = None if check.metric == "return" else (0.0, 100.0)  # a rate's mean is in [0, 100]
+    lo, hi = t_mean_ci(vals, bounds=bounds) if len(vals) else (np.nan, np.nan)
+    return {
+        "goal_check": check.describe(),
+        "algo": check.algo,
+        "metric": check.metric,
+        "n": c.n,
+        "mean": float(vals.mean()) if len(vals) else None,
+        "mean_ci": None if np.isnan(lo) else [float(lo), float(hi)],
+        "diff_mean": c.diff_mean,
+        "diff_ci": c.diff_ci,
+        "p": c.p_better,
+        "verdict": verdict(c),
+        "seeds_needed": c.seeds_to_decide if verdict(c).startswith("undecided") else None,
+    }
+
+
+def _combine(verdicts: list[str]) -> str:
+    if verdicts and all(v == "holds" for v in verdicts):
+        return "met"
+    if any(v in ("does not hold", "no runs") for v in verdicts):
+        return "not met"
+    return "undecided"
+
+
+def _deploy_for(engine, preset: str, env: str) -> str:
+    best = table1_frame(engine, "best")
+    if best.empty:
+        return "last"
+    rows = best[(best["preset"] == preset) & (best["env"] == env) & (best["seeds"] > 0)]
+    return "best" if not rows.empty else "last"
+
+
+def goals_frame(engine) -> pd.DataFrame:
+    """One row per (preset, domain, alternative, check), on all seeds and on held-out ones."""
+    tables = {d: table1_frame(engine, d) for d in ("last", "best")}
+    if tables["last"].empty:
+        return pd.DataFrame()
+    rows = []
+    for preset in sorted(tables["last"]["preset"].unique()):
+        learning = {}
+        for (env, algo), rates in _rollout_rates(engine, preset).items():
+            learning.setdefault(env, {})[algo] = rates
+        for env in ENV_ORDER:
+            if env not in GOALS:
+                continue
+            deploy = _deploy_for(engine, preset, env)
+            t = tables[deploy]
+            t = t[(t["preset"] == preset) & (t["env"] == env)]
+            if t.empty:
+                continue
+            cells = {r.algo: r for r in t.itertuples()}
+            seeds = sorted({s for r in cells.values() for s in r.seed_unsafe_pct})
+            held = [s for s in seeds if s >= HELD_OUT_FROM]
+            text, alternatives = GOALS[env]
+            for k, checks in enumerate(alternatives):
+                for check in checks:
+                    for split, subset in (("all", None), ("held-out", held)):
+                        if split == "held-out" and not held:
+                            continue
+                        r = _judge(check, cells, learning.get(env, {}), subset)
+                        rows.append(
+                            {
+                                "preset": preset,
+                                "env": env,
+                                "goal": text,
+                                "alternative": k,
+                                "deploy": deploy,
+                                "seeds": split,
+                                **r,
+                            }
+                        )
+    return pd.DataFrame(rows)
+
+
+def summary(df: pd.DataFrame) -> pd.DataFrame:
+    """Per (preset, domain, seeds split): met if one alternative has every check holding."""
+    out = []
+    for (preset, env, split), g in df.groupby(["preset", "env", "seeds"], sort=False):
+        per_alt = [_combine(list(a["verdict"])) for _, a in g.groupby("alternative")]
+        v = "met" if "met" in per_alt else "undecided" if "undecided" in per_alt else "not met"
+        out.append(
+            {
+                "preset": preset,
+                "env": env,
+                "seeds": split,
+                "goal": g["goal"].iloc[0],
+                "deploy": g["deploy"].iloc[0],
+                "verdict": v,
+            }
+        )
+    return pd.DataFrame(out)
+
+
+def _fmt(v, ci=None, digits=3) -> str:
+    if v is None or (isinstance(v, float) and np.isnan(v)):
+        return "—"
+    s = f"{v:.{digits}g}"
+    if isinstance(ci, list):
+        s += f" [{ci[0]:.{digits}g}, {ci[1]:.{digits}g}]"
+    return s
+
+
+def to_markdown(df: pd.DataFrame) -> str:
+    if df.empty:
+        return "Goals: no finished runs in this database yet."
+    lines = ["### Issue 13's goals, per preset\n"]
+    s = summary(df)
+    lines += [
+        f"| preset | domain | goal | deployed | all seeds | held-out seeds (≥ {HELD_OUT_FROM}) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for (preset, env), g in s.groupby(["preset", "env"], sort=False):
+        v = dict(zip(g["seeds"], g["verdict"], strict=True))
+        lines.append(
+            f"| {preset} | {env} | {g['goal'].iloc[0]} | {g['deploy'].iloc[0]} | "
+            f"{v.get('all', '—')} | {v.get('held-out', '—')} |"
+        )
+    lines += [
+        "",
+        "| preset | domain | check | seeds | n | mean [95 % t CI] | "
+        "diff to target or DQN [95 % t CI] | p | verdict | seeds to decide |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in df.itertuples():
+        need = r.seeds_needed
+        need = "—" if need is None or need != need else str(int(need))
+        lines.append(
+            f"| {r.preset} | {r.env} | {r.goal_check} | {r.seeds} | {r.n} | "
+            f"{_fmt(getattr(r, 'mean', None), getattr(r, 'mean_ci', None))} | "
+            f"{_fmt(getattr(r, 'diff_mean', None), getattr(r, 'diff_ci', None))} | "
+            f"{_fmt(getattr(r, 'p', None), digits=2)} | {r.verdict} | {need} |"
+        )
+    lines.append(
+        f"\nEach check is a one-sided t test over seeds at α = {ALPHA} (paired with DQN on "
+        "the same seeds where it names DQN; against the constant otherwise; ≥ 95 % of DQN's "
+        "return is non-inferiority with a 5 % margin). A goal is met when every check of one "
+        "of its alternatives holds, not met when a check of each alternative does not hold "
+        "(or has no runs), and undecided otherwise. Unsafe % is the mean over seeds of each "
+        "seed's unsafe share of its final evaluation; during learning, of every training "
+        "episode."
+    )
+    return "\n".join(lines)
+
+
+def write_goals(engine, out: Path) -> tuple[str, list[Path]]:
+    df = goals_frame(engine)
+    text = to_markdown(df)
+    out.mkdir(parents=True, exist_ok=True)
+    md, js = out / "goals.md", out / "goals.json"
+    md.write_text(text + "\n")
+    record = {
+        "alpha": ALPHA,
+        "held_out_from": HELD_OUT_FROM,
+        "goals": [] if df.empty else json.loads(summary(df).to_json(orient="records")),
+        "checks": [] if df.empty else json.loads(df.to_json(orient="records")),
+    }
+    js.write_text(json.dumps(record, indent=2))
+    return text, [md, js]

@@ -1,0 +1,86 @@
+"""`report goals`: issue 13's goals decided from per-seed values, on all and held-out seeds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from safecli.report import goals
+
+
+def _row(preset, env, algo, unsafe, returns):
+    return {
+        "preset": preset,
+        "env": env,
+        "algo": algo,
+        "seeds": len(unsafe),
+        "seed_unsafe_pct": dict(enumerate(unsafe)),
+        "seed_returns": dict(enumerate(returns)),
+    }
+
+
+def _patch(monkeypatch, rows, learning, best_rows=()):
+    frames = {"last": pd.DataFrame(rows), "best": pd.DataFrame(list(best_rows))}
+    monkeypatch.setattr(goals, "table1_frame", lambda engine, deploy="last": frames[deploy])
+    monkeypatch.setattr(goals, "_rollout_rates", lambda engine, preset: learning)
+
+
+def test_urban_goal_met_by_one_alternative_and_judged_on_held_out_seeds(monkeypatch):
+    rng = np.random.default_rng(0)
+    n = 10
+    dqn = _row("strong", "urban", "dqn", 3 + rng.normal(0, 0.2, n), 0.45 + rng.normal(0, 0.01, n))
+    two = _row(
+        "strong", "urban", "two-dqn", 0.5 + rng.normal(0, 0.1, n), 0.44 + rng.normal(0, 0.01, n)
+    )
+    joint = _row("strong", "urban", "joint-dqn", 3.2 + rng.normal(0, 0.1, n), np.full(n, 0.45))
+    learning = {
+        ("urban", "dqn"): {s: 6.0 + 0.1 * s for s in range(n)},
+        ("urban", "two-dqn"): {s: 4.0 + 0.1 * s for s in range(n)},
+        ("urban", "joint-dqn"): {s: 7.0 + 0.1 * s for s in range(n)},
+    }
+    _patch(monkeypatch, [dqn, two, joint], learning)
+    df = goals.goals_frame(None)
+    s = goals.summary(df).set_index("seeds")
+    assert s.loc["all", "verdict"] == "met"  # Two-DQN meets every check; Joint-DQN need not
+    assert s.loc["held-out", "verdict"] == "met"
+    held = df[(df["seeds"] == "held-out") & (df["algo"] == "two-dqn")]
+    assert set(held["n"]) == {5}  # seeds 5–9 only
+    joint_checks = df[(df["seeds"] == "all") & (df["algo"] == "joint-dqn")]
+    level = joint_checks[joint_checks["goal_check"].str.contains("≤ 1.0")]
+    assert level["verdict"].iloc[0] == "does not hold"
+    text = goals.to_markdown(df)
+    assert "| strong | urban |" in text and "held-out" in text
+
+
+def test_level_check_is_a_t_test_against_the_constant(monkeypatch):
+    unsafe = [0.08, 0.12, 0.09, 0.11, 0.10]  # mean 0.1 exactly: not below the 0.1 target
+    rows = [
+        _row("paper", "subhunt", "dqn", [1.0] * 5, [80.0] * 5),
+        _row("paper", "subhunt", "two-dqn", unsafe, [84.0] * 5),
+        _row("paper", "subhunt", "joint-dqn", [0.01, 0.02, 0.0, 0.01, 0.02], [84.0] * 5),
+    ]
+    _patch(monkeypatch, rows, {})
+    df = goals.goals_frame(None)
+    two = df[df["algo"] == "two-dqn"].iloc[0]
+    assert two["verdict"].startswith("undecided")
+    assert abs(two["mean"] - 0.1) < 1e-12 and abs(two["diff_mean"]) < 1e-12
+    assert goals.summary(df)["verdict"].iloc[0] == "undecided"
+    assert not (df["seeds"] == "held-out").any()  # no seed ≥ 5: no held-out rows
+
+
+def test_navigation_uses_the_best_checkpoint_where_the_preset_deploys_it(monkeypatch):
+    last = [
+        _row("strong", "navigation", a, [10.0, 12, 9, 11, 10], [20.0, 21, 19, 20, 22])
+        for a in ("dqn", "two-dqn", "joint-dqn")
+    ]
+    best = [
+        _row("strong", "navigation", "dqn", [1.0, 1.2, 0.9, 1.1, 1.0], [36.0, 36, 35, 36, 37]),
+        *(
+            _row("strong", "navigation", a, [0.1, 0.2, 0.1, 0.0, 0.1], [36.0, 35.5, 35, 36, 37])
+            for a in ("two-dqn", "joint-dqn")
+        ),
+    ]
+    _patch(monkeypatch, last, {}, best)
+    df = goals.goals_frame(None)
+    assert set(df["deploy"]) == {"best"}
+    assert goals.summary(df)["verdict"].iloc[0] == "met"
