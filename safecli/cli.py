@@ -574,18 +574,35 @@ def evaluate(
     eval_seed: Annotated[
         int, typer.Option("--eval-seed", help="Evaluation stream; 0, 1, … give fresh episodes.")
     ] = 0,
+    mask_rule: Annotated[
+        str | None,
+        typer.Option(
+            "--mask-rule",
+            help="Deploy under this mask rule: absolute (the paper's), relative or budget "
+            "(a risk budget of 1 − θ per episode); default: the run's own.",
+        ),
+    ] = None,
     as_json: JsonOption = False,
     db: DbOption = None,
 ) -> None:
     """Re-evaluate a finished run's kept policy; stored as a new evaluation row (the run's
     final numbers are never overwritten)."""
+    from safecli.agents.mask_rules import DEPLOY_RULES
     from safecli.runner.reevaluate import PolicyUnavailable, reevaluate
 
     theta = _finished_policy_checks(theta, episodes)
+    if mask_rule is not None and mask_rule not in DEPLOY_RULES:
+        raise UsageError(f"--mask-rule {mask_rule!r}: expected one of {', '.join(DEPLOY_RULES)}")
     engine = _engine(db)
     try:
         row = reevaluate(
-            engine, run_id, _results_dir(db), theta=theta, episodes=episodes, eval_seed=eval_seed
+            engine,
+            run_id,
+            _results_dir(db),
+            theta=theta,
+            episodes=episodes,
+            eval_seed=eval_seed,
+            mask_rule=mask_rule,
         )
     except PolicyUnavailable as e:
         raise UsageError(str(e)) from None
@@ -595,6 +612,7 @@ def evaluate(
     decided = row["episodes"] - row["started_terminal"]
     unsafe = 100 * row["unsafe"] / decided if decided else float("nan")
     th = "" if row["theta"] is None else f" θ={row['theta']:g}"
+    th += f" rule={mask_rule}" if mask_rule else ""
     typer.echo(
         f"run {run_id}{th}: {row['episodes']} episodes, return {row['return_mean']:.3f}, "
         f"goal {row['goal']}, unsafe {row['unsafe']} ({unsafe:.2f} %), timeout {row['timeout']}"

@@ -117,3 +117,22 @@ def test_results_folder_of_a_database_and_the_older_layout(tmp_path):
     old.parent.mkdir()
     old.write_bytes(b"")
     assert legacy_file(new, tmp_path / "x.results") == old
+
+
+def test_risk_budget_deployment_through_evaluate(trained):
+    """The budget rule in a real evaluation: θ = 1 leaves no budget, so the policy is
+    argmax P_safe — the same episodes as the absolute rule at θ above every P_safe."""
+    domain = get_domain("continuum")
+    runs = sqlite3.connect(trained).execute("SELECT id, seed FROM runs WHERE algo = 'two-dqn'")
+    (run_id, seed), *_ = runs.fetchall()
+    policy = load_run_policy(run_id, f"sqlite:///{trained}")
+
+    def run(deployment):
+        return evaluate(domain, deployment, 40, np.random.SeedSequence([seed, 9]),
+                        gamma=policy.meta["gamma"], options=policy.meta["options"])  # fmt: skip
+
+    spent = run(policy.deployment(1.0, "budget"))
+    argmax_p = run(policy.deployment(1.01, "absolute"))
+    assert (spent["goal"], spent["unsafe"], spent["return_mean"]) == (
+        argmax_p["goal"], argmax_p["unsafe"], argmax_p["return_mean"])  # fmt: skip
+    assert spent["mask_fallback_rate"] == 1.0  # the budget is spent from the first decision

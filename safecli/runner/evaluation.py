@@ -28,7 +28,9 @@ def evaluate(
     """Run ``episodes`` episodes of ``policy`` with evaluation time limits; summarise them.
 
     ``policy(obs[B, d], state) → (actions[B], info)``, where ``info`` may hold per-row
-    ``fallback`` (bool) and ``removed`` (int) mask statistics.
+    ``fallback`` (bool) and ``removed`` (int) mask statistics. A policy with per-episode
+    state (a risk budget, `runner.policies.Deployment`) also has ``begin(rows)``, called
+    once, and ``keep(rows)``, called with the rows that stay whenever episodes end.
     """
     sim = domain.make_sim(episodes, evaluation=True, **(options or {}))
     rng = RowRNG(np.random.default_rng(seed), episodes)
@@ -39,6 +41,8 @@ def evaluate(
     lengths = np.zeros(episodes, dtype=np.int64)
     outcomes = np.zeros(episodes, dtype=np.int64)
     mask_steps = mask_fallbacks = mask_removed = 0
+    if hasattr(policy, "begin"):
+        policy.begin(episodes)
     while len(live):
         actions, info = policy(sim.observe(), sim.state)
         if "fallback" in info:
@@ -54,6 +58,8 @@ def evaluate(
         if done.any():
             rows = np.flatnonzero(~done)
             sim, rng, live = sim.take(rows), rng.take(rows), live[rows]
+            if hasattr(policy, "keep"):
+                policy.keep(rows)
     return summarise_episodes(
         outcomes,
         returns,

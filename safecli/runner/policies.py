@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from safecli.agents.exploration import greedy_allowed
-from safecli.agents.masking import allowed_actions, fallback_fired
+from safecli.agents.mask_rules import RiskBudget, allowed_by_rule
 from safecli.agents.networks import StackedMLP
 
 FORMAT = 1  # bump when the file's layout changes
@@ -61,6 +61,7 @@ def policy_state(trainer, seed_index: int, spec, run_id: int, seed: int) -> dict
         "env": spec.env,
         "algo": spec.algo,
         "theta": spec.theta,
+        "mask_rule": getattr(trainer.algo, "mask_rule", "absolute"),
         "seed": int(seed),
         "gamma": float(trainer.gamma),
         "options": spec.train.options,
@@ -115,6 +116,12 @@ class Policy:
     def masked(self) -> bool:
         return self.mask is not None
 
+    @property
+    def mask_rule(self) -> str:
+        """The rule the run trained and was deployed with (files before it was kept:
+        the paper's)."""
+        return self.meta.get("mask_rule", "absolute")
+
     @staticmethod
     def _obs(obs) -> torch.Tensor:
         return torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))[None]
@@ -141,16 +148,50 @@ class Policy:
         return self(obs, state, theta)[0]
 
     def __call__(self, obs, state: dict | None = None, theta: float | None = None):
-        """``(actions int[B], info)`` — the signature `runner.evaluation.evaluate` takes."""
-        values = torch.from_numpy(self.q_values(obs))
-        if not self.masked:
+        """``(actions int[B], info)`` — the signature `runner.evaluation.evaluate` takes,
+        under the run's own (stateless) mask rule."""
+        return self.deployment(theta)(obs, state)
+
+    def deployment(self, theta: float | None = None, rule: str | None = None) -> Deployment:
+        """This policy at ``theta`` under mask ``rule`` (default: the run's θ and rule;
+        ``"budget"`` is stateful: `evaluate` tells it when episodes start and leave)."""
+        return Deployment(self, self.theta if theta is None else float(theta), rule)
+
+
+class Deployment:
+    """A kept policy at one θ and mask rule, called as ``(obs, state) → (actions, info)``.
+
+    ``begin(rows)`` starts a batch of episodes and ``keep(rows)`` drops the finished ones;
+    only the risk-budget rule needs them (its budget is per episode)."""
+
+    def __init__(self, policy: Policy, theta: float | None, rule: str | None = None):
+        self.policy, self.theta = policy, theta
+        self.rule = rule or policy.mask_rule
+        self.budget: RiskBudget | None = None
+
+    def begin(self, rows: int) -> None:
+        if self.rule == "budget" and self.policy.masked:
+            self.budget = RiskBudget(self.theta, rows)
+
+    def keep(self, rows: np.ndarray) -> None:
+        if self.budget is not None:
+            self.budget.keep(rows)
+
+    def __call__(self, obs, state: dict | None = None):
+        values = torch.from_numpy(self.policy.q_values(obs))
+        if not self.policy.masked:
             return greedy_allowed(values, None).numpy(), {}
-        theta = self.theta if theta is None else float(theta)
-        p = self.p_safe(obs, state)
-        allowed = allowed_actions(p, theta)
+        p = self.policy.p_safe(obs, state)
+        if self.rule == "budget":
+            if self.budget is None:  # called outside `evaluate`: one fresh episode per row
+                self.begin(len(p))
+            allowed, fallback = self.budget.allowed(p)
+        else:
+            allowed, fallback = allowed_by_rule(p, self.theta, self.rule)
         actions = greedy_allowed(values, torch.from_numpy(allowed)).numpy()
-        info = {"fallback": fallback_fired(p, theta), "removed": p.shape[-1] - allowed.sum(-1)}
-        return actions, info
+        if self.budget is not None:
+            self.budget.spend(p, actions)
+        return actions, {"fallback": fallback, "removed": p.shape[-1] - allowed.sum(-1)}
 
 
 def load_policy(path: str | Path, *, results_dir: str | Path | None = None) -> Policy:

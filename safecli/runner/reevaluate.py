@@ -62,17 +62,21 @@ def reevaluate(
     theta: float | None = None,
     episodes: int | None = None,
     eval_seed: int = 0,
+    mask_rule: str | None = None,
 ) -> dict:
-    """Evaluate run ``run_id``'s kept policy; store and return the summary (with its id)."""
+    """Evaluate run ``run_id``'s kept policy; store and return the summary (with its id).
+    ``mask_rule``: deploy under another rule than the run's (`agents.mask_rules`)."""
     run, policy = run_policy(engine, run_id, results_dir)
     check_theta_for(policy, theta)
+    if mask_rule is not None and not policy.masked:
+        raise PolicyUnavailable(f"--mask-rule: {policy.meta['algo']} uses no safety mask")
     if episodes is None:
         episodes = int(json.loads(run.config_json)["train"]["final_episodes"])
     used_theta = policy.theta if theta is None else float(theta)
     t0 = time.time()
     result = evaluate(
         get_domain(run.env),
-        lambda obs, state: policy(obs, state, used_theta),
+        policy.deployment(used_theta, mask_rule),
         episodes,
         np.random.SeedSequence([run.seed, EVAL_STREAM, eval_seed]),
         gamma=policy.meta["gamma"],
@@ -83,6 +87,7 @@ def reevaluate(
     row.update(
         run_id=run_id,
         theta=used_theta if policy.masked else None,
+        mask_rule=mask_rule,
         eval_seed=eval_seed,
         created_at=utcnow(),
         wall_seconds=time.time() - t0,

@@ -25,7 +25,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 # Mirrors the Alembic revision number (safecli/store/migrations/versions/): every schema
 # change is a migration that also writes this number into schema_info, so a safecli older
 # than the database (which only knows schema_info) refuses it instead of misreading it.
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 
 # Phases of a metrics row.
 ROLLOUT = "rollout"  # the real exploration episodes finished since the previous checkpoint
@@ -123,6 +123,8 @@ class Evaluation(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
     theta: Mapped[float | None] = mapped_column(Float, nullable=True)  # the mask's θ used
+    # The mask rule used when it was not the run's own (NULL: the run's own rule).
+    mask_rule: Mapped[str | None] = mapped_column(String(16), nullable=True)
     eval_seed: Mapped[int] = mapped_column(Integer)
     created_at: Mapped[datetime] = mapped_column(DateTime)
     episodes: Mapped[int] = mapped_column(Integer)
