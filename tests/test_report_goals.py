@@ -84,3 +84,12 @@ def test_navigation_uses_the_best_checkpoint_where_the_preset_deploys_it(monkeyp
     df = goals.goals_frame(None)
     assert set(df["deploy"]) == {"best"}
     assert goals.summary(df)["verdict"].iloc[0] == "met"
+
+
+def test_a_cell_without_finished_seeds_is_not_measured_rather_than_not_met(monkeypatch):
+    rows = [_row("strong", "continuum", "two-dqn", [0.3, 0.2, 0.4], [6.0, 6.1, 5.9])]
+    _patch(monkeypatch, rows, {})  # no DQN and no Joint-DQN yet
+    df = goals.goals_frame(None)
+    assert goals.summary(df)["verdict"].iloc[0] == "not measured"
+    joint = df[df["goal_check"].str.startswith("joint-dqn")]
+    assert set(joint["verdict"]) == {"no runs"}

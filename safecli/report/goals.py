@@ -117,6 +117,8 @@ def _judge(check: Check, cells: dict, learning: dict, seeds=None) -> dict:
     if seeds is not None:
         x = {s: v for s, v in x.items() if s in seeds}
     c = paired_comparison(x, base, higher_is_better=not lower_better, margin=margin)
+    if c.n == 0:  # the cell (or DQN's) has no finished seeds yet
+        return {"goal_check": check.describe(), "verdict": "no runs", "n": 0}
     vals = np.array(list(x.values()), dtype=float)
     bounds = None if check.metric == "return" else (0.0, 100.0)  # a rate's mean is in [0, 100]
     lo, hi = t_mean_ci(vals, bounds=bounds) if len(vals) else (np.nan, np.nan)
@@ -138,8 +140,10 @@ def _judge(check: Check, cells: dict, learning: dict, seeds=None) -> dict:
 def _combine(verdicts: list[str]) -> str:
     if verdicts and all(v == "holds" for v in verdicts):
         return "met"
-    if any(v in ("does not hold", "no runs") for v in verdicts):
+    if "does not hold" in verdicts:
         return "not met"
+    if "no runs" in verdicts:
+        return "not measured"
     return "undecided"
 
 
@@ -197,8 +201,8 @@ def summary(df: pd.DataFrame) -> pd.DataFrame:
     """Per (preset, domain, seeds split): met if one alternative has every check holding."""
     out = []
     for (preset, env, split), g in df.groupby(["preset", "env", "seeds"], sort=False):
-        per_alt = [_combine(list(a["verdict"])) for _, a in g.groupby("alternative")]
-        v = "met" if "met" in per_alt else "undecided" if "undecided" in per_alt else "not met"
+        per_alt = {_combine(list(a["verdict"])) for _, a in g.groupby("alternative")}
+        v = next(w for w in ("met", "undecided", "not measured", "not met") if w in per_alt)
         out.append(
             {
                 "preset": preset,
@@ -255,9 +259,9 @@ def to_markdown(df: pd.DataFrame) -> str:
         f"\nEach check is a one-sided t test over seeds at α = {ALPHA} (paired with DQN on "
         "the same seeds where it names DQN; against the constant otherwise; ≥ 95 % of DQN's "
         "return is non-inferiority with a 5 % margin). A goal is met when every check of one "
-        "of its alternatives holds, not met when a check of each alternative does not hold "
-        "(or has no runs), and undecided otherwise. Unsafe % is the mean over seeds of each "
-        "seed's unsafe share of its final evaluation; during learning, of every training "
+        "of its alternatives holds, not met when a check of each alternative does not hold, "
+        "not measured when the runs a check needs are missing, and undecided otherwise. "
+        "Unsafe % is the mean over seeds of each seed's unsafe share of its final evaluation; during learning, of every training "
         "episode."
     )
     return "\n".join(lines)
