@@ -261,8 +261,8 @@ def to_markdown(df: pd.DataFrame) -> str:
         "return is non-inferiority with a 5 % margin). A goal is met when every check of one "
         "of its alternatives holds, not met when a check of each alternative does not hold, "
         "not measured when the runs a check needs are missing, and undecided otherwise. "
-        "Unsafe % is the mean over seeds of each seed's unsafe share of its final evaluation; during learning, of every training "
-        "episode."
+        "Unsafe % is the mean over seeds of each seed's unsafe share of its final "
+        "evaluation; during learning, of every training episode."
     )
     return "\n".join(lines)
 
