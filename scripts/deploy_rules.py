@@ -126,6 +126,8 @@ def main() -> None:
 
 def markdown(df: pd.DataFrame) -> str:
     cells = df.map(lambda v: f"{v:.3f}" if isinstance(v, float) else str(v))
+    if "theta" in df:
+        cells["theta"] = df["theta"].map(lambda t: f"{t:g}")  # 0.9999 is not 1.000
     lines = ["| " + " | ".join(df.columns) + " |", "|---" * len(df.columns) + "|"]
     lines += ["| " + " | ".join(r) + " |" for r in cells.itertuples(index=False)]
     return "\n".join(lines)
