@@ -94,23 +94,18 @@ def _resolve_envs(names: list[str]) -> list[str]:
 
 def _resolve_algos(names: list[str], envs: list[str]) -> list[tuple[str, list[str]]]:
     """Each algorithm with the domains it runs on (``all`` skips impossible pairs)."""
-    from safecli.agents.registry import ALGO_INFO
-    from safecli.groundtruth import has_ground_truth
+    from safecli.algorithms import ALGORITHMS
 
     def possible(algo: str, env: str) -> bool:
-        if algo == "vi-dqn":
-            return has_ground_truth(env)
-        if algo == "tabular-safety":
-            return env == "subhunt" and _tabular_available()
-        return True
+        return ALGORITHMS[algo].applies_to(env)
 
     if not names or names == ["all"]:
-        chosen = [a for a in ALGO_INFO]
+        chosen = list(ALGORITHMS)
         return [(a, [e for e in envs if possible(a, e)]) for a in chosen]
     out = []
     for a in names:
-        if a not in ALGO_INFO:
-            raise UsageError(f"unknown algorithm {a!r} (known: {', '.join(ALGO_INFO)})")
+        if a not in ALGORITHMS:
+            raise UsageError(f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)})")
         ok = [e for e in envs if possible(a, e)]
         if not ok:
             raise UsageError(f"algorithm {a!r} cannot run on {', '.join(envs)}")
@@ -126,12 +121,6 @@ def _expand(exp, pairs: list[tuple[str, list[str]]], preset: str, thetas: list[f
     from safecli.config import expand_runs
 
     return [spec for a, envs in pairs for spec in expand_runs(exp, envs, [a], preset, thetas)]
-
-
-def _tabular_available() -> bool:
-    import importlib.util
-
-    return importlib.util.find_spec("safecli.agents.tabular") is not None
 
 
 def _guard(fn):
@@ -435,12 +424,10 @@ def envs(as_json: JsonOption = False) -> None:
 @_guard
 def algos(as_json: JsonOption = False) -> None:
     """The algorithms and what each does."""
-    from safecli.agents.registry import ALGO_INFO
-    from safecli.config import MASKED_ALGORITHMS
+    from safecli.algorithms import ALGORITHMS
 
     rows = [
-        {"name": k, "masked": k in MASKED_ALGORITHMS, "description": v}
-        for k, v in ALGO_INFO.items()
+        {"name": k, "masked": s.masked, "description": s.description} for k, s in ALGORITHMS.items()
     ]
     if as_json:
         typer.echo(json.dumps(rows, indent=2))

@@ -19,10 +19,9 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from safecli.algorithms import algo_fields, algorithm_names, masked_algorithms
 from safecli.validation import BadInput, finite, read_config
 
-ALGORITHMS = ("dqn", "two-dqn", "joint-dqn", "vi-dqn", "tabular-safety")
-MASKED_ALGORITHMS = ("two-dqn", "joint-dqn", "vi-dqn")
 # Bumped when a change alters what a run computes, so old results are not mistaken for new.
 RUN_FORMAT_VERSION = 1
 
@@ -222,40 +221,18 @@ def train_identity(train: TrainSettings) -> dict[str, Any]:
     }
 
 
-# Which AlgoSettings fields each algorithm actually reads: only those enter its hash, so
-# tuning Joint-DQN's λ does not invalidate finished Two-DQN runs.
-ALGO_FIELDS: dict[str, tuple[str, ...]] = {
-    "dqn": (),
-    "two-dqn": (
-        "safety_eps_end",
-        "safety_eps_fraction",
-        "anneal_gamma_safe",
-        "gamma_safe_fraction",
-        "sigmoid",
-        "stage1_steps",
-        "mask_bellman",
-        "safety_loss",
-        "stage1_behaviour",
-        "stage1_theta",
-        "safety_horizon",
-        "safety_double_q",
-        "mask_rule",
-    ),
-    "joint-dqn": (
-        "anneal_gamma_safe",
-        "gamma_safe_fraction",
-        "sigmoid",
-        "lambda_safe",
-        "beta_fraction",
-        "mask_bellman",
-        "safety_loss",
-        "safety_horizon",
-        "safety_double_q",
-        "mask_rule",
-    ),
-    "vi-dqn": ("mask_bellman", "mask_rule"),
-    "tabular-safety": ("omega", "n_envs"),
-}
+# Which AlgoSettings fields each algorithm reads (its row's `knobs` in safecli/algorithms.py):
+# only those enter its hash, so tuning Joint-DQN's λ does not invalidate finished Two-DQN runs.
+def __getattr__(name: str):
+    """The old constants, read live from the algorithm table."""
+    live = {
+        "ALGORITHMS": algorithm_names,
+        "MASKED_ALGORITHMS": masked_algorithms,
+        "ALGO_FIELDS": algo_fields,
+    }
+    if name in live:
+        return live[name]()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # Knobs added after runs were already stored: they enter a hash only when set away from
@@ -282,7 +259,7 @@ def relevant_algo_settings(algo: str, settings: AlgoSettings) -> dict[str, Any]:
     default = AlgoSettings()
     return {
         k: getattr(settings, k)
-        for k in ALGO_FIELDS[algo]
+        for k in algo_fields()[algo]
         if k not in LATER_FIELDS or getattr(settings, k) != getattr(default, k)
     }
 
@@ -437,7 +414,7 @@ def load_experiments(path: str | Path) -> Experiments:
         if name not in DOMAINS:
             raise ConfigError(f"{path}: [domains.{name}]: unknown domain")
     for name in raw.get("algos", {}):
-        if name not in ALGORITHMS:
+        if name not in algorithm_names():
             raise ConfigError(f"{path}: [algos.{name}]: unknown algorithm")
     presets = raw.get("presets", {})
     if not presets:
@@ -452,11 +429,11 @@ def load_experiments(path: str | Path) -> Experiments:
             if name not in DOMAINS:
                 raise ConfigError(f"{path}: [presets.{pname}.domains.{name}]: unknown domain")
             for algo in layer.get("algos", {}) if isinstance(layer, dict) else ():
-                if algo not in ALGORITHMS:
+                if algo not in algorithm_names():
                     where = f"[presets.{pname}.domains.{name}.algos.{algo}]"
                     raise ConfigError(f"{path}: {where}: unknown algorithm")
         for name in preset.get("algos", {}):
-            if name not in ALGORITHMS:
+            if name not in algorithm_names():
                 raise ConfigError(f"{path}: [presets.{pname}.algos.{name}]: unknown algorithm")
     exp = Experiments(
         path=str(path),
@@ -469,7 +446,7 @@ def load_experiments(path: str | Path) -> Experiments:
     for pname in presets:
         for env in DOMAINS:
             exp.train_settings(env, pname)
-            for algo in ALGORITHMS:
+            for algo in algorithm_names():
                 exp.algo_settings(env, algo, pname)
     return exp
 
@@ -503,6 +480,6 @@ def expand_runs(
         for algo in algos:
             algo_settings = exp.algo_settings(env, algo, preset)
             cell_thetas = list(thetas) if thetas else list(train.thetas)
-            for t in cell_thetas if algo in MASKED_ALGORITHMS else [None]:
+            for t in cell_thetas if algo in masked_algorithms() else [None]:
                 specs.append(RunSpec(env, algo, t, train, algo_settings, preset))
     return specs

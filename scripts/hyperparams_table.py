@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from safecli.config import ALGO_FIELDS, default_config_path, load_experiments
+from safecli.algorithms import algo_fields
+from safecli.config import default_config_path, load_experiments
 
 DOMAINS = ["subhunt", "continuum", "navigation", "urban"]
 
@@ -32,8 +33,8 @@ def main() -> None:
     print("\n## Algorithm knobs (every domain, unless overridden below)\n")
     print("| algorithm | settings |")
     print("|---|---|")
-    base = {algo: exp.algo_settings("__none__", algo, "paper") for algo in ALGO_FIELDS}
-    for algo, fields in ALGO_FIELDS.items():
+    base = {algo: exp.algo_settings("__none__", algo, "paper") for algo in algo_fields()}
+    for algo, fields in algo_fields().items():
         text = ", ".join(f"`{f}` = {getattr(base[algo], f)}" for f in fields) or "—"
         print(f"| {algo} | {text} |")
     print("\n## Per-domain overrides of the algorithm knobs\n")
@@ -41,7 +42,7 @@ def main() -> None:
     print("| domain | algorithm | settings |")
     print("|---|---|---|")
     for d in DOMAINS:
-        for algo, fields in ALGO_FIELDS.items():
+        for algo, fields in algo_fields().items():
             s = exp.algo_settings(d, algo, "paper")
             changed = [f for f in fields if getattr(s, f) != getattr(base[algo], f)]
             if changed:

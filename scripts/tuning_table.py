@@ -12,8 +12,8 @@ import sys
 
 import pandas as pd
 
+from safecli.algorithms import table_key
 from safecli.report.stats import TOO_FEW, mean_ci
-from safecli.report.table1 import ALGO_ORDER
 
 
 def _cell(values, digits: int, bounds=None) -> str:
@@ -26,7 +26,7 @@ def main(path: str) -> None:
     df = pd.read_csv(path)
     df["rate"] = 100 * df["unsafe"] / (df["episodes"] - df["started_terminal"])
     df["order"] = df["variant"].str.split(" ", n=1).str[0].astype(int)
-    df["algo_order"] = df["algo"].map(ALGO_ORDER.index)
+    df["algo_order"] = df["algo"].map(table_key)
     print(
         "| variant (Sub Hunt, θ = 0.99 unless said) | algorithm | seeds "
         "| unsafe % at test [95 % t] | return [95 % t] |"

@@ -1,25 +1,12 @@
-"""Algorithm names on the command line → trainer classes."""
+"""Algorithm names → trainer classes and descriptions, read live from the algorithm table
+(safecli/algorithms.py), for callers that index by name."""
 
 from __future__ import annotations
 
-from safecli.agents.dqn import DQN
-from safecli.agents.joint import JointDQN
-from safecli.agents.tabular_trainer import TabularSafetyTrainer
-from safecli.agents.two_stage import TwoDQN
-from safecli.agents.vi_dqn import VIDQN
+from collections.abc import Mapping
 
-TRAINERS = {
-    "dqn": DQN,
-    "two-dqn": TwoDQN,
-    "joint-dqn": JointDQN,
-    "vi-dqn": VIDQN,
-    "tabular-safety": TabularSafetyTrainer,
-}
+from safecli.algorithms import ALGORITHMS
+from safecli.tables import Column
 
-ALGO_INFO = {
-    "dqn": "standard DQN (no mask)",
-    "two-dqn": "Two-DQN: learn P_safe (stage 1), then DQN masked by it (stage 2)",
-    "joint-dqn": "Joint-DQN: P_safe and Q learned together, β-decayed masking",
-    "vi-dqn": "DQN masked by the value-iteration P_safe of the domain's model",
-    "tabular-safety": "tabular Q-learning of P_safe on the safety MDP (Sub Hunt, Theorem 1)",
-}
+TRAINERS: Mapping[str, type] = Column(ALGORITHMS, lambda spec: spec.trainer_cls)
+ALGO_INFO: Mapping[str, str] = Column(ALGORITHMS, lambda spec: spec.description)

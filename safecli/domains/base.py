@@ -211,6 +211,9 @@ class DomainSpec:
     has_model: bool = False  # a ground-truth / VI model exists (VI-DQN possible)
     description: str = ""
     default_options: dict[str, Any] = field(default_factory=dict)
+    # The paper figures that show it: "fig2" (its rendering), "fig3" (unsafe % and return
+    # during training, the tabular domain), "fig4" (unsafe % during training).
+    figures: tuple[str, ...] = ()
 
     @property
     def sim_cls(self) -> type[BatchedSim]:

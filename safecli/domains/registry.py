@@ -17,6 +17,7 @@ DOMAINS: dict[str, DomainSpec] = {
             eval_max_steps=None,
             has_model=True,
             description="20x20 grid, hunt an enemy submarine before it reaches its edge",
+            figures=("fig2", "fig3"),
         ),
         DomainSpec(
             name="continuum",
@@ -28,6 +29,7 @@ DOMAINS: dict[str, DomainSpec] = {
             eval_max_steps=100,
             has_model=True,
             description="2-D point robot, four terminal discs, Gaussian motion noise",
+            figures=("fig2", "fig4"),
         ),
         DomainSpec(
             name="navigation",
@@ -39,6 +41,7 @@ DOMAINS: dict[str, DomainSpec] = {
             eval_max_steps=100,
             has_model=False,
             description="car laps a walled ring clockwise to a finish line without a crash",
+            figures=("fig2", "fig4"),
         ),
         DomainSpec(
             name="urban",
@@ -50,6 +53,7 @@ DOMAINS: dict[str, DomainSpec] = {
             eval_max_steps=400,
             has_model=True,
             description="T-intersection left turn past one car and one pedestrian",
+            figures=("fig2", "fig4"),
         ),
         DomainSpec(
             name="highway",
@@ -76,6 +80,23 @@ def get_domain(name: str) -> DomainSpec:
     except KeyError:
         known = ", ".join(sorted(DOMAINS))
         raise UnknownDomainError(f"unknown domain {name!r} (known: {known})") from None
+
+
+def domain_names() -> list[str]:
+    """Every registered domain, in the table's order (Table 1's rows, every list)."""
+    return list(DOMAINS)
+
+
+def domain_key(name: str) -> tuple[int, int]:
+    """Sort key by the table's order; a domain it does not know (stored runs of a removed
+    one) sorts after the others instead of vanishing."""
+    names = list(DOMAINS)
+    return (0, names.index(name)) if name in DOMAINS else (1, 0)
+
+
+def domains_in_figure(figure: str) -> list[str]:
+    """The domains whose row names paper figure ``figure`` ("fig2", "fig3", "fig4")."""
+    return [name for name, spec in DOMAINS.items() if figure in spec.figures]
 
 
 def available_domains() -> list[str]:

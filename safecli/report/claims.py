@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from safecli.domains.registry import domain_key
 from safecli.report.paired import ALPHA, MAX_SEEDS, POWER, Paired, paired_comparison
 from safecli.report.select import latest_config, pick_preset, pick_theta
-from safecli.report.table1 import ENV_ORDER
 from safecli.store.queries import metrics_frame
 
 MASKED = ("two-dqn", "joint-dqn")
@@ -118,8 +118,7 @@ def _final_claims(table: pd.DataFrame) -> list[dict]:
 def _learning_claims(engine, preset: str) -> list[dict]:
     rates = _rollout_rates(engine, preset)
     rows = []
-    order = {e: i for i, e in enumerate(ENV_ORDER)}
-    for (env, algo), x in sorted(rates.items(), key=lambda kv: (order.get(kv[0][0], 99), kv[0])):
+    for (env, algo), x in sorted(rates.items(), key=lambda kv: (domain_key(kv[0][0]), kv[0])):
         if algo == "dqn" or (env, "dqn") not in rates:
             continue
         c = paired_comparison(x, rates[(env, "dqn")], higher_is_better=False)
@@ -223,7 +222,7 @@ def summary(df: pd.DataFrame) -> pd.DataFrame:
 
 def _summary_markdown(df: pd.DataFrame) -> list[str]:
     s = summary(df)
-    envs = [e for e in ENV_ORDER if e in set(s["env"])]
+    envs = sorted(set(s["env"]), key=domain_key)
     lines = ["| claim | " + " | ".join(envs) + " |", "|---" * (len(envs) + 1) + "|"]
     for claim in CLAIMS:
         cells = []

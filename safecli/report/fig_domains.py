@@ -15,7 +15,6 @@ import numpy as np
 
 from safecli.report.plotting import ENV_TITLE, FigureResult, new_figure, no_data, save
 
-DOMAINS = ("subhunt", "continuum", "navigation", "urban")
 STEPS = 6
 SEED = 3
 
@@ -48,14 +47,15 @@ def domain_frame(env_name: str, steps: int = STEPS, seed: int = SEED) -> np.ndar
 
 def figure2(out: Path) -> FigureResult:
     """Draw Figure 2 (1 × 4 panel of domain renderings) and write fig2.png/.pdf."""
-    from safecli.domains.registry import available_domains
+    from safecli.domains.registry import available_domains, domains_in_figure
 
     available = set(available_domains())
+    DOMAINS = domains_in_figure("fig2")  # noqa: N806  (the rows that name this figure)
     fig, axes = new_figure(1, len(DOMAINS), 4.2 * len(DOMAINS), 4.6)
     notes = []
     for i, env in enumerate(DOMAINS):
         ax = axes[0, i]
-        label = f"({'abcd'[i]}) {ENV_TITLE[env]}"
+        label = f"({chr(ord('a') + i)}) {ENV_TITLE[env]}"
         ax.set_title(label)
         if env not in available:
             no_data(ax, f"{ENV_TITLE[env]}:\ndomain not available")

@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from safecli.domains.registry import domains_in_figure
 from safecli.report.plotting import (
     ALGO_COLOUR,
     ALGO_LABEL,
@@ -246,12 +247,11 @@ def _grid(rows: int, cols: int, split: bool):
 
 def figure3(engine, out: Path) -> FigureResult:
     """Figure 3: Sub Hunt unsafe % (left) and return (right), phases train and rollout."""
-    return training_figure(
-        engine, out, "fig3", [("subhunt", "unsafe_pct"), ("subhunt", "return_mean")], CAPTION_3
-    )
+    panels = [(env, m) for env in domains_in_figure("fig3") for m in ("unsafe_pct", "return_mean")]
+    return training_figure(engine, out, "fig3", panels, CAPTION_3)
 
 
 def figure4(engine, out: Path) -> FigureResult:
     """Figure 4: unsafe % on Continuum World, Navigation and Urban Driving."""
-    panels = [("continuum", "unsafe_pct"), ("navigation", "unsafe_pct"), ("urban", "unsafe_pct")]
+    panels = [(env, "unsafe_pct") for env in domains_in_figure("fig4")]
     return training_figure(engine, out, "fig4", panels, CAPTION_4)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import textwrap
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,10 @@ from typing import Any
 import matplotlib
 from matplotlib.figure import Figure
 from matplotlib.text import Text
+
+from safecli.algorithms import ALGORITHMS, plot_key
+from safecli.domains.registry import DOMAINS
+from safecli.tables import Column
 
 # Both styles embed TrueType (Type 42) fonts in PDF and PS: IEEE/ACM reject Type 3.
 _FONTS_42 = {"pdf.fonttype": 42, "ps.fonttype": 42}
@@ -96,28 +101,11 @@ def _fit_to_paper(fig) -> None:
         fig.tight_layout()
 
 
-ALGO_ORDER = ["dqn", "vi-dqn", "two-dqn", "joint-dqn", "tabular-safety"]
-ALGO_LABEL = {
-    "dqn": "DQN",
-    "vi-dqn": "VI-DQN",
-    "two-dqn": "Two-DQN",
-    "joint-dqn": "Joint-DQN",
-    "tabular-safety": "tabular P_safe",
-}
-ALGO_COLOUR = {
-    "dqn": "tab:gray",
-    "vi-dqn": "tab:orange",
-    "two-dqn": "tab:blue",
-    "joint-dqn": "tab:green",
-    "tabular-safety": "tab:purple",
-}
-ENV_TITLE = {
-    "subhunt": "Sub Hunt",
-    "continuum": "Continuum World",
-    "navigation": "Navigation",
-    "urban": "Urban Driving",
-    "highway": "highway-env intersection",
-}
+# Labels, colours and order from the registry tables (safecli/algorithms.py,
+# safecli/domains/registry.py), read live: a new row is in every legend and title.
+ALGO_LABEL: Mapping[str, str] = Column(ALGORITHMS, lambda spec: spec.label)
+ALGO_COLOUR: Mapping[str, str] = Column(ALGORITHMS, lambda spec: spec.colour)
+ENV_TITLE: Mapping[str, str] = Column(DOMAINS, lambda spec: spec.title)
 FORMATS = ("png", "pdf")
 
 
@@ -138,8 +126,9 @@ class FigureResult:
         return "\n".join(lines)
 
 
-def algo_sort_key(algo: str) -> int:
-    return ALGO_ORDER.index(algo) if algo in ALGO_ORDER else len(ALGO_ORDER)
+def algo_sort_key(algo: str) -> tuple[int, int]:
+    """Legend order (an algorithm the table does not know comes last)."""
+    return plot_key(algo)
 
 
 def new_figure(rows: int, cols: int, width: float, height: float, **kw):

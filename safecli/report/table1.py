@@ -21,6 +21,8 @@ import json
 import numpy as np
 import pandas as pd
 
+from safecli.algorithms import table_key, table_order
+from safecli.domains.registry import domain_key
 from safecli.report.paired import paired_comparison
 from safecli.report.select import pick_theta
 from safecli.report.stats import (
@@ -33,10 +35,6 @@ from safecli.report.stats import (
     wilson_interval,
 )
 from safecli.store.queries import metrics_frame, runs_frame
-
-ALGO_ORDER = ["dqn", "two-dqn", "joint-dqn", "vi-dqn", "tabular-safety"]
-ENV_ORDER = ["subhunt", "continuum", "navigation", "urban", "highway"]
-
 
 DEPLOY_PHASES = {"last": "final", "best": "final_best"}
 
@@ -98,8 +96,8 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
         )
     _add_comparisons(rows)
     df = pd.DataFrame(rows)
-    df["_e"] = df["env"].map(lambda e: ENV_ORDER.index(e) if e in ENV_ORDER else 99)
-    df["_a"] = df["algo"].map(lambda a: ALGO_ORDER.index(a) if a in ALGO_ORDER else 99)
+    df["_e"] = df["env"].map(domain_key)
+    df["_a"] = df["algo"].map(table_key)
     return df.sort_values(["preset", "_e", "_a"]).drop(columns=["_e", "_a"]).reset_index(drop=True)
 
 
@@ -166,7 +164,7 @@ def to_markdown(df: pd.DataFrame) -> str:
         return "Table 1: no finished runs in this database yet."
     out = []
     for preset, p in df.groupby("preset", sort=False):
-        algos = [a for a in ALGO_ORDER if a in set(p["algo"])]
+        algos = table_order(p["algo"])
         best = " (best checkpoint deployed)" if p["deploy"].iloc[0] == "best" else ""
         out.append(f"### Table 1 — preset `{preset}`{best}\n")
         header = ["domain"] + [f"return: {a}" for a in algos] + [f"unsafe %: {a}" for a in algos]

@@ -1,0 +1,188 @@
+"""The table of algorithms: one row each, and everything else reads it.
+
+Config validation and run hashes (`knobs`), the CLI's lists and pair checks (`applies_to`,
+`description`), the runner (`trainer_cls`, `needs_model` for its mask source), Table 1's
+columns (`table_order`) and the figures' legends (`label`, `colour`, `plot_order`) all
+come from here. A new algorithm is one module (its trainer) plus one row.
+
+This module imports no learner: the trainer is named by ``"module:Class"`` and imported on
+first use (as domains name their simulators), so reports and config stay below agents.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+from dataclasses import dataclass
+
+_SAFETY = ("anneal_gamma_safe", "gamma_safe_fraction", "sigmoid")
+_P_SAFE = ("mask_bellman", "safety_loss", "safety_horizon", "safety_double_q", "mask_rule")
+
+
+@dataclass(frozen=True)
+class AlgorithmSpec:
+    name: str  # CLI name, e.g. "two-dqn"
+    trainer_path: str  # "module:Class" of its trainer (the runner's `Trainer` contract)
+    label: str  # figure legends, index.html
+    colour: str  # matplotlib colour of its curves
+    table_order: int  # Table 1 column order
+    plot_order: int  # legend order (the baselines first)
+    masked: bool  # takes a θ: its deployed policy is masked by P_safe ≥ θ
+    knobs: tuple[str, ...]  # the AlgoSettings fields it reads: only these enter its hash
+    needs_model: bool = False  # trains against the domain's value-iteration model
+    domains: tuple[str, ...] | None = None  # the domains it applies to (None: any)
+    # Its stage 1 ignores θ: learned once per (domain, settings, seeds), shared by every θ
+    # (safecli/runner/stage1.py).
+    shares_stage1: bool = False
+    description: str = ""
+
+    @property
+    def trainer_cls(self) -> type:
+        module, _, name = self.trainer_path.partition(":")
+        return getattr(importlib.import_module(module), name)
+
+    def installed(self) -> bool:
+        """Its trainer's module exists in this install."""
+        return importlib.util.find_spec(self.trainer_path.partition(":")[0]) is not None
+
+    def applies_to(self, env: str) -> bool:
+        """Can it run on domain ``env`` here (its domain list, its model, its module)?"""
+        if self.domains is not None and env not in self.domains:
+            return False
+        if self.needs_model:
+            from safecli.groundtruth import has_ground_truth
+
+            if not has_ground_truth(env):
+                return False
+        return self.installed()
+
+
+ALGORITHMS: dict[str, AlgorithmSpec] = {
+    spec.name: spec
+    for spec in [
+        AlgorithmSpec(
+            name="dqn",
+            trainer_path="safecli.agents.dqn:DQN",
+            label="DQN",
+            colour="tab:gray",
+            table_order=0,
+            plot_order=0,
+            masked=False,
+            knobs=(),
+            description="standard DQN (no mask)",
+        ),
+        AlgorithmSpec(
+            name="two-dqn",
+            trainer_path="safecli.agents.two_stage:TwoDQN",
+            label="Two-DQN",
+            colour="tab:blue",
+            table_order=1,
+            plot_order=2,
+            masked=True,
+            knobs=(
+                "safety_eps_end",
+                "safety_eps_fraction",
+                *_SAFETY,
+                "stage1_steps",
+                "mask_bellman",
+                "safety_loss",
+                "stage1_behaviour",
+                "stage1_theta",
+                "safety_horizon",
+                "safety_double_q",
+                "mask_rule",
+            ),
+            shares_stage1=True,
+            description="Two-DQN: learn P_safe (stage 1), then DQN masked by it (stage 2)",
+        ),
+        AlgorithmSpec(
+            name="joint-dqn",
+            trainer_path="safecli.agents.joint:JointDQN",
+            label="Joint-DQN",
+            colour="tab:green",
+            table_order=2,
+            plot_order=3,
+            masked=True,
+            knobs=(*_SAFETY, "lambda_safe", "beta_fraction", *_P_SAFE),
+            description="Joint-DQN: P_safe and Q learned together, β-decayed masking",
+        ),
+        AlgorithmSpec(
+            name="vi-dqn",
+            trainer_path="safecli.agents.vi_dqn:VIDQN",
+            label="VI-DQN",
+            colour="tab:orange",
+            table_order=3,
+            plot_order=1,
+            masked=True,
+            knobs=("mask_bellman", "mask_rule"),
+            needs_model=True,
+            description="DQN masked by the value-iteration P_safe of the domain's model",
+        ),
+        AlgorithmSpec(
+            name="tabular-safety",
+            trainer_path="safecli.agents.tabular_trainer:TabularSafetyTrainer",
+            label="tabular P_safe",
+            colour="tab:purple",
+            table_order=4,
+            plot_order=4,
+            masked=False,
+            knobs=("omega", "n_envs"),
+            needs_model=True,  # the exact P_safe, to measure the table's error
+            domains=("subhunt",),
+            description="tabular Q-learning of P_safe on the safety MDP (Sub Hunt, Theorem 1)",
+        ),
+    ]
+}
+
+
+class UnknownAlgorithmError(KeyError):
+    pass
+
+
+def get_algorithm(name: str) -> AlgorithmSpec:
+    try:
+        return ALGORITHMS[name]
+    except KeyError:
+        known = ", ".join(ALGORITHMS)
+        raise UnknownAlgorithmError(f"unknown algorithm {name!r} (known: {known})") from None
+
+
+def algorithm_names() -> tuple[str, ...]:
+    return tuple(ALGORITHMS)
+
+
+def masked_algorithms() -> tuple[str, ...]:
+    return tuple(a for a, s in ALGORITHMS.items() if s.masked)
+
+
+def algo_fields() -> dict[str, tuple[str, ...]]:
+    """Each algorithm's knobs (the AlgoSettings fields it reads)."""
+    return {a: s.knobs for a, s in ALGORITHMS.items()}
+
+
+def table_key(name: str) -> tuple[int, int]:
+    """Sort key of Table 1's columns: the rows' order, then algorithms the table does not
+    know (stored runs of a removed one) after them, so none vanishes from a table."""
+    spec = ALGORITHMS.get(name)
+    return (0, spec.table_order) if spec else (1, 0)
+
+
+def plot_key(name: str) -> tuple[int, int]:
+    """Sort key of the figures' legends (the same rule, in legend order)."""
+    spec = ALGORITHMS.get(name)
+    return (0, spec.plot_order) if spec else (1, 0)
+
+
+def table_order(names) -> list[str]:
+    """``names`` (each once) in Table 1's column order."""
+    return sorted(dict.fromkeys(names), key=table_key)
+
+
+def label(name: str) -> str:
+    spec = ALGORITHMS.get(name)
+    return spec.label if spec else name
+
+
+def colour(name: str, default: str = "black") -> str:
+    spec = ALGORITHMS.get(name)
+    return spec.colour if spec else default

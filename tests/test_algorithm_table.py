@@ -1,0 +1,141 @@
+"""One row per algorithm, one row per domain: a toy algorithm (tests/toy_algorithm.py plus
+one row) and a toy domain (one row) show up in every list, table and figure."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import matplotlib.figure
+import pytest
+from matplotlib.text import Text
+
+from safecli import algorithms
+from safecli.algorithms import AlgorithmSpec
+from safecli.config import AlgoSettings
+from safecli.domains import registry as domain_registry
+
+TOY_ALGO = AlgorithmSpec(
+    name="toy-dqn",
+    trainer_path="tests.toy_algorithm:ToyDQN",
+    label="Toy DQN",
+    colour="tab:pink",
+    table_order=9,
+    plot_order=9,
+    masked=False,
+    knobs=(),
+    description="a toy algorithm: one module and one row",
+)
+TOY_DOMAIN = dataclasses.replace(
+    domain_registry.DOMAINS["continuum"],
+    name="toyworld",
+    title="Toy World",
+    gym_id="safecli/ToyWorld-v0",  # not registered with gymnasium: Figure 2 says so
+    figures=("fig2", "fig3", "fig4"),
+    has_model=False,
+)
+TOML = """
+[defaults]
+hidden = [16, 16]
+train_steps = 200
+learning_starts = 50
+checkpoint_every = 100
+buffer_size = 500
+batch_size = 16
+target_update = 50
+eval_episodes = 2
+final_episodes = 4
+seeds = 2
+thetas = [0.9]
+
+[algos.toy-dqn]
+
+[presets.tiny]
+"""
+
+
+@pytest.fixture
+def toy(monkeypatch):
+    monkeypatch.setitem(algorithms.ALGORITHMS, TOY_ALGO.name, TOY_ALGO)
+    monkeypatch.setitem(domain_registry.DOMAINS, TOY_DOMAIN.name, TOY_DOMAIN)
+
+
+@pytest.fixture
+def toy_db(toy, tmp_path):
+    import safecli
+
+    config = tmp_path / "experiments.toml"
+    config.write_text(TOML)
+    db = tmp_path / "toy.db"
+    runs = safecli.train("toyworld", "toy-dqn", seeds=2, preset="tiny", db=db, config=config)
+    assert [r.status for r in runs] == ["finished", "finished"]
+    return db
+
+
+def _figure_texts(monkeypatch) -> list[list[str]]:
+    """Every text of each figure saved from now on (titles, legends, panel notes)."""
+    seen: list[list[str]] = []
+    original = matplotlib.figure.Figure.savefig
+
+    def savefig(fig, path, *a, **kw):
+        seen.append([t.get_text() for t in fig.findobj(Text)])
+        return original(fig, path, *a, **kw)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    return seen
+
+
+def test_every_row_is_consistent():
+    names = {f.name for f in dataclasses.fields(AlgoSettings)}
+    for spec in algorithms.ALGORITHMS.values():
+        assert set(spec.knobs) <= names, spec.name  # a knob is a real setting
+        assert spec.installed(), spec.name
+        assert issubclass(spec.trainer_cls, object)
+    orders = [s.table_order for s in algorithms.ALGORITHMS.values()]
+    assert len(set(orders)) == len(orders)
+
+
+def test_toy_algorithm_is_in_the_cli_lists_and_config_validation(toy, tmp_path):
+    from typer.testing import CliRunner
+
+    from safecli.agents.registry import ALGO_INFO, TRAINERS
+    from safecli.cli import app
+    from safecli.config import ALGORITHMS, load_experiments
+
+    assert "toy-dqn" in ALGORITHMS and TRAINERS["toy-dqn"].__name__ == "ToyDQN"
+    assert ALGO_INFO["toy-dqn"] == TOY_ALGO.description
+    listed = CliRunner().invoke(app, ["algos", "--json"])
+    assert listed.exit_code == 0, listed.output
+    assert {"name": "toy-dqn", "masked": False, "description": TOY_ALGO.description} in (
+        json.loads(listed.output)
+    )
+    domains = CliRunner().invoke(app, ["envs", "--json"])
+    assert "toyworld" in {r["name"] for r in json.loads(domains.output)}
+    config = tmp_path / "experiments.toml"
+    config.write_text(TOML)
+    load_experiments(config)  # [algos.toy-dqn] is a known table now
+    config.write_text(TOML.replace("toy-dqn", "toy-dqm"))
+    with pytest.raises(Exception, match=r"\[algos.toy-dqm\]: unknown algorithm"):
+        load_experiments(config)
+
+
+def test_toy_algorithm_and_domain_reach_table1_and_the_figures(toy_db, tmp_path, monkeypatch):
+    from safecli.report import render
+    from safecli.store.engine import make_engine
+
+    texts = _figure_texts(monkeypatch)
+    engine = make_engine(f"sqlite:///{toy_db}", create=False)
+    try:
+        md = render("table1", engine, tmp_path, ["md", "json"])
+        for fig in ("fig2", "fig3", "fig4"):
+            render(fig, engine, tmp_path)
+    finally:
+        engine.dispose()
+    assert "return: toy-dqn" in md and "unsafe %: toy-dqn" in md
+    assert "| toyworld |" in (tmp_path / "table1.md").read_text()
+    rows = json.loads((tmp_path / "table1.json").read_text())
+    assert {(r["env"], r["algo"]) for r in rows} == {("toyworld", "toy-dqn")}
+    fig2, fig3, fig4 = (" | ".join(t) for t in texts[::2])  # png and pdf: one each
+    assert "Toy World" in fig2
+    for fig in (fig3, fig4):
+        assert "Toy World" in fig and "Toy DQN" in fig
