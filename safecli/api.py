@@ -93,7 +93,7 @@ def train(
     `RunInfo` per run, in the order of the plan; a failed run has ``status == "failed"``
     and its ``error`` (the call does not raise for it, so the other runs' results survive).
     """
-    from safecli.agents.registry import ALGO_INFO
+    from safecli.algorithms import ALGORITHMS
     from safecli.config import check_theta, default_config_path, expand_runs, load_experiments
     from safecli.domains.registry import available_domains, get_domain
     from safecli.groundtruth import has_ground_truth
@@ -109,10 +109,10 @@ def train(
         if e not in available_domains():
             raise ValueError(f"domain {e!r} is not available in this install")
     for a in algos:
-        if a not in ALGO_INFO:
-            raise ValueError(f"unknown algorithm {a!r} (known: {', '.join(ALGO_INFO)})")
-        if a == "vi-dqn" and not all(has_ground_truth(e) for e in envs):
-            raise ValueError("vi-dqn needs a value-iteration model: " + ", ".join(envs))
+        if a not in ALGORITHMS:
+            raise ValueError(f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)})")
+        if ALGORITHMS[a].needs_model and not all(has_ground_truth(e) for e in envs):
+            raise ValueError(f"{a} needs a value-iteration model: " + ", ".join(envs))
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
     thetas = None
@@ -143,35 +143,28 @@ def _is_number(x: Any) -> bool:
 
 
 def _run_infos(engine, planned, trained: set[tuple[str, int]]) -> list[RunInfo]:
-    from sqlalchemy import select
-    from sqlalchemy.orm import Session
-
-    from safecli.store.schema import Run
+    from safecli.store import runs as store
 
     out = []
-    with Session(engine) as s:
-        for job in planned:
-            rows = s.execute(
-                select(Run).where(Run.config_hash == job.spec.config_hash, Run.seed.in_(job.seeds))
-            ).scalars()
-            by_seed = {r.seed: r for r in rows}
-            for seed in job.seeds:
-                r = by_seed[seed]
-                first = (r.error or "").splitlines()[0] if r.error else None
-                out.append(
-                    RunInfo(
-                        run_id=r.id,
-                        env=r.env,
-                        algo=r.algo,
-                        theta=r.theta,
-                        seed=r.seed,
-                        preset=r.preset,
-                        config_hash=r.config_hash,
-                        status=r.status,
-                        trained=(job.label, seed) in trained,
-                        error=first,
-                    )
+    for job in planned:
+        by_seed = store.runs_of(engine, job.spec.config_hash, job.seeds)
+        for seed in job.seeds:
+            r = by_seed[seed]
+            first = (r.error or "").splitlines()[0] if r.error else None
+            out.append(
+                RunInfo(
+                    run_id=r.id,
+                    env=r.env,
+                    algo=r.algo,
+                    theta=r.theta,
+                    seed=r.seed,
+                    preset=r.preset,
+                    config_hash=r.config_hash,
+                    status=r.status,
+                    trained=(job.label, seed) in trained,
+                    error=first,
                 )
+            )
     return out
 
 

@@ -28,6 +28,11 @@ def disc_index(xy: np.ndarray) -> np.ndarray:
     return np.where(inside.any(-1), inside.argmax(-1), -1)
 
 
+def observation(pos: np.ndarray) -> np.ndarray:
+    """The agent's observation of positions ``pos`` (…, 2): the world scaled to [-1, 1]²."""
+    return ((pos - WORLD / 2) / (WORLD / 2)).astype(np.float32)
+
+
 class ContinuumSim(BatchedSim):
     n_actions = 4
     obs_dim = 2
@@ -78,9 +83,30 @@ class ContinuumSim(BatchedSim):
         return reward, outcome
 
     def observe(self) -> np.ndarray:
-        return ((self.state["pos"] - WORLD / 2) / (WORLD / 2)).astype(np.float32)
+        return observation(self.state["pos"])
 
     def render_frame(self, trace):
-        from safecli.domains.rendering import continuum_frame
-
         return continuum_frame(np.array([s["pos"][0] for s in trace]))
+
+
+def continuum_frame(path: np.ndarray, ax=None) -> np.ndarray | None:
+    """Continuum World: the four discs (red unsafe, blue goal) and the agent's path."""
+    from matplotlib.patches import Circle
+
+    from safecli.domains.rendering import figure_to_rgb, new_axes
+
+    own = ax is None
+    if own:
+        fig, ax = new_axes()
+    colours = {-10.0: "darkred", -5.0: "orange", 10.0: "navy", 3.0: "lightskyblue"}
+    for centre, reward in zip(DISC_CENTRES, DISC_REWARDS, strict=True):
+        ax.add_patch(Circle(centre, DISC_RADIUS, color=colours[float(reward)]))
+        ax.annotate(f"{reward:+g}", centre, ha="center", va="center", fontsize=7, color="w")
+    if len(path):
+        ax.plot(path[:, 0], path[:, 1], "-", color="grey", lw=1)
+        ax.plot(path[-1, 0], path[-1, 1], "o", color="black", ms=6)
+    ax.set_xlim(0, WORLD)
+    ax.set_ylim(0, WORLD)
+    ax.set_aspect("equal")
+    ax.set_title("Continuum World")
+    return figure_to_rgb(ax.figure) if own else None

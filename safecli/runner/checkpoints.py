@@ -104,3 +104,19 @@ def _reason(e: BaseException) -> str:
 def remove(path: Path) -> None:
     path.unlink(missing_ok=True)
     _prev(path).unlink(missing_ok=True)
+
+
+def load_into(trainer, state: dict | None, path: Path, *keys: str) -> bool | None:
+    """Load a saved trainer state: True if loaded, False if there was none, None if it did
+    not fit (moved aside; the trainer may be half-loaded and must be rebuilt)."""
+    if state is None:
+        return False
+    try:
+        missing = [k for k in ("trainer", *keys) if k not in state]
+        if missing:
+            raise KeyError(missing[0])
+        trainer.load_state_dict(state["trainer"])
+    except Exception as e:  # noqa: BLE001 - loadable file, unusable content: same remedy
+        quarantine(path, f"does not fit this trainer: {type(e).__name__}")
+        return None
+    return True

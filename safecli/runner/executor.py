@@ -12,12 +12,11 @@ from pathlib import Path
 
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from sqlalchemy import Engine, select
-from sqlalchemy.orm import Session
+from sqlalchemy import Engine
 
 from safecli.config import RunSpec
 from safecli.runner.job import Job, JobOutcome, run_job
-from safecli.store.schema import Run
+from safecli.store import runs as store
 
 
 def plan_jobs(
@@ -25,21 +24,6 @@ def plan_jobs(
 ) -> list[Job]:
     """One job per (domain, algorithm, θ) cell; its seeds train together, stacked."""
     return [Job(spec, tuple(seeds), db_url, str(results_dir)) for spec in specs]
-
-
-def die_with_parent() -> None:
-    """Pool workers end when the command that started them dies (even by SIGKILL), so a
-    killed ``safecli run`` leaves no orphan training on; Linux only, a no-op elsewhere."""
-    import ctypes
-    import signal
-    import sys
-
-    if sys.platform.startswith("linux"):
-        try:
-            pr_set_pdeathsig = 1
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
-        except OSError:
-            pass
 
 
 def run_local(
@@ -100,13 +84,8 @@ def _with_progress(jobs, engine, console, show, body: Callable[[], list[JobOutco
 
 def _refresh(progress: Progress, tasks: dict, engine: Engine) -> None:
     try:
-        with Session(engine) as s:
-            for job, task in tasks.values():
-                steps = s.execute(
-                    select(Run.step).where(
-                        Run.config_hash == job.spec.config_hash, Run.seed.in_(job.seeds)
-                    )
-                ).scalars()
-                progress.update(task, completed=sum(steps))
+        for job, task in tasks.values():
+            steps = store.steps_done(engine, job.spec.config_hash, job.seeds)
+            progress.update(task, completed=steps)
     except Exception:  # the display must never break a run
         pass

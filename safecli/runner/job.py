@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import hashlib
 import json
 import os
 import threading
@@ -18,23 +17,26 @@ import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
 from sqlalchemy.exc import SQLAlchemyError
 
 from safecli.agents.loop import Checkpoint
-from safecli.config import RunSpec, relevant_algo_settings, train_identity
+from safecli.algorithms import get_algorithm
+from safecli.config import RunSpec
+from safecli.core import provenance
 from safecli.domains import get_domain
 from safecli.runner import best as best_checkpoint
-from safecli.runner import checkpoints, policies, provenance
+from safecli.runner import checkpoints, policies, stage1
 from safecli.runner.evaluation import evaluate
 from safecli.runner.paths import legacy_file
+from safecli.runner.report_arrays import report_arrays
+from safecli.runner.stage1 import stage1_key  # noqa: F401  (re-exported: scheduling reads it)
 from safecli.store import runs as store
 from safecli.store.dbfile import DatabaseFile
 from safecli.store.engine import StoreError, make_engine
-from safecli.store.schema import FINAL, ROLLOUT, TRAIN, Metric
+from safecli.store.schema import FINAL, ROLLOUT, TRAIN
 from safecli.store.urls import scrub
 
 
@@ -172,45 +174,28 @@ def checkpoint_path(results_dir: str, config_hash: str, seeds: list[int]) -> Pat
     return Path(results_dir) / "checkpoints" / name
 
 
-def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
-    """Two-DQN's stage 1 depends on the domain, the training settings and the seeds only."""
-    algo = relevant_algo_settings("two-dqn", spec.algo_settings)
-    algo.pop("mask_bellman")  # stage-2 settings
-    algo.pop("mask_rule", None)  # (in the hash only away from its default)
-    train = train_identity(spec.train)
-    # Stage-2 settings that leave the saved state's shapes alone: stage 1 learns P_safe
-    # from safe rewards only, and stage 2 empties the buffer that holds scaled rewards.
-    for k in ("reward_scale", "double_q", "deploy_best"):
-        train.pop(k, None)
-    ident = {
-        "env": spec.env,
-        "train": train,
-        "algo": algo,
-        "seeds": seeds,
-    }
-    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
-
-
 def _mask_source(spec: RunSpec, results_dir: str):
-    if spec.algo not in ("vi-dqn", "tabular-safety"):
-        return None  # tabular-safety uses the exact P_safe only to measure its error
+    """The domain's value-iteration model, for an algorithm whose row says it needs one
+    (VI-DQN masks by it; tabular-safety uses it only to measure its error)."""
+    if not get_algorithm(spec.algo).needs_model:
+        return None
     from safecli.groundtruth import has_ground_truth, load_or_solve
 
     if not has_ground_truth(spec.env):
-        raise ValueError(f"vi-dqn needs a value-iteration model; {spec.env} has none")
+        raise ValueError(f"{spec.algo} needs a value-iteration model; {spec.env} has none")
     return load_or_solve(spec.env, results_dir)
 
 
 def _train_and_record(
     job: Job, engine, seeds: list[int], ids: list[int], beat: _Heartbeat, db_file: DatabaseFile
 ):
-    from safecli.agents.registry import TRAINERS
-
     spec = job.spec
     domain = get_domain(spec.env)
+    algorithm = get_algorithm(spec.algo)
+    trainer_cls = algorithm.trainer_cls
 
     def new_trainer():
-        return TRAINERS[spec.algo](
+        return trainer_cls(
             domain,
             spec.train,
             spec.algo_settings,
@@ -221,22 +206,23 @@ def _train_and_record(
 
     trainer = new_trainer()
     ckpt_file = checkpoint_path(job.results_dir, spec.config_hash, seeds)
-    stage1_file = Path(job.results_dir) / "stage1" / f"{stage1_key(spec, seeds)}.pt"
+    shares_stage1 = algorithm.shares_stage1
+    stage1_file = stage1.stage1_path(job.results_dir, spec, seeds) if shares_stage1 else None
     resume_file = ckpt_file
     if not ckpt_file.exists() and (legacy := legacy_file(ckpt_file, job.results_dir)):
         resume_file = legacy  # interrupted under an older safecli's layout: resume from there
     state = checkpoints.load(resume_file)
-    resumed = _resume(trainer, state, resume_file)
+    resumed = checkpoints.load_into(trainer, state, resume_file)
     if resumed is None:
         trainer = new_trainer()  # a half-loaded trainer is not a fresh one
-    two_dqn_stage1 = not resumed and spec.algo == "two-dqn" and stage1_file.exists()
-    if two_dqn_stage1 and _start_from_stage1(trainer, stage1_file, engine, ids) is None:
+    from_stage1 = not resumed and shares_stage1 and stage1_file.exists()
+    if from_stage1 and stage1.start_from(trainer, stage1_file, engine, ids) is None:
         trainer = new_trainer()
     best = best_checkpoint.tracker(trainer, spec.train.deploy_best)
     if resumed and best is not None and "best" in state:
         best.load_state_dict(state["best"])
     t_start = time.time()
-    stage1_steps = trainer.stages()[0].steps if spec.algo == "two-dqn" else None
+    stage1_steps = trainer.stages()[0].steps if shares_stage1 else None
 
     def on_checkpoint(ck: Checkpoint) -> None:
         beat.check()  # taken over by another worker: stop before writing anything
@@ -261,7 +247,7 @@ def _train_and_record(
             full_state["best"] = best.state_dict()
         checkpoints.save_atomic(ckpt_file, full_state)
         if stage1_steps is not None and ck.step == stage1_steps:
-            _save_stage1(stage1_file, full_state, engine, ids)
+            stage1.save(stage1_file, full_state, engine, ids)
         for run_id in ids:
             beat.progress[run_id] = ck.step
         beat.beat_now()
@@ -290,7 +276,7 @@ def _train_and_record(
         if best_row is not None:  # the best checkpoint, on the same final episodes
             step, phase = best_row["best_step"], best_checkpoint.FINAL_BEST
             final_rows.append(_row(run_id, step, phase, last_stage, best_row, t_start))
-        for name, array in _report_arrays(spec, trainer, i).items():
+        for name, array in report_arrays(spec.env, trainer, i).items():
             store.put_array(engine, run_id, name, array)
         kept = policies.policy_state(trainer, i, spec, run_id, seed)
         if kept is not None:  # the deployed policy outlives the checkpoint (runner.policies)
@@ -308,65 +294,3 @@ def _row(run_id: int, step: int, phase: str, stage: int, summary: dict, t_start:
     row.update(run_id=run_id, step=step, phase=phase, stage=stage)
     row["wall_seconds"] = time.time() - t_start
     return row
-
-
-# ---- Two-DQN: one stage 1 for every θ ---------------------------------------------------------
-def _save_stage1(path: Path, state: dict, engine, ids: list[int]) -> None:
-    """Keep the trainer at the end of stage 1 and the stage-1 metric rows of each seed."""
-    from sqlalchemy import select
-    from sqlalchemy.orm import Session
-
-    with Session(engine) as s:
-        metrics = s.execute(
-            select(Metric).where(Metric.run_id.in_(ids), Metric.stage == 1).order_by(Metric.id)
-        ).scalars()
-        per_seed: dict[int, list[dict[str, Any]]] = {i: [] for i in range(len(ids))}
-        index = {run_id: k for k, run_id in enumerate(ids)}
-        for m in metrics:
-            row = {c: getattr(m, c) for c in (*store.METRIC_FIELDS, "step", "phase")}
-            per_seed[index[m.run_id]].append(row)
-    checkpoints.save_atomic(path, {**state, "stage1_rows": [per_seed[k] for k in range(len(ids))]})
-
-
-def _resume(trainer, state: dict | None, path: Path, *keys: str) -> bool | None:
-    """Load a saved trainer state: True if loaded, False if there was none, None if it did
-    not fit (moved aside; the trainer may be half-loaded and must be rebuilt)."""
-    if state is None:
-        return False
-    try:
-        missing = [k for k in ("trainer", *keys) if k not in state]
-        if missing:
-            raise KeyError(missing[0])
-        trainer.load_state_dict(state["trainer"])
-    except Exception as e:  # noqa: BLE001 - loadable file, unusable content: same remedy
-        checkpoints.quarantine(path, f"does not fit this trainer: {type(e).__name__}")
-        return None
-    return True
-
-
-def _start_from_stage1(trainer, path: Path, engine, ids: list[int]) -> bool | None:
-    """A θ-run of Two-DQN starts at stage 2 from the shared stage 1, with its rows."""
-    saved = checkpoints.load(path)
-    loaded = _resume(trainer, saved, path, "stage1_rows")
-    if not loaded:
-        return loaded
-    rows = []
-    for run_id, seed_rows in zip(ids, saved["stage1_rows"], strict=True):
-        rows.extend({**r, "run_id": run_id} for r in seed_rows)
-    store.upsert_metrics(engine, rows)
-    return True
-
-
-# ---- arrays the reports need (Figure 5) ------------------------------------------------------
-def _report_arrays(spec: RunSpec, trainer, seed_index: int) -> dict[str, np.ndarray]:
-    """Continuum World: the learned ``max_a P_safe`` on a 100×100 grid over [0, 10]²."""
-    if spec.env != "continuum" or not hasattr(trainer, "p"):
-        return {}
-    from safecli.domains.continuum import WORLD
-
-    xs = np.linspace(0.0, WORLD, 100)
-    gx, gy = np.meshgrid(xs, xs, indexing="xy")
-    obs = (np.stack([gx.ravel(), gy.ravel()], -1) - WORLD / 2) / (WORLD / 2)
-    obs_t = torch.from_numpy(obs.astype(np.float32))[None]
-    p = trainer.p.values(obs_t, slice(seed_index, seed_index + 1))[0].numpy()
-    return {"v_safe_grid_100": p.max(-1).reshape(100, 100).astype(np.float32)}

@@ -13,14 +13,14 @@ import time
 from pathlib import Path
 
 import numpy as np
-from sqlalchemy.orm import Session
 
 from safecli.domains import get_domain
 from safecli.domains.base import OUTCOME_NAMES, RowRNG
 from safecli.runner.evaluation import evaluate
 from safecli.runner.policies import Policy, load_policy, policy_path
+from safecli.store import runs as store
 from safecli.store.runs import METRIC_FIELDS, utcnow
-from safecli.store.schema import FINISHED, Evaluation, Run
+from safecli.store.schema import FINISHED, Run
 
 EVAL_STREAM = 3  # the SeedSequence stream of re-evaluations (1: checkpoints, 2: final)
 
@@ -30,13 +30,11 @@ class PolicyUnavailable(ValueError):
 
 
 def finished_run(engine, run_id: int) -> Run:
-    with Session(engine) as s:
-        run = s.get(Run, run_id)
-        if run is None:
-            raise PolicyUnavailable(f"no run {run_id} in this database")
-        if run.status != FINISHED:
-            raise PolicyUnavailable(f"run {run_id} is {run.status}, not finished")
-        s.expunge(run)
+    run = store.get_run(engine, run_id)
+    if run is None:
+        raise PolicyUnavailable(f"no run {run_id} in this database")
+    if run.status != FINISHED:
+        raise PolicyUnavailable(f"run {run_id} is {run.status}, not finished")
     return run
 
 
@@ -87,19 +85,9 @@ def reevaluate(
         created_at=utcnow(),
         wall_seconds=time.time() - t0,
     )
-    with Session(engine) as s, s.begin():
-        ev = Evaluation(**{k: _plain(v) for k, v in row.items()})
-        s.add(ev)
-        s.flush()
-        row["evaluation_id"] = ev.id
+    row["evaluation_id"] = store.add_evaluation(engine, row)
     row["created_at"] = row["created_at"].isoformat()
     return row
-
-
-def _plain(v):
-    if isinstance(v, np.generic):
-        v = v.item()
-    return None if isinstance(v, float) and v != v else v
 
 
 # ---- watch ------------------------------------------------------------------------------

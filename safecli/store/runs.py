@@ -20,7 +20,16 @@ from sqlalchemy import Engine, select, update
 from sqlalchemy.orm import Session
 
 from safecli.store.retry import retrying
-from safecli.store.schema import FAILED, FINISHED, PENDING, RUNNING, Metric, Run, RunArray
+from safecli.store.schema import (
+    FAILED,
+    FINISHED,
+    PENDING,
+    RUNNING,
+    Evaluation,
+    Metric,
+    Run,
+    RunArray,
+)
 
 # A running run whose heartbeat is older than this is "interrupted" and may be re-claimed.
 STALE_AFTER = timedelta(seconds=90)
@@ -281,6 +290,61 @@ def upsert_metrics(engine: Engine, rows: list[dict[str, Any]]) -> None:
     )
     with Session(engine) as s, s.begin():
         s.execute(stmt, clean)
+
+
+def get_run(engine: Engine, run_id: int) -> Run | None:
+    """Run ``run_id`` detached from its session (None if there is none)."""
+    with Session(engine) as s:
+        run = s.get(Run, run_id)
+        if run is not None:
+            s.expunge(run)
+    return run
+
+
+def runs_of(engine: Engine, config_hash: str, seeds: Iterable[int]) -> dict[int, Run]:
+    """The runs of one configuration, by seed (detached)."""
+    with Session(engine) as s:
+        rows = s.execute(
+            select(Run).where(Run.config_hash == config_hash, Run.seed.in_(list(seeds)))
+        ).scalars()
+        out = {r.seed: r for r in rows}
+        s.expunge_all()
+    return out
+
+
+def steps_done(engine: Engine, config_hash: str, seeds: Iterable[int]) -> int:
+    """Environment steps done so far by the runs of one configuration (progress bars)."""
+    with Session(engine) as s:
+        steps = s.execute(
+            select(Run.step).where(Run.config_hash == config_hash, Run.seed.in_(list(seeds)))
+        ).scalars()
+        return sum(steps)
+
+
+@retrying
+def add_evaluation(engine: Engine, row: dict[str, Any]) -> int:
+    """Store one re-evaluation of a kept policy; return its id."""
+    with Session(engine) as s, s.begin():
+        ev = Evaluation(**{k: _plain(v) for k, v in row.items()})
+        s.add(ev)
+        s.flush()
+        return ev.id
+
+
+@retrying
+def stage_rows(engine: Engine, run_ids: list[int], stage: int) -> list[list[dict[str, Any]]]:
+    """Each run's metric rows of one training stage (metric fields, step, phase), in the
+    order they were written: what Two-DQN's shared stage 1 hands to every θ-run."""
+    per_run: dict[int, list[dict[str, Any]]] = {run_id: [] for run_id in run_ids}
+    with Session(engine) as s:
+        metrics = s.execute(
+            select(Metric)
+            .where(Metric.run_id.in_(run_ids), Metric.stage == stage)
+            .order_by(Metric.id)
+        ).scalars()
+        for m in metrics:
+            per_run[m.run_id].append({c: getattr(m, c) for c in (*METRIC_FIELDS, "step", "phase")})
+    return [per_run[run_id] for run_id in run_ids]
 
 
 @retrying

@@ -1,0 +1,60 @@
+"""Two-DQN's stage 1, learned once and shared by every θ.
+
+Stage 1 learns P_safe and does not depend on θ, so the first θ-run of a (domain, seeds)
+saves its trainer at the end of stage 1 together with the stage-1 metric rows, and every
+other θ-run of the same settings starts at stage 2 from that file, with those rows (its
+numbers are the ones it would have computed itself: stage 1 never reads θ).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+from safecli.config import RunSpec, relevant_algo_settings, train_identity
+from safecli.runner import checkpoints
+from safecli.store import runs as store
+
+
+def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
+    """Two-DQN's stage 1 depends on the domain, the training settings and the seeds only."""
+    algo = relevant_algo_settings("two-dqn", spec.algo_settings)
+    algo.pop("mask_bellman")  # stage-2 settings
+    algo.pop("mask_rule", None)  # (in the hash only away from its default)
+    train = train_identity(spec.train)
+    # Stage-2 settings that leave the saved state's shapes alone: stage 1 learns P_safe
+    # from safe rewards only, and stage 2 empties the buffer that holds scaled rewards.
+    for k in ("reward_scale", "double_q", "deploy_best"):
+        train.pop(k, None)
+    ident = {
+        "env": spec.env,
+        "train": train,
+        "algo": algo,
+        "seeds": seeds,
+    }
+    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def stage1_path(results_dir: str, spec: RunSpec, seeds: list[int]) -> Path:
+    return Path(results_dir) / "stage1" / f"{stage1_key(spec, seeds)}.pt"
+
+
+def save(path: Path, state: dict, engine, ids: list[int]) -> None:
+    """Keep the trainer at the end of stage 1 and the stage-1 metric rows of each seed."""
+    rows = store.stage_rows(engine, ids, stage=1)
+    checkpoints.save_atomic(path, {**state, "stage1_rows": rows})
+
+
+def start_from(trainer, path: Path, engine, ids: list[int]) -> bool | None:
+    """A θ-run of Two-DQN starts at stage 2 from the shared stage 1, with its rows: True if
+    it did, None if the file did not fit (moved aside; rebuild the trainer)."""
+    saved = checkpoints.load(path)
+    loaded = checkpoints.load_into(trainer, saved, path, "stage1_rows")
+    if not loaded:
+        return loaded
+    rows = []
+    for run_id, seed_rows in zip(ids, saved["stage1_rows"], strict=True):
+        rows.extend({**r, "run_id": run_id} for r in seed_rows)
+    store.upsert_metrics(engine, rows)
+    return True
