@@ -70,7 +70,7 @@ def test_import_keeps_the_callers_matplotlib_backend():
         "import matplotlib; matplotlib.use('svg'); "
         "import safecli, safecli.api, safecli.report, safecli.report.plotting, "
         "safecli.report.fig_training, safecli.report.fig_continuum, safecli.domains.rendering; "
-        "from safecli.domains.rendering import continuum_frame; import numpy as np; "
+        "from safecli.domains.continuum import continuum_frame; import numpy as np; "
         "continuum_frame(np.zeros((0, 2))); print(matplotlib.get_backend())"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

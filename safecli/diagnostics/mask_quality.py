@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from safecli.agents.masking import fallback_fired
+from safecli.core.masking import fallback_fired
 from safecli.diagnostics.features import hazard_feature
 from safecli.diagnostics.trace import Trace
 

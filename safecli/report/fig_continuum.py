@@ -212,7 +212,7 @@ def _outline_discs(ax) -> None:
 
 def _draw_domain(ax) -> None:
     """The domain itself, to read the maps against (red unsafe, blue goal discs)."""
-    from safecli.domains.rendering import continuum_frame
+    from safecli.domains.continuum import continuum_frame
 
     continuum_frame(np.zeros((0, 2)), ax=ax)
     ax.set_title("the discs (red: unsafe, blue: goal)", fontsize=9)

@@ -6,7 +6,7 @@ wall stays put. Entering a goal cell (blue, +10 or +3) or a lava cell (red, −1
 episode. ``P_safe(s, a)`` — the probability of reaching a goal before lava — is solved
 exactly by value iteration from ``P = 0`` (the least fixed point of the reach-avoid backup,
 no discount), to machine precision. Panel (b) draws ``A_safe(s)`` of the paper's eq. 4–5
-(`safecli.agents.masking.allowed_actions`) as arrows, and paints red the cells where no
+(`safecli.core.masking.allowed_actions`) as arrows, and paints red the cells where no
 action reaches θ so the mask falls back to ``argmax_a P_safe``.
 
 The layout (a shortcut over a lava bridge beside a long safe detour) is our choice; the
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.colors import ListedColormap
 
-from safecli.agents.masking import allowed_actions, fallback_fired
+from safecli.core.masking import allowed_actions, fallback_fired
 from safecli.report.plotting import FigureResult, new_figure, save
 
 # Row 0 is the top row. S start, G large goal, g small goal, X lava, . free.

@@ -2,7 +2,7 @@
 
 The paper's Figure 6 is a diagram of Two-DQN and Joint-DQN. Here it is a data figure drawn
 from each run's stored configuration (``runs.config_json``, the settings that entered its
-identity), with the trainers' own schedule function (`safecli.agents.schedules.linear`):
+identity), with the trainers' own schedule function (`safecli.core.schedules.linear`):
 
 - ε, the exploration rate (Two-DQN: stage 1's own ε schedule, then stage 2's);
 - γ_safe, the discount of the safety MDP, rising from γ to 1 (right axis);
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.ticker import MaxNLocator
 
-from safecli.agents.schedules import linear
+from safecli.core.schedules import linear
 from safecli.report.plotting import (
     ALGO_LABEL,
     ENV_TITLE,

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pandas as pd
 
+from safecli.algorithms import table_key
 from safecli.report.plotting import ALGO_LABEL, ENV_TITLE, FigureResult
 from safecli.report.stats import MEAN_CI_LABEL, MIN_SEEDS, TOO_FEW
-from safecli.report.table1 import ALGO_ORDER
 from safecli.store.engine import mask_url
 from safecli.store.queries import runs_frame
 
@@ -161,13 +161,12 @@ def configurations_html(runs: pd.DataFrame, used: set[int]) -> str:
     sub = runs[runs["run_id"].isin(used)] if used else runs.iloc[0:0]
     if sub.empty:
         return "<p class='muted'>No runs behind these reports.</p>"
-    order = {a: i for i, a in enumerate(ALGO_ORDER)}
     blocks = []
     groups = sorted(
         sub.groupby("config_hash"),
         key=lambda kv: (
             kv[1]["env"].iloc[0],
-            order.get(kv[1]["algo"].iloc[0], 99),
+            table_key(kv[1]["algo"].iloc[0]),
             -1.0 if pd.isna(kv[1]["theta"].iloc[0]) else float(kv[1]["theta"].iloc[0]),
         ),
     )
@@ -304,7 +303,7 @@ def write_index(
     if not table.empty and "run_ids" in table:
         for ids in table["run_ids"]:
             used.update(ids)
-    from safecli.runner.provenance import collect
+    from safecli.core.provenance import collect
 
     here = collect()
     now = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")

@@ -29,9 +29,22 @@ from safecli.runner.job import Job, JobOutcome, run_job
 STOP_GRACE_S = 5.0
 
 
-def _worker(job: Job, conn) -> None:
-    from safecli.runner.executor import die_with_parent
+def die_with_parent() -> None:
+    """Pool workers end when the command that started them dies (even by SIGKILL), so a
+    killed ``safecli run`` leaves no orphan training on; Linux only, a no-op elsewhere."""
+    import ctypes
+    import signal
+    import sys
 
+    if sys.platform.startswith("linux"):
+        try:
+            pr_set_pdeathsig = 1
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM)
+        except OSError:
+            pass
+
+
+def _worker(job: Job, conn) -> None:
     die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # → KeyboardInterrupt

@@ -1,0 +1,5 @@
+"""The ground floor: vocabulary shared by agents, runner and reports, importing none of them.
+
+`masking` (the safe action set and its argmax-P_safe fallback), `schedules` (the linear
+schedules of ε, γ_safe and β), `provenance` (what a run records about where it ran).
+"""

@@ -1,0 +1,123 @@
+"""The import rules of docs/ARCHITECTURE.md, checked on the source (ast, nothing imported).
+
+Every ``import``/``from … import`` of a safecli module counts, including the lazy ones
+inside functions: a lazy import is still a dependency. Where a rule still has known
+breaks, they are listed here by name, so a new break fails and a mended one must be
+struck from the list.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+PKG = Path(__file__).resolve().parents[1] / "safecli"
+
+
+def _module(path: Path) -> str:
+    parts = path.relative_to(PKG.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imports() -> dict[str, set[str]]:
+    """module → the safecli modules (and third-party top names) it imports."""
+    out: dict[str, set[str]] = {}
+    for path in PKG.rglob("*.py"):
+        if "migrations" in path.parts:
+            continue
+        mod = _module(path)
+        found: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                found |= {a.name for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                found.add(node.module)
+                # `from safecli.runner import checkpoints` imports safecli.runner.checkpoints
+                found |= {f"{node.module}.{a.name}" for a in node.names}
+        out[mod] = found
+    return out
+
+
+IMPORTS = _imports()
+MODULES = set(IMPORTS)
+
+
+def _deps(mod: str) -> set[str]:
+    return {m for m in IMPORTS[mod] if m in MODULES and m != mod}
+
+
+def _in(mod: str, *packages: str) -> bool:
+    return any(mod == p or mod.startswith(p + ".") for p in packages)
+
+
+def test_no_import_circles_between_modules():
+    """No two modules import each other, directly or round a longer loop (package
+    ``__init__`` re-exports aside: a package importing its own submodules is no circle)."""
+    graph = {m: {d for d in _deps(m) if not m.startswith(d + ".")} for m in MODULES}
+    graph = {m: {d for d in ds if not d.startswith(m + ".")} for m, ds in graph.items()}
+    state: dict[str, int] = {}
+    circles: list[list[str]] = []
+
+    def visit(m: str, path: list[str]) -> None:
+        state[m] = 1
+        for d in sorted(graph[m]):
+            if state.get(d) == 1:
+                circles.append(path[path.index(d) :] + [d] if d in path else [m, d])
+            elif d not in state:
+                visit(d, [*path, d])
+        state[m] = 2
+
+    for m in sorted(MODULES):
+        if m not in state:
+            visit(m, [m])
+    assert not circles, circles
+
+
+def test_reports_import_no_learner_and_no_runner():
+    # Known breaks (issue 18, step 4 unfinished): reports that load kept policies or
+    # evaluate them, and the results-folder rule still living in runner/paths.py.
+    known = {
+        ("safecli.report", "safecli.runner.paths"),
+        ("safecli.report.mask_report", "safecli.runner.policies"),
+        ("safecli.report.reference", "safecli.runner.evaluation"),
+    }
+    breaks = {
+        (m, d)
+        for m in MODULES
+        if _in(m, "safecli.report")
+        for d in _deps(m)
+        if _in(d, "safecli.agents", "safecli.runner")
+    }
+    assert breaks == known
+
+
+def test_the_ground_floor_imports_nothing_above_it():
+    for m in MODULES:
+        if _in(m, "safecli.core") or m in ("safecli.algorithms", "safecli.tables"):
+            above = {d for d in _deps(m) if _in(d, "safecli.agents", "safecli.runner")}
+            above |= {d for d in _deps(m) if _in(d, "safecli.report", "safecli.store")}
+            assert not above, (m, above)
+
+
+def test_only_the_cli_knows_typer():
+    known = {"safecli.runner.scheduling"}  # issue 17's branch removes it
+    users = {m for m in MODULES if any(i.split(".")[0] == "typer" for i in IMPORTS[m])}
+    assert users - {"safecli.cli", "safecli.cli_usage"} == known
+
+
+def test_the_store_owns_every_query():
+    """SQLAlchemy's query side (Session, select, update, …) only in safecli/store/; other
+    modules may name its types (Engine) and catch its errors."""
+    allowed = {"sqlalchemy", "sqlalchemy.exc", "sqlalchemy.engine", "sqlalchemy.Engine"}
+    users = {
+        (m, i)
+        for m in MODULES
+        if not _in(m, "safecli.store")
+        for i in IMPORTS[m]
+        if i.split(".")[0] == "sqlalchemy"
+        and i not in allowed
+        and not i.endswith(".Engine")
+        and not i.startswith("sqlalchemy.exc")
+        and i != "sqlalchemy.engine.make_url"
+    }
+    assert not users, sorted(users)
