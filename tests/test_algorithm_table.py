@@ -13,6 +13,7 @@ from matplotlib.text import Text
 from safecli import algorithms
 from safecli.algorithms import AlgorithmSpec
 from safecli.config import AlgoSettings
+from safecli.core.trainer import CONTRACT
 from safecli.domains import registry as domain_registry
 
 TOY_ALGO = AlgorithmSpec(
@@ -90,7 +91,8 @@ def test_every_row_is_consistent():
     for spec in algorithms.ALGORITHMS.values():
         assert set(spec.knobs) <= names, spec.name  # a knob is a real setting
         assert spec.installed(), spec.name
-        assert issubclass(spec.trainer_cls, object)
+        missing = [m for m in CONTRACT if not callable(getattr(spec.trainer_cls, m, None))]
+        assert not missing, (spec.name, missing)  # the runner's `Trainer` contract
     orders = [s.table_order for s in algorithms.ALGORITHMS.values()]
     assert len(set(orders)) == len(orders)
 

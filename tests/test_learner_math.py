@@ -6,9 +6,8 @@ buffer (gives back exactly what was stored)."""
 import numpy as np
 import pytest
 import torch
-import torch.nn.functional as F
 
-from safecli.agents.learner import QLearner
+from safecli.agents.learner import QLearner, reference_td_gradient
 from safecli.agents.networks import StackedMLP
 from safecli.agents.optim import StackedAdam
 from safecli.agents.replay import StackedReplay
@@ -24,38 +23,6 @@ def _batch(n, b, d, a, seed=0):
         "safe_rewards": (torch.rand(n, b, generator=g) < 0.3).float(),
         "terminals": (torch.rand(n, b, generator=g) < 0.2).float(),
     }
-
-
-def _autograd_gradient(learner, batch, gamma, next_allowed, weight):
-    """The reference: autograd through a differentiable copy of the online network."""
-    net = learner.online
-    flat = net.flat.detach().clone().requires_grad_(True)
-    x = batch["obs"]
-    n = flat.shape[0]
-    for k, ((fan_in, fan_out), (w0, b0)) in enumerate(zip(net.shapes, net.offsets, strict=True)):
-        w = flat[:, w0 : w0 + fan_in * fan_out].view(n, fan_in, fan_out)
-        b = flat[:, b0 : b0 + fan_out].view(n, 1, fan_out)
-        x = torch.baddbmm(b, x, w)
-        if k < len(net.shapes) - 1:
-            x = torch.relu(x)
-    logits = x.gather(-1, batch["actions"][..., None]).squeeze(-1)
-    if net.sigmoid:
-        x = torch.sigmoid(x)
-    q = x.gather(-1, batch["actions"][..., None]).squeeze(-1)
-    with torch.no_grad():
-        next_q = learner.target(batch["next_obs"])
-        if next_allowed is not None:
-            next_q = next_q.masked_fill(~next_allowed, float("-inf"))
-        best = next_q.max(-1).values
-        best = torch.where(torch.isfinite(best), best, torch.zeros_like(best))
-        y = batch[learner.reward_key] + gamma * (1.0 - batch["terminals"]) * best
-    if learner.loss == "cross-entropy":
-        per_sample = F.binary_cross_entropy_with_logits(logits, y, reduction="none")
-    else:
-        per_sample = F.smooth_l1_loss(q, y, reduction="none")
-    loss = weight * per_sample.mean(-1)
-    loss.sum().backward()
-    return flat.grad
 
 
 @pytest.mark.parametrize(
@@ -85,7 +52,7 @@ def test_td_gradient_equals_autograd(sigmoid, loss, masked, batch_size):
         next_allowed[0, 0] = False  # a row with nothing allowed bootstraps 0
     weight = 1.0
     ours = learner.td_gradient(batch, 0.97, next_allowed, weight=weight)
-    ref = _autograd_gradient(learner, batch, 0.97, next_allowed, weight)
+    ref = reference_td_gradient(learner, batch, 0.97, next_allowed, weight)
     assert ours.shape == learner.online.flat.shape
     torch.testing.assert_close(ours, ref, rtol=1e-5, atol=1e-7)
     assert ours.abs().sum() > 0

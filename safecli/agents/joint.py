@@ -4,6 +4,14 @@ One replay buffer feeds both networks; the loss is ``λ·(P_safe TD)² + (Q TD)�
 with probability β the candidate set is every action, otherwise the safe set of the
 current P_safe at θ; β decays linearly from 1 to 0; the action is ε-greedy on Q among the
 candidates. With β = 0 (the deployed policy) it is a masked DQN like Two-DQN's stage 2.
+
+Per seed and minibatch (each term is `learner.reference_td_gradient`'s loss, the
+hand-written gradients are tested against it)::
+
+    L = λ · mean (P(s,a) − [r_safe + γ_safe (1 − done) max_{a'} P̄(s', a')])²
+          + mean ℓ(Q(s,a) − [r + γ (1 − done) max_{a' ∈ A(s')} Q̄(s', a')])
+
+with ``A(s')`` every action, or ``A_θ(s') = {a' : P(s', a') ≥ θ}`` with mask_bellman.
 """
 
 from __future__ import annotations

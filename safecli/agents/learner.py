@@ -133,3 +133,48 @@ class QLearner:
         self.online.load_state_dict(sd["online"])
         self.target.load_state_dict(sd["target"])
         self.optimizer.load_state_dict(sd["optimizer"])
+
+
+def reference_td_gradient(learner: QLearner, batch, gamma, next_allowed, weight=1.0):
+    """The TD loss written plainly and differentiated by autograd: the reference that
+    `QLearner.td_gradient`'s hand-written backward pass is tested against
+    (tests/test_learner_math.py). Training never calls it.
+
+    For seed ``i`` with online network ``f_i`` and target network ``f̄_i``::
+
+        y      = r + γ (1 − done) · max_{a' ∈ A(s')} f̄_i(s', a')    (0 where A(s') = ∅)
+        loss_i = weight · mean_batch ℓ(f_i(s, a), y)
+
+    ``r`` is the reward (Q) or the safe reward 1[goal reached] (P_safe, with γ = γ_safe),
+    ``A(s')`` every action or the masked set ``{a' : P_safe(s', a') ≥ θ}``, and ``ℓ`` the
+    Huber loss, or the cross-entropy of the sigmoid output against ``y`` for P_safe.
+    """
+    net = learner.online
+    flat = net.flat.detach().clone().requires_grad_(True)
+    x = batch["obs"]
+    n = flat.shape[0]
+    for k, ((fan_in, fan_out), (w0, b0)) in enumerate(zip(net.shapes, net.offsets, strict=True)):
+        w = flat[:, w0 : w0 + fan_in * fan_out].view(n, fan_in, fan_out)
+        b = flat[:, b0 : b0 + fan_out].view(n, 1, fan_out)
+        x = torch.baddbmm(b, x, w)
+        if k < len(net.shapes) - 1:
+            x = torch.relu(x)
+    logits = x.gather(-1, batch["actions"][..., None]).squeeze(-1)
+    if net.sigmoid:
+        x = torch.sigmoid(x)
+    q = x.gather(-1, batch["actions"][..., None]).squeeze(-1)
+    with torch.no_grad():
+        next_q = learner.target(batch["next_obs"])
+        if next_allowed is not None:
+            next_q = next_q.masked_fill(~next_allowed, float("-inf"))
+        best = next_q.max(-1).values
+        best = torch.where(torch.isfinite(best), best, torch.zeros_like(best))
+        y = batch[learner.reward_key] + gamma * (1.0 - batch["terminals"]) * best
+    if learner.loss == "cross-entropy":
+        bce = torch.nn.functional.binary_cross_entropy_with_logits
+        per_sample = bce(logits, y, reduction="none")
+    else:
+        per_sample = torch.nn.functional.smooth_l1_loss(q, y, reduction="none")
+    loss = weight * per_sample.mean(-1)
+    loss.sum().backward()
+    return flat.grad

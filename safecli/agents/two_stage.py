@@ -6,8 +6,17 @@ linearly from γ to 1, a larger final ε than the reward learner, a sigmoid outp
 Stage 2 learns Q by DQN with a fresh replay buffer, exploring (and finally acting) only
 among ``{a : P_safe(s, a) ≥ θ}`` of the frozen stage-1 network.
 
+In the paper's terms, per seed (the loss of both stages is `learner.reference_td_gradient`'s,
+written out there and tested against the hand-written gradient)::
+
+    stage 1:  P(s,a) ← target  r_safe + γ_safe (1 − done) max_{a'} P̄(s', a')
+    stage 2:  Q(s,a) ← target  r + γ (1 − done) max_{a' ∈ A(s')} Q̄(s', a'),
+              A(s') every action, or A_θ(s') with mask_bellman; acting (and the
+              deployed policy) picks argmax Q over A_θ(s) = {a : P(s, a) ≥ θ}
+              (argmax_a P(s, a) where that is empty)
+
 Stage 1 depends on no θ: the runner caches the trainer's state at the stage boundary and
-starts every θ's stage 2 from it (see `safecli.runner.job`).
+starts every θ's stage 2 from it (see `safecli.runner.stage1`).
 """
 
 from __future__ import annotations

@@ -1,5 +1,7 @@
 """The ground floor: vocabulary shared by agents, runner and reports, importing none of them.
 
 `masking` (the safe action set and its argmax-P_safe fallback), `schedules` (the linear
-schedules of ε, γ_safe and β), `provenance` (what a run records about where it ran).
+schedules of ε, γ_safe and β), `provenance` (what a run records about where it ran),
+`trainer` (the `Trainer` protocol: the runner's contract with the class an algorithm's
+row names).
 """

@@ -26,6 +26,7 @@ from safecli.agents.loop import Checkpoint
 from safecli.algorithms import get_algorithm
 from safecli.config import RunSpec
 from safecli.core import provenance
+from safecli.core.trainer import Trainer
 from safecli.domains import get_domain
 from safecli.runner import best as best_checkpoint
 from safecli.runner import checkpoints, policies, stage1
@@ -192,9 +193,9 @@ def _train_and_record(
     spec = job.spec
     domain = get_domain(spec.env)
     algorithm = get_algorithm(spec.algo)
-    trainer_cls = algorithm.trainer_cls
+    trainer_cls: type[Trainer] = algorithm.trainer_cls
 
-    def new_trainer():
+    def new_trainer() -> Trainer:
         return trainer_cls(
             domain,
             spec.train,
