@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from safecli.agents.exploration import epsilon_greedy, greedy_allowed
-from safecli.agents.masking import SafetyMask, allowed_actions, fallback_fired
+from safecli.core.masking import SafetyMask, allowed_actions, fallback_fired
 
 p_tables = arrays(
     np.float64, st.tuples(st.integers(1, 20), st.integers(2, 6)), elements=st.floats(0, 1)
