@@ -1,10 +1,5 @@
-"""Linear schedules (ε, β, γ_safe) as functions of the step within a budget."""
+"""Re-export: the schedules live on the ground floor (safecli/core/schedules.py)."""
 
-from __future__ import annotations
+from safecli.core.schedules import linear
 
-
-def linear(start: float, end: float, fraction: float, step: int, budget: int) -> float:
-    """``start`` → ``end`` linearly over ``fraction·budget`` steps, then held at ``end``."""
-    horizon = max(1.0, fraction * budget)
-    progress = min(1.0, step / horizon)
-    return start + (end - start) * progress
+__all__ = ["linear"]
