@@ -26,10 +26,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from safecli.domains.registry import domain_key
 from safecli.report.claims import _rollout_rates, verdict
 from safecli.report.paired import ALPHA, paired_comparison
 from safecli.report.stats import t_mean_ci
-from safecli.report.table1 import ENV_ORDER, table1_frame
+from safecli.report.table1 import table1_frame
 
 HELD_OUT_FROM = 5  # seeds 0–4 chose the strong settings (docs/STRONG_*.md)
 MASKED = ("two-dqn", "joint-dqn")
@@ -165,9 +166,7 @@ def goals_frame(engine) -> pd.DataFrame:
         learning = {}
         for (env, algo), rates in _rollout_rates(engine, preset).items():
             learning.setdefault(env, {})[algo] = rates
-        for env in ENV_ORDER:
-            if env not in GOALS:
-                continue
+        for env in sorted(GOALS, key=domain_key):
             deploy = _deploy_for(engine, preset, env)
             t = tables[deploy]
             t = t[(t["preset"] == preset) & (t["env"] == env)]
