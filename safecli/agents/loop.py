@@ -249,6 +249,10 @@ class SeedBatchTrainer(ABC):
         """Allowed actions at the next state, stored for a mask-restricted target."""
         return None
 
+    def learning_reward(self, result) -> np.ndarray:
+        """The reward the learner stores for a step (reports use the true one)."""
+        return result.reward * self.hp.reward_scale
+
     # ---- the loop ---------------------------------------------------------------------------
     @property
     def total_steps(self) -> int:
@@ -297,7 +301,7 @@ class SeedBatchTrainer(ABC):
             self.replay.add(
                 obs,
                 acted.actions,
-                result.reward * self.hp.reward_scale,
+                self.learning_reward(result),
                 safe_reward,
                 result.terminated,
                 next_obs,
