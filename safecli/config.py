@@ -23,6 +23,14 @@ from safecli.validation import BadInput, finite, read_config
 
 ALGORITHMS = ("dqn", "two-dqn", "joint-dqn", "vi-dqn", "tabular-safety")
 MASKED_ALGORITHMS = ("two-dqn", "joint-dqn", "vi-dqn")
+# Issue 20's benchmark methods (safecli/agents/{penalty,lagrangian,deploy_shield}.py).
+BENCHMARK_ALGORITHMS = ("penalty-dqn", "lagrangian-dqn", "deploy-shield")
+ALGORITHMS += BENCHMARK_ALGORITHMS
+MASKED_ALGORITHMS += ("deploy-shield",)
+# Algorithms with Two-DQN's stage 1 before their own (which reads Two-DQN's knobs too).
+STAGED_ALGORITHMS = ("two-dqn", "deploy-shield")
+# An algorithm whose knob layers start from another's: the shield's stage 1 is Two-DQN's.
+ALGO_LAYERS_FROM = {"deploy-shield": "two-dqn"}
 # Bumped when a change alters what a run computes, so old results are not mistaken for new.
 RUN_FORMAT_VERSION = 1
 
@@ -132,6 +140,13 @@ class AlgoSettings:
     safety_double_q: bool = False  # P_safe target P_target(s', argmax_a' P_online(s', a'))
     # The safe set: "absolute" P ≥ θ (paper, argmax fallback) or "relative" P ≥ θ·max P.
     mask_rule: str = "absolute"
+    # Benchmark baselines (issue 20). Penalty DQN: subtracted from the reward at an unsafe
+    # outcome, in the domain's reward units (before reward_scale).
+    penalty: float = 1.0
+    # Lagrangian DQN: the constraint P(unsafe per episode) <= budget, and the step size of
+    # λ's dual ascent per finished episode (λ in learned-reward units).
+    budget: float = 0.05
+    lagrange_lr: float = 0.05
 
     def validate(self, where: str) -> None:
         for name in (
@@ -158,6 +173,8 @@ class AlgoSettings:
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{where}.{name} must be one of {', '.join(allowed)}")
         check_theta(self.stage1_theta, f"{where}.stage1_theta")
+        if self.penalty < 0 or self.lagrange_lr < 0 or not 0.0 <= self.budget <= 1.0:
+            raise ConfigError(f"{where}: penalty, lagrange_lr >= 0 and budget in [0, 1]")
 
 
 def check_theta(theta: float, where: str = "theta") -> float:
@@ -185,7 +202,7 @@ class RunSpec:
     @property
     def total_steps(self) -> int:
         """Env steps a run of this cell trains for, all stages together."""
-        if self.algo == "two-dqn":
+        if self.algo in STAGED_ALGORITHMS:
             return stage1_budget(self.train, self.algo_settings) + self.train.train_steps
         return self.train.train_steps
 
@@ -255,6 +272,23 @@ ALGO_FIELDS: dict[str, tuple[str, ...]] = {
     ),
     "vi-dqn": ("mask_bellman", "mask_rule"),
     "tabular-safety": ("omega", "n_envs"),
+    "penalty-dqn": ("penalty",),
+    "lagrangian-dqn": ("budget", "lagrange_lr"),
+    # Two-DQN's stage-1 knobs and the mask rule used at deployment; no masked target.
+    "deploy-shield": (
+        "safety_eps_end",
+        "safety_eps_fraction",
+        "anneal_gamma_safe",
+        "gamma_safe_fraction",
+        "sigmoid",
+        "stage1_steps",
+        "safety_loss",
+        "stage1_behaviour",
+        "stage1_theta",
+        "safety_horizon",
+        "safety_double_q",
+        "mask_rule",
+    ),
 }
 
 
@@ -323,12 +357,14 @@ class Experiments:
 
     def algo_settings(self, env: str, algo: str, preset: str) -> AlgoSettings:
         p = self._preset(preset)
-        merged = {
-            **self.algos.get(algo, {}),
-            **self.domains.get(env, {}).get("algos", {}).get(algo, {}),
-            **p.get("algos", {}).get(algo, {}),
-            **p.get("domains", {}).get(env, {}).get("algos", {}).get(algo, {}),
-        }
+        merged = {}
+        for name in (ALGO_LAYERS_FROM.get(algo), algo):
+            if name is None:
+                continue
+            merged.update(self.algos.get(name, {}))
+            merged.update(self.domains.get(env, {}).get("algos", {}).get(name, {}))
+            merged.update(p.get("algos", {}).get(name, {}))
+            merged.update(p.get("domains", {}).get(env, {}).get("algos", {}).get(name, {}))
         where = f"{self.path}: [algos.{algo}] (domain {env}, preset {preset})"
         settings = _build(AlgoSettings, merged, where)
         settings.validate(where)

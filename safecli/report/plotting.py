@@ -97,12 +97,16 @@ def _fit_to_paper(fig) -> None:
 
 
 ALGO_ORDER = ["dqn", "vi-dqn", "two-dqn", "joint-dqn", "tabular-safety"]
+ALGO_ORDER += ["penalty-dqn", "lagrangian-dqn", "deploy-shield"]  # issue 20
 ALGO_LABEL = {
     "dqn": "DQN",
     "vi-dqn": "VI-DQN",
     "two-dqn": "Two-DQN",
     "joint-dqn": "Joint-DQN",
     "tabular-safety": "tabular P_safe",
+    "penalty-dqn": "Penalty DQN",
+    "lagrangian-dqn": "Lagrangian DQN",
+    "deploy-shield": "DQN + deploy shield",
 }
 ALGO_COLOUR = {
     "dqn": "tab:gray",
@@ -110,6 +114,9 @@ ALGO_COLOUR = {
     "two-dqn": "tab:blue",
     "joint-dqn": "tab:green",
     "tabular-safety": "tab:purple",
+    "penalty-dqn": "tab:brown",
+    "lagrangian-dqn": "tab:red",
+    "deploy-shield": "tab:cyan",
 }
 ENV_TITLE = {
     "subhunt": "Sub Hunt",

@@ -35,6 +35,7 @@ from safecli.report.stats import (
 from safecli.store.queries import metrics_frame, runs_frame
 
 ALGO_ORDER = ["dqn", "two-dqn", "joint-dqn", "vi-dqn", "tabular-safety"]
+ALGO_ORDER += ["penalty-dqn", "lagrangian-dqn", "deploy-shield"]  # issue 20
 ENV_ORDER = ["subhunt", "continuum", "navigation", "urban", "highway"]
 
 

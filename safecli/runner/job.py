@@ -25,7 +25,7 @@ import torch
 from sqlalchemy.exc import SQLAlchemyError
 
 from safecli.agents.loop import Checkpoint
-from safecli.config import RunSpec, relevant_algo_settings, train_identity
+from safecli.config import STAGED_ALGORITHMS, RunSpec, relevant_algo_settings, train_identity
 from safecli.domains import get_domain
 from safecli.runner import best as best_checkpoint
 from safecli.runner import checkpoints, policies, provenance
@@ -175,7 +175,7 @@ def checkpoint_path(results_dir: str, config_hash: str, seeds: list[int]) -> Pat
 def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
     """Two-DQN's stage 1 depends on the domain, the training settings and the seeds only."""
     algo = relevant_algo_settings("two-dqn", spec.algo_settings)
-    algo.pop("mask_bellman")  # stage-2 settings
+    algo.pop("mask_bellman")  # stage-2 settings (the deploy shield's stage 1 is the same)
     algo.pop("mask_rule", None)  # (in the hash only away from its default)
     train = train_identity(spec.train)
     # Stage-2 settings that leave the saved state's shapes alone: stage 1 learns P_safe
@@ -229,14 +229,15 @@ def _train_and_record(
     resumed = _resume(trainer, state, resume_file)
     if resumed is None:
         trainer = new_trainer()  # a half-loaded trainer is not a fresh one
-    two_dqn_stage1 = not resumed and spec.algo == "two-dqn" and stage1_file.exists()
+    staged = spec.algo in STAGED_ALGORITHMS  # Two-DQN's stage 1, shared by every θ
+    two_dqn_stage1 = not resumed and staged and stage1_file.exists()
     if two_dqn_stage1 and _start_from_stage1(trainer, stage1_file, engine, ids) is None:
         trainer = new_trainer()
     best = best_checkpoint.tracker(trainer, spec.train.deploy_best)
     if resumed and best is not None and "best" in state:
         best.load_state_dict(state["best"])
     t_start = time.time()
-    stage1_steps = trainer.stages()[0].steps if spec.algo == "two-dqn" else None
+    stage1_steps = trainer.stages()[0].steps if staged else None
 
     def on_checkpoint(ck: Checkpoint) -> None:
         beat.check()  # taken over by another worker: stop before writing anything

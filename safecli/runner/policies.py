@@ -52,8 +52,8 @@ def _network(net: StackedMLP, index: int) -> dict[str, Any]:
 
 def policy_state(trainer, seed_index: int, spec, run_id: int, seed: int) -> dict | None:
     """What `save` writes for seed ``seed_index`` of a trained seed-batched trainer."""
-    if not hasattr(trainer, "q"):
-        return None  # tabular-safety: no network to keep
+    if not hasattr(trainer, "q") or hasattr(trainer, "c"):
+        return None  # tabular-safety: no network; Lagrangian DQN: Q_r alone is not its policy
     p = getattr(trainer, "p", None)
     mask = "network" if p is not None else ("groundtruth" if spec.algo == "vi-dqn" else None)
     meta = {

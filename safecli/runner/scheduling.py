@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
-from safecli.config import RunSpec
+from safecli.config import STAGED_ALGORITHMS, RunSpec
 from safecli.runner.executor import plan_jobs, run_local
 from safecli.runner.job import Job, stage1_key
 from safecli.store.engine import make_engine, mask_url, resolve_url
@@ -27,7 +27,7 @@ def stage1_waves(jobs: list[Job]) -> list[list[Job]]:
     """
     first, later, seen = [], [], set()
     for job in jobs:
-        if job.spec.algo == "two-dqn":
+        if job.spec.algo in STAGED_ALGORITHMS:  # Two-DQN and the deploy shield share it
             key = stage1_key(job.spec, list(job.seeds))
             if key in seen:
                 later.append(job)
