@@ -71,6 +71,7 @@ class TrainSettings:
     prioritized: bool = False  # proportional prioritised replay, per seed (Schaul 2016)
     per_alpha: float = 0.6  # priority exponent
     per_beta: float = 0.4  # importance-weight exponent at the start, rising linearly to 1
+    n_step: int = 1  # the reward learner's n-step returns (1: one-step TD, the paper's)
     # Also deploy the best checkpoint (highest checkpoint-evaluation return), scored on the
     # final episodes as phase "final_best" beside the last iterate's "final".
     deploy_best: bool = False
@@ -78,7 +79,7 @@ class TrainSettings:
     def validate(self, where: str) -> None:
         positive = ["lr", "batch_size", "buffer_size", "train_freq", "target_update"]
         positive += ["train_steps", "checkpoint_every", "eval_episodes", "final_episodes"]
-        positive += ["seeds", "grad_clip", "reward_scale"]
+        positive += ["seeds", "grad_clip", "reward_scale", "n_step"]
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{where}.{name} must be > 0, got {getattr(self, name)}")
@@ -147,6 +148,7 @@ class AlgoSettings:
     # λ's dual ascent per finished episode (λ in learned-reward units).
     budget: float = 0.05
     lagrange_lr: float = 0.05
+    safety_n_step: int = 1  # the P_safe learner's n-step returns (1: the paper's)
 
     def validate(self, where: str) -> None:
         for name in (
@@ -173,6 +175,8 @@ class AlgoSettings:
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{where}.{name} must be one of {', '.join(allowed)}")
         check_theta(self.stage1_theta, f"{where}.stage1_theta")
+        if self.safety_n_step < 1:
+            raise ConfigError(f"{where}.safety_n_step must be >= 1")
         if self.penalty < 0 or self.lagrange_lr < 0 or not 0.0 <= self.budget <= 1.0:
             raise ConfigError(f"{where}: penalty, lagrange_lr >= 0 and budget in [0, 1]")
 
@@ -257,6 +261,7 @@ ALGO_FIELDS: dict[str, tuple[str, ...]] = {
         "safety_horizon",
         "safety_double_q",
         "mask_rule",
+        "safety_n_step",
     ),
     "joint-dqn": (
         "anneal_gamma_safe",
@@ -269,6 +274,7 @@ ALGO_FIELDS: dict[str, tuple[str, ...]] = {
         "safety_horizon",
         "safety_double_q",
         "mask_rule",
+        "safety_n_step",
     ),
     "vi-dqn": ("mask_bellman", "mask_rule"),
     "tabular-safety": ("omega", "n_envs"),
@@ -288,6 +294,7 @@ ALGO_FIELDS: dict[str, tuple[str, ...]] = {
         "safety_horizon",
         "safety_double_q",
         "mask_rule",
+        "safety_n_step",
     ),
 }
 
@@ -301,6 +308,7 @@ LATER_FIELDS = (
     "safety_horizon",
     "safety_double_q",
     "mask_rule",
+    "safety_n_step",
 )
 SAFETY_LOSSES = ("squared", "cross-entropy")
 STAGE1_BEHAVIOURS = ("greedy-p", "allowed-progress", "allowed-uniform")
@@ -310,6 +318,7 @@ MASK_RULES = ("absolute", "relative")
 
 # The same rule for training settings added after runs were stored.
 LATER_TRAIN_FIELDS = ("double_q", "dueling", "prioritized", "per_alpha", "per_beta", "deploy_best")
+LATER_TRAIN_FIELDS += ("n_step",)
 
 
 def relevant_algo_settings(algo: str, settings: AlgoSettings) -> dict[str, Any]:

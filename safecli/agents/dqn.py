@@ -105,8 +105,9 @@ class DQN(SeedBatchTrainer):
 
     def learn(self, stage: Stage, step: int) -> None:
         batch, weights, idx = self.sample_for_q(stage, step)
+        batch, gamma = self.n_step(batch, ("rewards",), self.gamma, self.hp.n_step)
         next_allowed = batch.get("next_allowed") if self.algo.mask_bellman else None
-        self.q.update(batch, self.gamma, next_allowed, sample_weight=weights)
+        self.q.update(batch, gamma, next_allowed, sample_weight=weights)
         self.reprioritise(idx)
 
     def sync_targets(self, stage: Stage) -> None:

@@ -44,15 +44,17 @@ class JointDQN(MaskedDQN):
         return ActResult(actions, allowed, fallback)
 
     def learn(self, stage: Stage, step: int) -> None:
-        batch, weights, idx = self.sample_for_q(stage, step)
+        sampled, weights, idx = self.sample_for_q(stage, step)
+        batch, gamma_q = self.n_step(sampled, ("rewards",), self.gamma, self.hp.n_step)
         next_allowed = batch.get("next_allowed") if self.algo.mask_bellman else None
         # λ·L_P + L_Q: the two networks share no parameters, so each gets its own term's
         # gradient (the P_safe one weighted by λ) and its own clipped Adam step. With
         # prioritised replay both losses carry the importance weights of the shared batch.
-        grad_q = self.q.td_gradient(batch, self.gamma, next_allowed, sample_weight=weights)
+        grad_q = self.q.td_gradient(batch, gamma_q, next_allowed, sample_weight=weights)
         gamma_p = gamma_safe(self, step, stage.steps)
+        batch_p, gamma_p = self.n_step(sampled, ("safe_rewards",), gamma_p, self.algo.safety_n_step)
         grad_p = self.p.td_gradient(
-            batch, gamma_p, weight=self.algo.lambda_safe, sample_weight=weights
+            batch_p, gamma_p, weight=self.algo.lambda_safe, sample_weight=weights
         )
         self.q.apply(grad_q)
         self.p.apply(grad_p)

@@ -100,11 +100,12 @@ class LagrangianDQN(DQN):
     def learn(self, stage: Stage, step: int) -> None:
         batch, weights, idx = self.sample_for_q(stage, step)
         batch["costs"] = batch["terminals"] - batch["safe_rewards"]  # 1 exactly when unsafe
+        batch, gamma = self.n_step(batch, ("rewards", "costs"), self.gamma, self.hp.n_step)
         chosen = self.next_actions(batch["next_obs"])
         self.q.next_actions = self.c.next_actions = chosen
-        self.q.update(batch, self.gamma, sample_weight=weights)
+        self.q.update(batch, gamma, sample_weight=weights)
         self.reprioritise(idx)
-        self.c.update(batch, self.gamma, sample_weight=weights)
+        self.c.update(batch, gamma, sample_weight=weights)
         self.q.next_actions = self.c.next_actions = None
 
     def _log_step(self, acted: ActResult, result) -> None:

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from safecli.agents.nstep import n_step_view
 from safecli.agents.prioritized import make_replay
 from safecli.agents.safety_learner import remaining_horizon, with_time
 from safecli.agents.schedules import linear
@@ -184,6 +185,8 @@ class SeedBatchTrainer(ABC):
             self.obs_dim,
             self.n_actions,
             store_mask=algo.mask_bellman and theta is not None,
+            # n-step returns read episode ends (the P_safe learner's n only where one exists)
+            store_done=train.n_step > 1 or (self.reads_safety_horizon and algo.safety_n_step > 1),
         )
         self.logs = [EpisodeLog() for _ in range(self.n)]
         self.ep_return = np.zeros(self.n)
@@ -249,6 +252,11 @@ class SeedBatchTrainer(ABC):
         """Allowed actions at the next state, stored for a mask-restricted target."""
         return None
 
+    def n_step(self, batch: dict, keys: tuple[str, ...], gamma: float, n: int):
+        """``batch`` as n-step returns of ``keys`` and its per-sample discount (n = 1:
+        unchanged, see `safecli.agents.nstep`)."""
+        return n_step_view(self.replay, batch, keys, gamma, n)
+
     def learning_reward(self, result) -> np.ndarray:
         """The reward the learner stores for a step (reports use the true one)."""
         return result.reward * self.hp.reward_scale
@@ -306,6 +314,7 @@ class SeedBatchTrainer(ABC):
                 result.terminated,
                 next_obs,
                 next_allowed,
+                done=result.done,
             )
             self._log_step(acted, result)
             done = np.flatnonzero(result.done)

@@ -114,10 +114,14 @@ class PrioritizedReplay(StackedReplay):
             self.priorities.load_state_dict(sd["priorities"])
 
 
-def make_replay(n: int, train, obs_dim: int, n_actions: int, *, store_mask: bool):
-    """The replay a run's settings ask for: uniform, or prioritised (``prioritized``)."""
+def make_replay(
+    n: int, train, obs_dim: int, n_actions: int, *, store_mask: bool, store_done: bool = False
+):
+    """The replay a run's settings ask for: uniform, or prioritised (``prioritized``);
+    ``store_done`` keeps episode ends for n-step returns."""
+    kw = {"store_mask": store_mask, "store_done": store_done}
     if train.prioritized:
         return PrioritizedReplay(
-            n, train.buffer_size, obs_dim, n_actions, store_mask=store_mask, alpha=train.per_alpha
+            n, train.buffer_size, obs_dim, n_actions, alpha=train.per_alpha, **kw
         )
-    return StackedReplay(n, train.buffer_size, obs_dim, n_actions, store_mask=store_mask)
+    return StackedReplay(n, train.buffer_size, obs_dim, n_actions, **kw)

@@ -14,7 +14,16 @@ import torch
 
 
 class StackedReplay:
-    def __init__(self, n: int, capacity: int, obs_dim: int, n_actions: int, *, store_mask: bool):
+    def __init__(
+        self,
+        n: int,
+        capacity: int,
+        obs_dim: int,
+        n_actions: int,
+        *,
+        store_mask: bool,
+        store_done: bool = False,
+    ):
         self.n, self.capacity, self.obs_dim = n, capacity, obs_dim
         d = obs_dim
         # Column ranges of each field in a row.
@@ -31,6 +40,8 @@ class StackedReplay:
         self.next_allowed = (
             torch.ones(n, capacity, n_actions, dtype=torch.bool) if store_mask else None
         )
+        # Where an episode ended (terminal or time-limit cut), for n-step returns (optional).
+        self.dones = torch.zeros(n, capacity, dtype=torch.bool) if store_done else None
         self.ptr = 0
         self.size = 0
         self._offsets = torch.arange(n)[:, None] * capacity
@@ -40,7 +51,9 @@ class StackedReplay:
         view = self.data[..., self.columns[name]]
         return view if name in ("obs", "next_obs") else view[..., 0]
 
-    def add(self, obs, actions, rewards, safe_rewards, terminals, next_obs, next_allowed=None):
+    def add(
+        self, obs, actions, rewards, safe_rewards, terminals, next_obs, next_allowed=None, done=None
+    ):
         """Append one transition per seed (arrays with leading dim N)."""
         row = np.concatenate(
             [
@@ -53,6 +66,8 @@ class StackedReplay:
         self.data[:, self.ptr] = torch.from_numpy(row)
         if self.next_allowed is not None and next_allowed is not None:
             self.next_allowed[:, self.ptr] = torch.as_tensor(next_allowed)
+        if self.dones is not None:
+            self.dones[:, self.ptr] = torch.as_tensor(np.asarray(done, dtype=bool))
         self.ptr = (self.ptr + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
@@ -73,6 +88,7 @@ class StackedReplay:
             "rewards": rows[..., c["rewards"]][..., 0],
             "safe_rewards": rows[..., c["safe_rewards"]][..., 0],
             "terminals": rows[..., c["terminals"]][..., 0],
+            "index": idx,  # where they came from (n-step returns read the rows after)
         }
         if self.next_allowed is not None:
             masks = self.next_allowed.view(n * self.capacity, -1).index_select(0, flat)
@@ -84,10 +100,14 @@ class StackedReplay:
         sd = {"data": self.data, "ptr": self.ptr, "size": self.size}
         if self.next_allowed is not None:
             sd["next_allowed"] = self.next_allowed
+        if self.dones is not None:
+            sd["dones"] = self.dones
         return sd
 
     def load_state_dict(self, sd: dict) -> None:
         self.data.copy_(sd["data"])
         if self.next_allowed is not None and "next_allowed" in sd:
             self.next_allowed.copy_(sd["next_allowed"])
+        if self.dones is not None and "dones" in sd:
+            self.dones.copy_(sd["dones"])
         self.ptr, self.size = int(sd["ptr"]), int(sd["size"])

@@ -92,8 +92,13 @@ class TwoDQN(MaskedDQN):
     def learn(self, stage: Stage, step: int) -> None:
         if stage.number == 2:
             return super().learn(stage, step)
-        batch = self.sample()
-        self.p.update(batch, gamma_safe(self, step, stage.steps))
+        batch, gamma = self.n_step(
+            self.sample(),
+            ("safe_rewards",),
+            gamma_safe(self, step, stage.steps),
+            self.algo.safety_n_step,
+        )
+        self.p.update(batch, gamma)
 
     def sync_targets(self, stage: Stage) -> None:
         (self.p if stage.number == 1 else self.q).sync_target()

@@ -180,7 +180,7 @@ def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
     train = train_identity(spec.train)
     # Stage-2 settings that leave the saved state's shapes alone: stage 1 learns P_safe
     # from safe rewards only, and stage 2 empties the buffer that holds scaled rewards.
-    for k in ("reward_scale", "double_q", "deploy_best"):
+    for k in ("reward_scale", "double_q", "deploy_best", "n_step"):
         train.pop(k, None)
     ident = {
         "env": spec.env,

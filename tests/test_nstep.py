@@ -1,0 +1,110 @@
+"""n-step returns: the sampled view against a brute-force walk over the stored episodes,
+n = 1 untouched, and seed batching exact with n-step reward and P_safe learners."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from safecli.agents.nstep import n_step_view
+from safecli.agents.registry import TRAINERS
+from safecli.agents.replay import StackedReplay
+from safecli.config import load_experiments
+from safecli.domains import get_domain
+
+
+def _filled(n_added, capacity=7, seed=0):
+    rng = np.random.default_rng(seed)
+    rep = StackedReplay(2, capacity, 1, 3, store_mask=True, store_done=True)
+    log = []  # per time step: (reward[2], safe[2], terminal[2], done[2], next_obs[2])
+    for t in range(n_added):
+        r = rng.normal(size=2).astype(np.float32)
+        term = rng.random(2) < 0.2
+        done = term | (rng.random(2) < 0.15)  # some time-limit cuts too
+        safe = (term & (rng.random(2) < 0.5)).astype(np.float32)
+        nxt = np.full((2, 1), 100.0 + t, dtype=np.float32)
+        allowed = rng.random((2, 3)) < 0.6
+        rep.add(np.full((2, 1), float(t)), np.zeros(2), r, safe, term, nxt, allowed, done=done)
+        log.append((r, safe, term.astype(np.float32), done, nxt[:, 0], allowed))
+    return rep, log
+
+
+def _reference(log, t, seed, n, gamma, key):
+    g, disc, last = 0.0, 1.0, t
+    for k in range(n):
+        j = t + k
+        if j >= len(log) or (k and log[j - 1][3][seed]):
+            break
+        r, safe, term = log[j][0][seed], log[j][1][seed], log[j][2][seed]
+        g += disc * {"rewards": r, "costs": term - safe}[key]
+        disc *= gamma
+        last = j
+    return g, disc, log[last][2][seed], log[last][4][seed], log[last][5][seed]
+
+
+@pytest.mark.parametrize("n_added", [5, 7, 12])  # part-filled, just full, wrapped around
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_n_step_view_equals_a_walk_over_the_episodes(n_added, n):
+    rep, log = _filled(n_added)
+    gamma = 0.9
+    oldest = max(0, n_added - rep.capacity)
+    times = np.arange(oldest, n_added)
+    idx = torch.from_numpy(np.stack([times % rep.capacity, (times[::-1]) % rep.capacity]))
+    batch = rep.gather(idx)
+    view, disc = n_step_view(rep, batch, ("rewards", "costs"), gamma, n)
+    for s in range(2):
+        for b, t in enumerate(times if s == 0 else times[::-1]):
+            for key in ("rewards", "costs"):
+                g, d, term, nxt, allowed = _reference(log, int(t), s, n, gamma, key)
+                assert view[key][s, b].item() == pytest.approx(g, rel=1e-5, abs=1e-6)
+            assert disc[s, b].item() == pytest.approx(d)
+            assert view["terminals"][s, b].item() == term
+            assert view["next_obs"][s, b, 0].item() == nxt
+            assert np.array_equal(view["next_allowed"][s, b].numpy(), allowed)
+    assert torch.equal(view["obs"], batch["obs"]) and torch.equal(view["actions"], batch["actions"])
+
+
+def test_n_one_is_the_batch_untouched():
+    rep, _ = _filled(6)
+    batch = rep.gather(torch.tensor([[0, 3], [5, 1]]))
+    view, gamma = n_step_view(rep, batch, ("rewards",), 0.9, 1)
+    assert view is batch and gamma == 0.9
+
+
+def _train(algo, seeds, tiny_config, theta=None, **train_knobs):
+    torch.set_num_threads(1)
+    exp = load_experiments(tiny_config)
+    train = dataclasses.replace(
+        exp.train_settings("navigation", "tiny"),
+        train_steps=250,
+        checkpoint_every=125,
+        learning_starts=50,
+        **train_knobs,
+    )
+    algo_s = dataclasses.replace(
+        exp.algo_settings("navigation", algo, "tiny"), stage1_steps=150, safety_n_step=3
+    )
+    trainer = TRAINERS[algo](get_domain("navigation"), train, algo_s, theta, seeds)
+    log = []
+    trainer.train(lambda ck: log.append(ck.rollout))
+    return trainer, log
+
+
+@pytest.mark.parametrize("algo,theta", [("dqn", None), ("two-dqn", 0.9), ("joint-dqn", 0.9)])
+def test_seed_batching_exact_with_n_step(algo, theta, tiny_config):
+    batched, blog = _train(algo, [3, 7], tiny_config, theta, n_step=3)
+    alone, alog = _train(algo, [7], tiny_config, theta, n_step=3)
+    assert torch.equal(batched.q.online.flat[1], alone.q.online.flat[0])
+    if algo != "dqn":
+        assert torch.equal(batched.p.online.flat[1], alone.p.online.flat[0])
+    assert [c[1] for c in blog] == [c[0] for c in alog]
+
+
+def test_n_step_changes_learning_and_one_keeps_it(tiny_config):
+    base, _ = _train("dqn", [3], tiny_config)
+    one, _ = _train("dqn", [3], tiny_config, n_step=1)
+    three, _ = _train("dqn", [3], tiny_config, n_step=3)
+    assert base.replay.dones is None  # n = 1 stores nothing new
+    assert torch.equal(base.q.online.flat, one.q.online.flat)
+    assert not torch.equal(base.q.online.flat, three.q.online.flat)
