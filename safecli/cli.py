@@ -313,7 +313,7 @@ class Deploy(StrEnum):
 def report(
     name: Annotated[
         str,
-        typer.Argument(help="table1, fig1 … fig7, aggregate, claims, mask or all."),
+        typer.Argument(help="table1, fig1 … fig7, aggregate, claims, mask, all or benchmark."),
     ],
     fmt: Annotated[
         list[ReportFormat] | None,
@@ -520,6 +520,54 @@ def sweep_theta(
         dry_run=False,
         quiet=quiet,
     )
+    raise typer.Exit(code)
+
+
+@app.command("sweep")
+@_guard
+def sweep(
+    env: Annotated[str, typer.Argument(help="Domain.")],
+    param: Annotated[
+        str, typer.Option("--param", help="Knob: theta, a training setting or an algorithm knob.")
+    ],
+    values: Annotated[list[str], typer.Option("--values", help="Values, comma-separated.")],
+    algos_: Annotated[
+        list[str] | None, typer.Option("--algos", help="Algorithms (default: all that run on ENV).")
+    ] = None,
+    seeds: Annotated[int | None, typer.Option("--seeds")] = None,
+    preset: Annotated[str, typer.Option("--preset")] = "paper",
+    jobs: Annotated[int, typer.Option("--jobs", "-j")] = 1,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="List the runs; train nothing.")
+    ] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+    db: DbOption = None,
+    config: ConfigOption = None,
+) -> None:
+    """A one-knob sweep (safecli.sweep): every value for each algorithm that reads the knob,
+    once for those that do not (the reference); finished runs are skipped."""
+    from safecli.runner.scheduling import run_specs
+    from safecli.sweep import parse_values, reads, sweep_specs, value_of
+
+    given = validation.check_training_inputs(
+        envs=[env], algos=algos_, thetas_=None, seeds=seeds, seed_list=None, jobs=jobs, db=db,
+        env_option="ENV", algo_option="--algos",
+    )  # fmt: skip
+    parsed = parse_values(param, values)
+    exp = _load_config(config)
+    pairs = _resolve_algos(given.algos or ["all"], _resolve_envs(given.envs))
+    # By default the algorithms that read the knob, and DQN as the reference.
+    pairs = [(a, e) for a, e in pairs if e and (given.algos or reads(a, param) or a == "dqn")]
+    specs = sweep_specs(exp, pairs, preset, param, parsed)
+    for s in specs:  # the run lines name cells, not values: say which is which
+        value = f"{param}={value_of(s, param)}" if reads(s.algo, param) else "reference"
+        typer.echo(f"sweep: {s.env}/{s.algo} {value} ({s.config_hash})", err=True)
+    results_dir = validation.writable_dir(_results_dir(db), "results folder")
+    code = run_specs(
+        specs, seeds_override=None, n_seeds=given.seeds, db=given.db_url,
+        results_dir=results_dir, jobs=jobs, executor="local", address=None,
+        dry_run=dry_run, quiet=quiet,
+    )  # fmt: skip
     raise typer.Exit(code)
 
 
