@@ -27,7 +27,7 @@ TABLE_WRITERS = {
 EXT = {"md": "md", "csv": "csv", "json": "json", "tex": "tex"}
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7")
 STATS_REPORTS = ("aggregate", "claims")
-REPORTS = ("table1", *FIGURES, *STATS_REPORTS, "all")
+REPORTS = ("table1", *FIGURES, *STATS_REPORTS, "all", "benchmark")  # benchmark: not in all
 
 
 def results_dir(engine) -> Path:
@@ -114,6 +114,11 @@ def render(
     if name in STATS_REPORTS:
         text, files, fig = render_stats(name, engine, out, table1.table1_frame(engine))
         return "\n".join([text, "", files] + ([fig.message()] if fig else []))
+    if name == "benchmark":  # issue 20: every method and swept value (report.benchmark)
+        from safecli.report.benchmark import write_benchmark
+
+        text, files = write_benchmark(engine, out)
+        return "\n".join([text, "", "benchmark: wrote " + ", ".join(map(str, files))])
     if name == "all":
         from safecli.report.html import write_index
 
