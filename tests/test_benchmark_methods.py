@@ -255,3 +255,22 @@ def test_quick_run_of_every_method_and_its_table(tmp_path, tiny_config):
             for algo in ("two-dqn", "deploy-shield")
         }
     assert stage1["two-dqn"] and stage1["two-dqn"] == stage1["deploy-shield"]
+
+
+def test_benchmark_preset_covers_five_domains_ten_seeds_and_shares_stage1():
+    from safecli.config import expand_runs
+    from safecli.runner.job import stage1_key
+    from tests.conftest import REPO
+
+    exp = load_experiments(REPO / "experiments.toml")
+    envs = ["subhunt", "continuum", "navigation", "urban", "highway"]
+    specs = expand_runs(exp, envs, ["two-dqn", "deploy-shield", "penalty-dqn"], "benchmark")
+    assert {s.env for s in specs} == set(envs)
+    assert all(s.train.seeds >= 10 for s in specs)
+    for env in envs:
+        two, shield, pen = (s for s in specs if s.env == env)
+        assert stage1_key(two, [0]) == stage1_key(shield, [0])  # one stage 1 for both
+        assert shield.total_steps == two.total_steps
+    assert {s.env: s.algo_settings.penalty for s in specs if s.algo == "penalty-dqn"} == {
+        "subhunt": 100.0, "continuum": 10.0, "navigation": 100.0, "urban": 1.0, "highway": 1.0
+    }  # fmt: skip
