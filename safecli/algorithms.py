@@ -16,7 +16,14 @@ import importlib.util
 from dataclasses import dataclass
 
 _SAFETY = ("anneal_gamma_safe", "gamma_safe_fraction", "sigmoid")
-_P_SAFE = ("mask_bellman", "safety_loss", "safety_horizon", "safety_double_q", "mask_rule")
+_P_SAFE = (
+    "mask_bellman",
+    "safety_loss",
+    "safety_horizon",
+    "safety_double_q",
+    "mask_rule",
+    "safety_n_step",
+)
 
 
 @dataclass(frozen=True)
@@ -34,6 +41,9 @@ class AlgorithmSpec:
     # Its stage 1 ignores θ: learned once per (domain, settings, seeds), shared by every θ
     # (safecli/runner/stage1.py).
     shares_stage1: bool = False
+    # Its knob layers start from another algorithm's (the deploy shield's stage 1 *is*
+    # Two-DQN's, so it reads [algos.two-dqn] first, then its own tables).
+    layers_from: str | None = None
     description: str = ""
 
     @property
@@ -91,6 +101,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
                 "safety_horizon",
                 "safety_double_q",
                 "mask_rule",
+                "safety_n_step",
             ),
             shares_stage1=True,
             description="Two-DQN: learn P_safe (stage 1), then DQN masked by it (stage 2)",
@@ -116,7 +127,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             masked=True,
             knobs=("mask_bellman", "mask_rule"),
             needs_model=True,
-            description="DQN masked by the value-iteration P_safe of the domain's model",
+            description="shielded DQN with the VI model: masked by the value-iteration P_safe",
         ),
         AlgorithmSpec(
             name="tabular-safety",
@@ -130,6 +141,56 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             needs_model=True,  # the exact P_safe, to measure the table's error
             domains=("subhunt",),
             description="tabular Q-learning of P_safe on the safety MDP (Sub Hunt, Theorem 1)",
+        ),
+        # Issue 20's benchmark baselines (docs/BENCHMARK_METHODS.md).
+        AlgorithmSpec(
+            name="penalty-dqn",
+            trainer_path="safecli.agents.penalty:PenaltyDQN",
+            label="Penalty DQN",
+            colour="tab:brown",
+            table_order=5,
+            plot_order=5,
+            masked=False,
+            knobs=("penalty",),
+            description="Penalty DQN: DQN on the reward minus `penalty` at an unsafe outcome",
+        ),
+        AlgorithmSpec(
+            name="lagrangian-dqn",
+            trainer_path="safecli.agents.lagrangian:LagrangianDQN",
+            label="Lagrangian DQN",
+            colour="tab:red",
+            table_order=6,
+            plot_order=6,
+            masked=False,
+            knobs=("budget", "lagrange_lr"),
+            description="Lagrangian DQN: cost critic, act on Q_r − λQ_c, λ by dual ascent "
+            "on P(unsafe) − `budget`",
+        ),
+        AlgorithmSpec(
+            name="deploy-shield",
+            trainer_path="safecli.agents.deploy_shield:DeployShieldDQN",
+            label="DQN + deploy shield",
+            colour="tab:cyan",
+            table_order=7,
+            plot_order=7,
+            masked=True,
+            # Two-DQN's stage-1 knobs and the mask rule used at deployment; no masked target.
+            knobs=(
+                "safety_eps_end",
+                "safety_eps_fraction",
+                *_SAFETY,
+                "stage1_steps",
+                "safety_loss",
+                "stage1_behaviour",
+                "stage1_theta",
+                "safety_horizon",
+                "safety_double_q",
+                "mask_rule",
+                "safety_n_step",
+            ),
+            shares_stage1=True,
+            layers_from="two-dqn",
+            description="DQN trained unmasked, Two-DQN's learned mask applied at test time only",
         ),
     ]
 }
@@ -153,6 +214,16 @@ def algorithm_names() -> tuple[str, ...]:
 
 def masked_algorithms() -> tuple[str, ...]:
     return tuple(a for a, s in ALGORITHMS.items() if s.masked)
+
+
+def staged_algorithms() -> tuple[str, ...]:
+    """Algorithms whose first stage is Two-DQN's shared stage 1."""
+    return tuple(a for a, s in ALGORITHMS.items() if s.shares_stage1)
+
+
+def layers_from(name: str) -> str | None:
+    spec = ALGORITHMS.get(name)
+    return spec.layers_from if spec else None
 
 
 def algo_fields() -> dict[str, tuple[str, ...]]:

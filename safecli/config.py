@@ -19,7 +19,13 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from safecli.algorithms import algo_fields, algorithm_names, masked_algorithms
+from safecli.algorithms import (
+    algo_fields,
+    algorithm_names,
+    layers_from,
+    masked_algorithms,
+    staged_algorithms,
+)
 from safecli.validation import BadInput, finite, read_config
 
 # Bumped when a change alters what a run computes, so old results are not mistaken for new.
@@ -62,6 +68,7 @@ class TrainSettings:
     prioritized: bool = False  # proportional prioritised replay, per seed (Schaul 2016)
     per_alpha: float = 0.6  # priority exponent
     per_beta: float = 0.4  # importance-weight exponent at the start, rising linearly to 1
+    n_step: int = 1  # the reward learner's n-step returns (1: one-step TD, the paper's)
     # Also deploy the best checkpoint (highest checkpoint-evaluation return), scored on the
     # final episodes as phase "final_best" beside the last iterate's "final".
     deploy_best: bool = False
@@ -69,7 +76,7 @@ class TrainSettings:
     def validate(self, where: str) -> None:
         positive = ["lr", "batch_size", "buffer_size", "train_freq", "target_update"]
         positive += ["train_steps", "checkpoint_every", "eval_episodes", "final_episodes"]
-        positive += ["seeds", "grad_clip", "reward_scale"]
+        positive += ["seeds", "grad_clip", "reward_scale", "n_step"]
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{where}.{name} must be > 0, got {getattr(self, name)}")
@@ -131,6 +138,14 @@ class AlgoSettings:
     safety_double_q: bool = False  # P_safe target P_target(s', argmax_a' P_online(s', a'))
     # The safe set: "absolute" P ≥ θ (paper, argmax fallback) or "relative" P ≥ θ·max P.
     mask_rule: str = "absolute"
+    # Benchmark baselines (issue 20). Penalty DQN: subtracted from the reward at an unsafe
+    # outcome, in the domain's reward units (before reward_scale).
+    penalty: float = 1.0
+    # Lagrangian DQN: the constraint P(unsafe per episode) <= budget, and the step size of
+    # λ's dual ascent per finished episode (λ in learned-reward units).
+    budget: float = 0.05
+    lagrange_lr: float = 0.05
+    safety_n_step: int = 1  # the P_safe learner's n-step returns (1: the paper's)
 
     def validate(self, where: str) -> None:
         for name in (
@@ -157,6 +172,10 @@ class AlgoSettings:
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{where}.{name} must be one of {', '.join(allowed)}")
         check_theta(self.stage1_theta, f"{where}.stage1_theta")
+        if self.safety_n_step < 1:
+            raise ConfigError(f"{where}.safety_n_step must be >= 1")
+        if self.penalty < 0 or self.lagrange_lr < 0 or not 0.0 <= self.budget <= 1.0:
+            raise ConfigError(f"{where}: penalty, lagrange_lr >= 0 and budget in [0, 1]")
 
 
 def check_theta(theta: float, where: str = "theta") -> float:
@@ -184,7 +203,7 @@ class RunSpec:
     @property
     def total_steps(self) -> int:
         """Env steps a run of this cell trains for, all stages together."""
-        if self.algo == "two-dqn":
+        if self.algo in staged_algorithms():
             return stage1_budget(self.train, self.algo_settings) + self.train.train_steps
         return self.train.train_steps
 
@@ -229,6 +248,7 @@ def __getattr__(name: str):
         "ALGORITHMS": algorithm_names,
         "MASKED_ALGORITHMS": masked_algorithms,
         "ALGO_FIELDS": algo_fields,
+        "STAGED_ALGORITHMS": staged_algorithms,
     }
     if name in live:
         return live[name]()
@@ -244,6 +264,7 @@ LATER_FIELDS = (
     "safety_horizon",
     "safety_double_q",
     "mask_rule",
+    "safety_n_step",
 )
 SAFETY_LOSSES = ("squared", "cross-entropy")
 STAGE1_BEHAVIOURS = ("greedy-p", "allowed-progress", "allowed-uniform")
@@ -253,6 +274,7 @@ MASK_RULES = ("absolute", "relative")
 
 # The same rule for training settings added after runs were stored.
 LATER_TRAIN_FIELDS = ("double_q", "dueling", "prioritized", "per_alpha", "per_beta", "deploy_best")
+LATER_TRAIN_FIELDS += ("n_step",)
 
 
 def relevant_algo_settings(algo: str, settings: AlgoSettings) -> dict[str, Any]:
@@ -300,12 +322,14 @@ class Experiments:
 
     def algo_settings(self, env: str, algo: str, preset: str) -> AlgoSettings:
         p = self._preset(preset)
-        merged = {
-            **self.algos.get(algo, {}),
-            **self.domains.get(env, {}).get("algos", {}).get(algo, {}),
-            **p.get("algos", {}).get(algo, {}),
-            **p.get("domains", {}).get(env, {}).get("algos", {}).get(algo, {}),
-        }
+        merged = {}
+        for name in (layers_from(algo), algo):
+            if name is None:
+                continue
+            merged.update(self.algos.get(name, {}))
+            merged.update(self.domains.get(env, {}).get("algos", {}).get(name, {}))
+            merged.update(p.get("algos", {}).get(name, {}))
+            merged.update(p.get("domains", {}).get(env, {}).get("algos", {}).get(name, {}))
         where = f"{self.path}: [algos.{algo}] (domain {env}, preset {preset})"
         settings = _build(AlgoSettings, merged, where)
         settings.validate(where)

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
+from safecli.algorithms import staged_algorithms
 from safecli.config import RunSpec
 from safecli.runner.executor import plan_jobs, run_local
 from safecli.runner.job import Job, stage1_key
@@ -27,7 +28,7 @@ def stage1_waves(jobs: list[Job]) -> list[list[Job]]:
     """
     first, later, seen = [], [], set()
     for job in jobs:
-        if job.spec.algo == "two-dqn":
+        if job.spec.algo in staged_algorithms():  # Two-DQN and the deploy shield share it
             key = stage1_key(job.spec, list(job.seeds))
             if key in seen:
                 later.append(job)
