@@ -18,23 +18,40 @@ from typing import Annotated
 import typer
 
 from safecli import validation
+from safecli.cli_options import (
+    AddressOption,
+    AlgosOption,
+    ConfigOption,
+    DbOption,
+    DryRunOption,
+    EnvsOption,
+    ExecutorOption,
+    JobsOption,
+    JsonOption,
+    PresetOption,
+    QuietOption,
+    SeedOption,
+    SeedsOption,
+    SetOption,
+    ThetasOption,
+    VersionOption,
+)
 from safecli.cli_usage import OneLineGroup
 
 app = typer.Typer(
     cls=OneLineGroup,  # Click's usage errors in safecli's one-line form, exit 2
-    add_completion=False,
+    add_completion=True,  # --install-completion / --show-completion (bash, zsh, fish, pwsh)
     no_args_is_help=True,
     help="Safe RL with learned safety masks: train, evaluate, and report (Zhan et al.).",
     pretty_exceptions_enable=False,
 )
 
-DbOption = Annotated[
-    str | None, typer.Option("--db", help="SQLAlchemy URL of the result store [env SAFECLI_DB].")
-]
-ConfigOption = Annotated[
-    Path | None, typer.Option("--config", help="experiments.toml to use.", show_default=False)
-]
-JsonOption = Annotated[bool, typer.Option("--json", help="Machine-readable JSON output.")]
+
+@app.callback()
+def _main(version: VersionOption = False) -> None:
+    """Safe RL with learned safety masks: train, evaluate, and report (Zhan et al.)."""
+
+
 # What `status --json` and `runs list` show of each run (runs list adds its id).
 RUN_COLUMNS = (
     "env",
@@ -59,10 +76,25 @@ def fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
-def _load_config(config: Path | None):
+def _load_config(config: Path | None, overrides: list[str] | None = None):
     from safecli.config import default_config_path, load_experiments
 
-    return load_experiments(config or default_config_path())
+    return load_experiments(config or default_config_path(), overrides)
+
+
+def _stdout_console():
+    """A rich console on stdout as wide as the terminal (or $COLUMNS); piped, wide enough
+    that nothing is cut (there is no terminal width to respect)."""
+    from rich.console import Console
+
+    console = Console()
+    if console.is_terminal or os.environ.get("COLUMNS"):
+        return console
+    return Console(width=200)
+
+
+def _echo_json(payload) -> None:
+    typer.echo(json.dumps(payload, indent=2, default=float))
 
 
 def _engine(db: str | None, *, create: bool = True, check: bool = True):
@@ -162,59 +194,54 @@ def _guard(fn):
 
 
 # ---------------------------------------------------------------------------------------------
-@app.command()
-@_guard
-def run(
-    env: Annotated[
-        list[str], typer.Option("--env", help="Domain(s), comma-separated, or 'all'.")
-    ] = ["all"],  # noqa: B006
-    algo: Annotated[
-        list[str], typer.Option("--algo", help="Algorithm(s), comma-separated, or 'all'.")
-    ] = ["all"],  # noqa: B006
-    theta: Annotated[
-        list[float] | None,
-        typer.Option(
-            "--theta",
-            help="Safety threshold(s) θ in [0, 1] for masked algorithms (default: config list).",
-        ),
-    ] = None,
-    seeds: Annotated[
-        int | None, typer.Option("--seeds", help="Number of seeds 0..N-1 (default: the config's).")
-    ] = None,
-    seed: Annotated[
-        list[int] | None, typer.Option("--seed", help="Run exactly these seed(s).")
-    ] = None,
-    preset: Annotated[str, typer.Option("--preset", help="Preset of experiments.toml.")] = "paper",
-    jobs: Annotated[
-        int, typer.Option("--jobs", "-j", help="Jobs in parallel (local processes).")
-    ] = 1,
-    executor: Annotated[str, typer.Option("--executor", help="'local' or 'ray'.")] = "local",
-    address: Annotated[
-        str | None, typer.Option("--address", help="Ray cluster address (ray executor).")
-    ] = None,
-    dry_run: Annotated[
-        bool, typer.Option("--dry-run", help="List the runs and the projected time; train nothing.")
-    ] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")] = False,
-    db: DbOption = None,
-    config: ConfigOption = None,
+# `run` and `sweep-theta` share one option set (safecli.cli_options) and one path: `_train`.
+SWEEP_ALGOS = ["dqn", "vi-dqn", "two-dqn"]
+SWEEP_THETAS = [0.95, 0.96, 0.97, 0.98, 0.99]
+
+
+def _train(
+    *,
+    env: list[str] | None,
+    env_option: str,
+    algo: list[str] | None,
+    theta: list[str] | None,
+    seeds: int | None,
+    seed: list[int] | None,
+    preset: str,
+    jobs: int,
+    executor: str,
+    address: str | None,
+    dry_run: bool,
+    quiet: bool,
+    as_json: bool,
+    sets: list[str] | None,
+    db: str | None,
+    config: Path | None,
+    default_algos: list[str] | None = None,
+    default_thetas: list[float] | None = None,
 ) -> None:
-    """Train and evaluate every domain × algorithm × θ × seed asked for; resume or skip
-    what the database already holds."""
+    """Check everything (nothing is written before), expand the cells, run, print."""
     given = validation.check_training_inputs(
-        envs=env, algos=algo, thetas_=theta, seeds=seeds, seed_list=seed, jobs=jobs, db=db
+        envs=env,
+        algos=algo,
+        thetas_=validation.theta_list(theta, "--theta"),
+        seeds=seeds,
+        seed_list=seed,
+        jobs=jobs,
+        db=db,
+        env_option=env_option,
     )
     validation.choice(executor, "--executor", ("local", "ray"))
-    exp = _load_config(config)
+    exp = _load_config(config, sets)
     envs = _resolve_envs(given.envs)
-    pairs = _resolve_algos(given.algos, envs)
-    specs = _expand(exp, pairs, preset, given.thetas)
+    pairs = _resolve_algos(given.algos or default_algos or [], envs)
+    specs = _expand(exp, pairs, preset, given.thetas or default_thetas)
     if not specs:
         raise UsageError("nothing to run for that choice of domains and algorithms")
     results_dir = validation.writable_dir(_results_dir(db), "results folder")
     from safecli.runner.scheduling import run_specs
 
-    code = run_specs(
+    result = run_specs(
         specs,
         seeds_override=given.seed_values,
         n_seeds=given.seeds,
@@ -224,9 +251,37 @@ def run(
         executor=executor,
         address=address,
         dry_run=dry_run,
-        quiet=quiet,
+        quiet=quiet or as_json,
     )
-    raise typer.Exit(code)
+    if as_json:
+        _echo_json(result.summary())
+    elif result.plan_text is not None:
+        typer.echo(result.plan_text)
+    raise typer.Exit(result.code)
+
+
+@app.command()
+@_guard
+def run(
+    env: EnvsOption = ["all"],  # noqa: B006
+    algo: AlgosOption = None,
+    theta: ThetasOption = None,
+    seeds: SeedsOption = None,
+    seed: SeedOption = None,
+    preset: PresetOption = "paper",
+    jobs: JobsOption = 1,
+    executor: ExecutorOption = "local",
+    address: AddressOption = None,
+    dry_run: DryRunOption = False,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
+    sets: SetOption = None,
+    db: DbOption = None,
+    config: ConfigOption = None,
+) -> None:
+    """Train and evaluate every domain × algorithm × θ × seed asked for; resume or skip
+    what the database already holds."""
+    _train(**locals(), env_option="--env")
 
 
 @app.command()
@@ -250,7 +305,6 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
     if df.empty:
         typer.echo(f"no runs in {mask_url(resolve_url(db))}")
         return
-    from rich.console import Console
     from rich.table import Table
 
     table = Table(title=f"runs in {mask_url(resolve_url(db))}")
@@ -289,11 +343,15 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
             ),
             f"{100 * prog:.0f} %",
         )
-    Console(width=max(120, Console().width)).print(table)
+    _stdout_console().print(table)
     failed = df[df["status"] == "failed"]
     for r in failed.itertuples():
         first = (r.error or "").splitlines()[0] if r.error else ""
         typer.echo(f"failed: {r.env}/{r.algo} seed {r.seed}: {first}", err=True)
+
+
+# Reports whose printed text is the result itself (stdout); the rest print notes (stderr).
+CONTENT_REPORTS = ("table1", "aggregate", "claims")
 
 
 class ReportFormat(StrEnum):
@@ -350,6 +408,7 @@ def report(
     rollouts: Annotated[
         int, typer.Option("--rollouts", help="mask: Monte-Carlo rollouts per pair.")
     ] = 20,
+    as_json: JsonOption = False,
 ) -> None:
     """Render a table or figure of the paper from the database, or (``mask``) diagnose the
     kept policies' safety masks."""
@@ -372,7 +431,12 @@ def report(
         engine = _engine(db, create=False)
         budget = Budget(episodes=episodes, pairs=pairs, rollouts=rollouts)
         target = out or reports_dir_for(db)
-        typer.echo(mask_report(engine, target, _results_dir(db), envs=envs, budget=budget))
+        text = mask_report(engine, target, _results_dir(db), envs=envs, budget=budget)
+        if as_json:
+            files = sorted(str(p) for p in Path(target).glob("mask*") if p.is_file())
+            _echo_json({"report": "mask", "out": str(target), "files": files})
+        else:
+            typer.echo(text)
         return
     if env:
         raise UsageError("--env applies to 'report mask' only")
@@ -396,8 +460,19 @@ def report(
         raise UsageError(str(e)) from None
     except KeyError as e:
         raise UsageError(str(e.args[0])) from None
-    if printed:
-        typer.echo(printed)
+    target = out or reports_dir_for(db)
+    if as_json:  # stdout: the JSON alone; what the report says goes to stderr
+        if printed and name not in CONTENT_REPORTS:
+            typer.echo(printed, err=True)
+        _echo_json({"report": name, "out": str(target), "files": [str(f) for f in files]})
+        return
+    if name == "table1" and formats is None and _stdout_console().is_terminal:
+        from safecli.report.table1_rich import print_table1
+
+        print_table1(engine, _stdout_console(), deploy.value)  # md when piped or asked for
+    elif printed:
+        # A table's text is the output (`--format csv > t.csv`); a figure's lines are notes.
+        typer.echo(printed, err=name not in CONTENT_REPORTS)
     for f in files:
         typer.echo(f"safecli: wrote {f}", err=True)
 
@@ -475,52 +550,31 @@ def groundtruth(
 @_guard
 def sweep_theta(
     env: Annotated[str, typer.Argument(help="Domain (the paper: urban).")],
-    thetas: Annotated[list[float] | None, typer.Option("--thetas", help="θ values.")] = None,
-    algos_: Annotated[
-        list[str] | None, typer.Option("--algos", help="Algorithms (default dqn, vi-dqn, two-dqn).")
-    ] = None,
-    seeds: Annotated[int | None, typer.Option("--seeds")] = None,
-    preset: Annotated[str, typer.Option("--preset")] = "paper",
-    jobs: Annotated[int, typer.Option("--jobs", "-j")] = 1,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+    algo: AlgosOption = None,
+    theta: ThetasOption = None,
+    seeds: SeedsOption = None,
+    seed: SeedOption = None,
+    preset: PresetOption = "paper",
+    jobs: JobsOption = 1,
+    executor: ExecutorOption = "local",
+    address: AddressOption = None,
+    dry_run: DryRunOption = False,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
+    sets: SetOption = None,
     db: DbOption = None,
     config: ConfigOption = None,
 ) -> None:
-    """Schedule exactly the runs of the θ sweep (Figure 7), skipping finished ones.
+    """Schedule exactly the runs of the θ sweep (Figure 7), skipping finished ones; the
+    options are run's, with the sweep's algorithms and θs as defaults.
 
     Two-DQN trains its θ-independent stage 1 once per seed and reuses it for every θ."""
-    from safecli.runner.scheduling import run_specs
-
-    given = validation.check_training_inputs(
-        envs=[env],
-        algos=algos_,
-        thetas_=thetas,
-        seeds=seeds,
-        seed_list=None,
-        jobs=jobs,
-        db=db,
+    _train(
+        **{**locals(), "env": [env]},
         env_option="ENV",
-        algo_option="--algos",
-        theta_option="--thetas",
+        default_algos=SWEEP_ALGOS,
+        default_thetas=SWEEP_THETAS,
     )
-    exp = _load_config(config)
-    envs_ = _resolve_envs(given.envs)
-    pairs = _resolve_algos(given.algos or ["dqn", "vi-dqn", "two-dqn"], envs_)
-    specs = _expand(exp, pairs, preset, given.thetas or [0.95, 0.96, 0.97, 0.98, 0.99])
-    results_dir = validation.writable_dir(_results_dir(db), "results folder")
-    code = run_specs(
-        specs,
-        seeds_override=None,
-        n_seeds=given.seeds,
-        db=given.db_url,
-        results_dir=results_dir,
-        jobs=jobs,
-        executor="local",
-        address=None,
-        dry_run=False,
-        quiet=quiet,
-    )
-    raise typer.Exit(code)
 
 
 class ExportFormat(StrEnum):
@@ -737,7 +791,7 @@ def runs_retry(
             address=None,
             dry_run=False,
             quiet=quiet,
-        )
+        ).code
     raise typer.Exit(code)
 
 
@@ -797,6 +851,33 @@ def db_upgrade(db: DbOption = None) -> None:
             typer.echo(f"safecli: wrote {backup}", err=True)
     before, after = migrations.upgrade(engine)
     typer.echo(f"{shown}: revision {before or '(new)'} → {after}")
+
+
+config_app = typer.Typer(no_args_is_help=True, help="The experiments file's schema.")
+app.add_typer(config_app, name="config")
+
+
+@config_app.command("schema")
+@_guard
+def config_schema(
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", help="Write it to this file (default: print it).", show_default=False
+        ),
+    ] = None,
+) -> None:
+    """The JSON schema of experiments.toml (every table, key, type, range and default),
+    for editors: taplo / VS Code's Even Better TOML read it from a `#:schema` line."""
+    from safecli.config_schema import json_schema
+
+    text = json.dumps(json_schema(), indent=2, ensure_ascii=False) + "\n"
+    if out is None:
+        typer.echo(text, nl=False)
+        return
+    validation.writable_dir(out.parent if str(out.parent) else Path("."), "--out")
+    out.write_text(text, encoding="utf-8")
+    typer.echo(f"safecli: wrote {out}", err=True)
 
 
 def main() -> None:

@@ -414,63 +414,50 @@ def _build(cls, values: dict[str, Any], where: str):
     return cls(**kwargs)
 
 
-_TOP_LEVEL = {"defaults", "domains", "algos", "presets"}
-_PRESET_KEYS = {"defaults", "domains", "algos", "description"}
+def load_experiments(path: str | Path, overrides: list[str] | None = None) -> Experiments:
+    """Parse and check the whole file (every layer of every preset), or raise ConfigError
+    naming every problem found. ``overrides``: ``--set key=value`` items, applied to the
+    file's tables before the checks (safecli.config_overrides)."""
+    from safecli.config_overrides import apply_overrides
+    from safecli.config_schema import one_line, problems
 
-
-def load_experiments(path: str | Path) -> Experiments:
-    """Parse and check the whole file (every layer of every preset), or raise ConfigError."""
     path = Path(path)
     try:
         raw = read_config(path)  # a regular, small, UTF-8 TOML file of sane depth
     except BadInput as e:
         raise ConfigError(str(e)) from None
-    unknown = set(raw) - _TOP_LEVEL
-    if unknown:
-        raise ConfigError(f"{path}: unknown top-level table(s) {sorted(unknown)}")
-    for key in _TOP_LEVEL:
-        if not isinstance(raw.get(key, {}), dict):
-            raise ConfigError(f"{path}: [{key}] must be a table")
-    from safecli.domains.registry import DOMAINS
-
-    for name in raw.get("domains", {}):
-        if name not in DOMAINS:
-            raise ConfigError(f"{path}: [domains.{name}]: unknown domain")
-    for name in raw.get("algos", {}):
-        if name not in ALGORITHMS:
-            raise ConfigError(f"{path}: [algos.{name}]: unknown algorithm")
-    presets = raw.get("presets", {})
-    if not presets:
-        raise ConfigError(f"{path}: no [presets.*] table")
-    for pname, preset in presets.items():
-        if not isinstance(preset, dict):
-            raise ConfigError(f"{path}: [presets.{pname}] must be a table")
-        bad = set(preset) - _PRESET_KEYS
-        if bad:
-            raise ConfigError(f"{path}: [presets.{pname}]: unknown key(s) {sorted(bad)}")
-        for name, layer in preset.get("domains", {}).items():
-            if name not in DOMAINS:
-                raise ConfigError(f"{path}: [presets.{pname}.domains.{name}]: unknown domain")
-            for algo in layer.get("algos", {}) if isinstance(layer, dict) else ():
-                if algo not in ALGORITHMS:
-                    where = f"[presets.{pname}.domains.{name}.algos.{algo}]"
-                    raise ConfigError(f"{path}: {where}: unknown algorithm")
-        for name in preset.get("algos", {}):
-            if name not in ALGORITHMS:
-                raise ConfigError(f"{path}: [presets.{pname}.algos.{name}]: unknown algorithm")
+    raw, origin = apply_overrides(raw, overrides or [])
+    where = f"{path}{origin}"
+    found = problems(raw)  # types, ranges, names: every table of the file at once
+    if found:
+        raise ConfigError(one_line(where, found))
+    presets = raw["presets"]
     exp = Experiments(
-        path=str(path),
+        path=where,
         defaults=raw.get("defaults", {}),
         domains=raw.get("domains", {}),
         algos=raw.get("algos", {}),
         presets=presets,
     )
-    # Check every combination now, so a bad key fails before anything is scheduled.
+    # What only the merged layers show (learning_starts < train_steps, simulator options):
+    # every combination now, so a bad key fails before anything is scheduled.
+    from safecli.domains.registry import DOMAINS
+
+    merged: list[str] = []
     for pname in presets:
         for env in DOMAINS:
-            exp.train_settings(env, pname)
-            for algo in ALGORITHMS:
-                exp.algo_settings(env, algo, pname)
+            for algo in (None, *ALGORITHMS):
+                try:
+                    if algo is None:
+                        exp.train_settings(env, pname)
+                    else:
+                        exp.algo_settings(env, algo, pname)
+                except ConfigError as e:
+                    merged.append(str(e).removeprefix(f"{where}: "))
+    if merged:
+        merged = list(dict.fromkeys(merged))
+        shown = merged[:3] + ([f"and {len(merged) - 3} more"] if len(merged) > 3 else [])
+        raise ConfigError(one_line(where, shown))
     return exp
 
 

@@ -73,6 +73,19 @@ def thetas(values: Sequence[float] | None, option: str) -> list[float] | None:
     return [float(t) for t in values]
 
 
+def theta_list(values: Sequence[str] | None, option: str) -> list[float] | None:
+    """θ values given as text, comma-separated or repeated (``--theta 0.9,0.99``)."""
+    if not values:
+        return None
+    out = []
+    for part in names(values, option):
+        try:
+            out.append(float(part))
+        except ValueError:
+            raise BadInput(f"{option}: {part!r} is not a number (θ in [0, 1])") from None
+    return out
+
+
 def choice(value: str, option: str, allowed: Iterable[str]) -> str:
     allowed = list(allowed)
     if value not in allowed:

@@ -111,6 +111,10 @@ def spoil(draw, command: str):
                 "options-key",
                 "db",
                 "executor",
+                "set-unknown",
+                "set-type",
+                "set-form",
+                "theta-word",
             ]
         )
     )
@@ -131,10 +135,10 @@ def spoil(draw, command: str):
     elif kind == "seeds":
         value = draw(st.one_of(st.integers(max_value=0), st.integers(1001, 10**15)))
         extra += ["--seeds", str(value)]
-    elif kind == "seed" and not sweep:
+    elif kind == "seed":
         value = draw(st.one_of(st.integers(max_value=-1), st.integers(2**32, 2**70)))
         extra += ["--seed", str(value)]
-    elif kind == "jobs" or kind == "seed":
+    elif kind == "jobs":
         value = draw(st.one_of(st.integers(max_value=0), st.integers(257, 10**12)))
         extra += ["--jobs", str(value)]
     elif kind == "theta":
@@ -184,10 +188,18 @@ def spoil(draw, command: str):
                 )
             )
         ]
-    elif kind == "executor" and not sweep:
+    elif kind == "executor":
         extra += ["--executor", draw(names.filter(lambda n: n not in ("local", "ray")))]
-    else:  # sweep-theta has no --executor: an option it does not know
-        extra += ["--executor", "local"]
+    elif kind == "set-unknown":  # --set is checked like the file: no such key
+        table = draw(st.sampled_from(["defaults", "domains.continuum", "algos.dqn"]))
+        extra += ["--set", f"{table}.zz_{draw(names).replace('-', '_')}=1"]
+    elif kind == "set-type":
+        key = draw(st.sampled_from(["defaults.lr", "domains.continuum.batch_size"]))
+        extra += ["--set", f"{key}={draw(st.sampled_from(['abc', 'true', '[1]', '-3']))}"]
+    elif kind == "set-form":
+        extra += ["--set", draw(st.sampled_from(["lr", "=1", "defaults..lr=1", ""]))]
+    else:  # theta-word: a θ that is not a number
+        extra += ["--theta", draw(st.sampled_from(["high", "0.9,x", ",", "1e"]))]
     return set_, extra, files, cfg
 
 

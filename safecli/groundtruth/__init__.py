@@ -23,6 +23,15 @@ def has_ground_truth(domain: str) -> bool:
     return importlib.util.find_spec(module) is not None
 
 
+def is_solved(domain: str, cache_dir: str | Path) -> bool:
+    """Is the default model's solution already cached (so loading it is quick)? True for
+    a domain without a model: there is nothing to solve."""
+    if not has_ground_truth(domain):
+        return True
+    module = importlib.import_module(SOLVERS[domain].partition(":")[0])
+    return getattr(module, f"{domain}_cache_path")(cache_dir).exists()
+
+
 def load_or_solve(domain: str, cache_dir: str | Path = "results", **params: Any) -> GroundTruth:
     """Solve the domain's model (or load the cached solution)."""
     if not has_ground_truth(domain):

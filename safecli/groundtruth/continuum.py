@@ -52,6 +52,7 @@ from safecli.domains.continuum import (
     WORLD,
     disc_index,
 )
+from safecli.groundtruth import progress
 from safecli.groundtruth.base import GroundTruth, cache_file, load_arrays, save_arrays
 
 N_ACTIONS = len(ACTION_VECTORS)
@@ -159,6 +160,7 @@ def _iterate(
     n_points = op.continuation.shape[1]
     v = np.zeros(n_points)
     for sweep in range(1, max_sweeps + 1):
+        progress.report("continuum", sweep - 1, max_sweeps)  # the most it may take
         q = immediate + gamma * (op.continuation @ v)
         v_new = q.reshape(n_points, N_ACTIONS).max(axis=1)
         delta = np.abs(v_new - v).max()
@@ -255,6 +257,15 @@ def solve_continuum(**params: Any) -> ContinuumSolution:
         "start_estimate": f"deterministic {model.start_grid}x{model.start_grid} cell centres",
     }
     return sol
+
+
+def continuum_cache_path(
+    cache_dir: str | Path, grid: int = 30, nodes: int = 7, **params: Any
+) -> Path:
+    """Where `load_or_solve_continuum` keeps the solution of these parameters."""
+    return cache_file(
+        cache_dir, "continuum", ContinuumModel(grid=grid, nodes=nodes, **params).params()
+    )
 
 
 def load_or_solve_continuum(

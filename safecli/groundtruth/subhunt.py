@@ -55,6 +55,7 @@ from safecli.domains.subhunt import (
     start_states,
     state_index,
 )
+from safecli.groundtruth import progress
 from safecli.groundtruth.base import GroundTruth, cache_file, load_arrays, save_arrays
 
 N_ACTIONS = 6
@@ -201,6 +202,7 @@ def _value_iteration(model: SubHuntModel, kill_value: float, gamma: float):
     p_kill, escape = _grids(model)
     v = np.zeros((2, 4, s, s, s, s))
     for sweep in range(1, 10 * s + 1):
+        progress.report("subhunt", sweep - 1, 10 * s)  # the most sweeps it may take
         q = _sweep(v, model, p_kill, escape, kill_value, gamma)
         v_new = q.max(axis=0)
         if np.array_equal(v_new, v):
@@ -295,6 +297,11 @@ def solve_subhunt(**params: Any) -> SubHuntSolution:
     }
     meta = {"params": model.params(), "summary": summary, "solve_seconds": solve_seconds}
     return SubHuntSolution(model, q_table, p_safe_table, reachable, meta)
+
+
+def subhunt_cache_path(cache_dir: str | Path, **params: Any) -> Path:
+    """Where `load_or_solve_subhunt` keeps the solution of these parameters."""
+    return cache_file(cache_dir, "subhunt", SubHuntModel(**params).params())
 
 
 def load_or_solve_subhunt(cache_dir: str | Path = "results", **params: Any) -> SubHuntSolution:

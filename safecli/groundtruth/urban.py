@@ -126,6 +126,7 @@ from safecli.domains.urban_geometry import (
     pose,
     rect_overlap,
 )
+from safecli.groundtruth import progress
 from safecli.groundtruth.base import GroundTruth, cache_file, load_arrays, save_arrays
 
 N_ACTIONS = len(EGO_ACCELS)
@@ -511,7 +512,8 @@ def value_iteration(
     u_all = torch.zeros(cp, n_e)  # car- and pedestrian-propagated V of the solved blocks
     q_all = torch.empty(cp, n_a, n_e)
     sweeps, worst = [], 0.0
-    for blk in reversed(ops.blocks):
+    for k, blk in enumerate(reversed(ops.blocks)):
+        progress.report("urban", k, len(ops.blocks))
         lo, here = blk.lo, slice(blk.lo, blk.lo + n_j)
         q_ahead = torch.zeros(cp, n_a * n_j)
         if blk.hi > lo + n_j:
@@ -545,6 +547,7 @@ def value_iteration(
         q_all[:, :, here] = q
         w_all[:, here] = torch.sparse.mm(ops.ped, v)
         u_all[:, here] = torch.sparse.mm(ops.car, w_all[:, here])
+    progress.report("urban", len(ops.blocks), len(ops.blocks))
     return q_all.view(n_c, n_p, n_a, n_e), sweeps[::-1], worst
 
 
@@ -690,6 +693,11 @@ def solve_urban(threads: int = 1, **params: Any) -> UrbanVIMask:
         },
     }
     return UrbanVIMask(model, q.numpy(), meta)
+
+
+def urban_cache_path(cache_dir: str | Path, resolution: float = 2.0, **params: Any) -> Path:
+    """Where `load_or_solve_urban` keeps the mask of these parameters."""
+    return cache_file(cache_dir, "urban", UrbanModel(resolution=resolution, **params).params())
 
 
 def load_or_solve_urban(

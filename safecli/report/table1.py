@@ -36,6 +36,9 @@ from safecli.store.queries import metrics_frame, runs_frame
 
 ALGO_ORDER = ["dqn", "two-dqn", "joint-dqn", "vi-dqn", "tabular-safety"]
 ENV_ORDER = ["subhunt", "continuum", "navigation", "urban", "highway"]
+# Shown beside Table 1, not in it: the tabular learner checks Theorem 1 on Sub Hunt, it is
+# not a deep-RL competitor (its rows stay in the JSON and CSV).
+NOT_COMPETING = ("tabular-safety",)
 
 
 DEPLOY_PHASES = {"last": "final", "best": "final_best"}
@@ -166,6 +169,8 @@ def to_markdown(df: pd.DataFrame) -> str:
         return "Table 1: no finished runs in this database yet."
     out = []
     for preset, p in df.groupby("preset", sort=False):
+        aside = p[p["algo"].isin(NOT_COMPETING)]
+        p = p[~p["algo"].isin(NOT_COMPETING)]
         algos = [a for a in ALGO_ORDER if a in set(p["algo"])]
         best = " (best checkpoint deployed)" if p["deploy"].iloc[0] == "best" else ""
         out.append(f"### Table 1 — preset `{preset}`{best}\n")
@@ -200,6 +205,8 @@ def to_markdown(df: pd.DataFrame) -> str:
         thetas = sorted({f"{r.algo} θ = {r.theta:g}" for r in p.itertuples() if _has(r.theta)})
         if thetas:
             out.append("\nMasked algorithms at " + "; ".join(thetas) + ".")
+        if not aside.empty:
+            out.append("\n" + aside_note(aside))
         failed = [
             f"{r.env}/{r.algo}: runs {', '.join(map(str, r.failed_other_config))}"
             for r in p.itertuples()
@@ -219,6 +226,20 @@ def to_markdown(df: pd.DataFrame) -> str:
         "to DQN (same seeds), its one-sided test and the probability of improvement."
     )
     return "\n".join(out)
+
+
+def aside_note(aside: pd.DataFrame) -> str:
+    """The non-competing learners' numbers, as a sentence below the table."""
+    cells = [
+        f"{r.algo} on {r.env}: return {_fmt(r.return_mean, r.return_ci, 3, r.seeds)}, "
+        f"unsafe {_fmt(r.unsafe_pct, r.unsafe_ci, 2, r.seeds)} % ({r.seeds} seeds)"
+        + (" (partial)" if r.partial else "")
+        for r in aside.itertuples()
+    ]
+    return (
+        "Not a competitor, shown apart (tabular Q-learning of P_safe, the check of "
+        "Theorem 1): " + "; ".join(cells) + "."
+    )
 
 
 JSON_KEYS = [

@@ -40,12 +40,21 @@ def measured_rates(engine) -> dict[str, tuple[float, int]]:
     return {env: (float(r.median()), int(r.size)) for env, r in rates}
 
 
-def describe_plan(jobs: list[Job], engine, workers: int = 1) -> str:
-    """The plan's lines; ``engine`` None: no database yet, so every run is still to do."""
+# Seconds of a value-iteration solve on the reference machine (Sub Hunt 8.5 s and
+# Continuum World 4.4 s as recorded in their caches; Urban 117 s, docs/STRONG_URBAN.md),
+# added once per domain whose VI-DQN jobs need a mask that is not cached yet.
+VI_SOLVE_SECONDS = {"subhunt": 10.0, "continuum": 5.0, "urban": 120.0}
+NEEDS_VI = ("vi-dqn", "tabular-safety")  # the mask, or the exact P_safe it is scored on
+
+
+def plan(jobs: list[Job], engine, workers: int = 1) -> dict:
+    """The plan as data (``--dry-run --json``): per job the seeds to run, their env steps
+    and projected seconds; the value-iteration solves still to do; totals; the rates used.
+    ``engine`` None: no database yet, so every run is still to do."""
+    from safecli.groundtruth import is_solved
+
     measured = measured_rates(engine)
-    lines = []
-    total_seconds = longest = 0.0
-    sources = {}
+    rows, sources, solves = [], {}, {}
     for job in jobs:
         env = job.spec.env
         done = set() if engine is None else finished_seeds(engine, job.spec.config_hash)
@@ -57,13 +66,53 @@ def describe_plan(jobs: list[Job], engine, workers: int = 1) -> str:
         else:
             rate = DEFAULT_STEPS_PER_SECOND.get(env, FALLBACK_STEPS_PER_SECOND)
             sources[env] = f"{env}: {rate:.0f} steps/s, the reference machine's (none run here)"
-        seconds = steps / rate
-        total_seconds += seconds
-        longest = max(longest, seconds)
-        lines.append(f"{job.label}: {len(todo)} to run, {steps} env steps, ~{seconds / 60:.1f} min")
-    lines.append(f"projected: ~{total_seconds / 60:.1f} min on one core")
+        needs_solve = todo and job.spec.algo in NEEDS_VI and env not in solves
+        if needs_solve and not is_solved(env, job.results_dir):
+            solves[env] = VI_SOLVE_SECONDS.get(env, 60.0)
+        rows.append(
+            {
+                "label": job.label,
+                "env": env,
+                "algo": job.spec.algo,
+                "theta": job.spec.theta,
+                "preset": job.spec.preset,
+                "config_hash": job.spec.config_hash,
+                "seeds": list(job.seeds),
+                "seeds_to_run": todo,
+                "env_steps": steps,
+                "seconds": steps / rate,
+            }
+        )
+    # Solves run first, one after another, in the command's own process.
+    solve_total = sum(solves.values())
+    total = solve_total + sum(r["seconds"] for r in rows)
+    longest = max((r["seconds"] for r in rows), default=0.0)
+    parallel = solve_total + max(sum(r["seconds"] for r in rows) / workers, longest)
+    return {
+        "jobs": rows,
+        "vi_solves": [{"env": e, "seconds": t} for e, t in solves.items()],
+        "runs_to_run": sum(len(r["seeds_to_run"]) for r in rows),
+        "seconds_one_core": total,
+        "workers": workers,
+        "seconds_parallel": parallel if workers > 1 else total,
+        "rates": list(sources.values()),
+    }
+
+
+def describe_plan(jobs: list[Job], engine, workers: int = 1) -> str:
+    """The plan's lines, for a person."""
+    p = plan(jobs, engine, workers)
+    lines = [
+        f"{r['label']}: {len(r['seeds_to_run'])} to run, {r['env_steps']} env steps, "
+        f"~{r['seconds'] / 60:.1f} min"
+        for r in p["jobs"]
+    ]
+    lines += [
+        f"value iteration for {s['env']} (not cached yet): ~{s['seconds'] / 60:.1f} min"
+        for s in p["vi_solves"]
+    ]
+    lines.append(f"projected: ~{p['seconds_one_core'] / 60:.1f} min on one core")
     if workers > 1:  # a job uses one core: the longest job bounds the parallel time
-        parallel = max(total_seconds / workers, longest)
-        lines.append(f"  with {workers} jobs in parallel: ~{parallel / 60:.1f} min")
-    lines.extend(f"  rate {text}" for text in sources.values())
+        lines.append(f"  with {workers} jobs in parallel: ~{p['seconds_parallel'] / 60:.1f} min")
+    lines.extend(f"  rate {text}" for text in p["rates"])
     return "\n".join(lines)

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import Progress
 from sqlalchemy import Engine, select
 from sqlalchemy.orm import Session
 
@@ -64,15 +64,32 @@ def run_local(
     return _with_progress(jobs, engine, console, show_progress, pool_run)
 
 
+def progress_columns() -> tuple:
+    """The progress bar's columns: label, bar, count, elapsed, and the time remaining."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("eta"),
+        TimeRemainingColumn(),
+    )
+
+
 def _with_progress(jobs, engine, console, show, body: Callable[[], list[JobOutcome]]):
     if not show:
         return body()
     console = console or Console(stderr=True)
     progress = Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
+        *progress_columns(),
         console=console,
         transient=False,
     )

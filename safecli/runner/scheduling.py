@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
-import typer
 from rich.console import Console
 
 from safecli.config import RunSpec
-from safecli.runner.executor import plan_jobs, run_local
+from safecli.runner.executor import plan_jobs, progress_columns, run_local
 from safecli.runner.job import Job, stage1_key
 from safecli.store.engine import make_engine, mask_url, resolve_url
 
@@ -70,6 +70,65 @@ def plan_engine(url: str):
     return engine
 
 
+@dataclass
+class RunResult:
+    """What a training command did: the exit code, and per job what was trained, skipped
+    or failed with the run ids and the configuration hash (``run --json``); for a dry run,
+    the plan instead (`safecli.runner.estimate.plan`) and its text."""
+
+    code: int
+    jobs: list[dict] = field(default_factory=list)
+    plan: dict | None = None
+    plan_text: str | None = None
+
+    def summary(self) -> dict:
+        if self.plan is not None:
+            return {"dry_run": True, **self.plan}
+        count = lambda key: sum(len(j[key]) for j in self.jobs)  # noqa: E731
+        return {
+            "dry_run": False,
+            "trained": count("trained_seeds"),
+            "skipped": count("skipped_seeds"),
+            "failed": sum(1 for j in self.jobs if j["error"]),
+            "jobs": self.jobs,
+        }
+
+
+def solve_masks_first(planned: list[Job], engine, console: Console, show: bool) -> None:
+    """Solve (and cache) the value iteration each job to run needs, here, one domain at a
+    time and with a progress bar, before any job starts: parallel jobs then load the
+    cache instead of each solving it silently."""
+    from safecli.groundtruth import has_ground_truth, is_solved, load_or_solve
+    from safecli.groundtruth.progress import reporting
+    from safecli.runner.estimate import NEEDS_VI
+    from safecli.store.runs import finished_seeds
+
+    envs = []
+    for job in planned:
+        env, results = job.spec.env, job.results_dir
+        if job.spec.algo not in NEEDS_VI or env in envs or not has_ground_truth(env):
+            continue
+        if set(job.seeds) <= set(finished_seeds(engine, job.spec.config_hash)):
+            continue
+        if not is_solved(env, results):
+            envs.append(env)
+    for env in envs:
+        if not show:
+            load_or_solve(env, planned[0].results_dir)
+            continue
+        from rich.progress import Progress
+
+        with Progress(*progress_columns(), console=console) as bar:
+            task = bar.add_task(f"{env}: value iteration", total=None)
+
+            def tick(_domain: str, done: int, total: int, bar=bar, task=task) -> None:
+                bar.update(task, completed=done, total=total)
+
+            with reporting(tick):
+                load_or_solve(env, planned[0].results_dir)
+            bar.update(task, completed=bar.tasks[0].total or 1, total=bar.tasks[0].total or 1)
+
+
 def run_specs(
     specs: list[RunSpec],
     *,
@@ -82,8 +141,9 @@ def run_specs(
     address: str | None,
     dry_run: bool,
     quiet: bool,
-) -> int:
-    """Run every spec for its seeds; return the process exit code (1 if any job failed)."""
+) -> RunResult:
+    """Run every spec for its seeds; the result's code is the process exit code (1 if any
+    job failed). Everything shown goes to stderr; the caller prints the result."""
     console = Console(stderr=True)
     url = resolve_url(db)
     # Fails here, before any work, if the store is unusable; a dry run creates nothing.
@@ -93,14 +153,19 @@ def run_specs(
         seeds = seeds_for(spec, n_seeds, seeds_override)
         planned.extend(plan_jobs([spec], seeds, url, results_dir))
     if dry_run:
-        from safecli.runner.estimate import describe_plan
+        from safecli.runner.estimate import describe_plan, plan
 
-        typer.echo(describe_plan(planned, engine, workers=jobs))
+        result = RunResult(
+            0,
+            plan=plan(planned, engine, workers=jobs),
+            plan_text=describe_plan(planned, engine, jobs),
+        )
         if engine is not None:
             engine.dispose()
-        return 0
+        return result
     if not quiet:
         console.print(f"[bold]safecli[/]: {len(planned)} job(s) → {mask_url(url)}")
+    solve_masks_first(planned, engine, console, show=not quiet)
     outcomes = []
     for wave in stage1_waves(planned):
         if executor == "ray":
@@ -120,5 +185,34 @@ def run_specs(
         console.print(f"trained {trained} run(s), skipped {skipped} already finished or taken")
     for o in failed:
         console.print(f"[red]failed[/]: {o.label}: {o.error}")
+    rows = job_rows(planned, outcomes, engine)
     engine.dispose()
-    return 1 if failed else 0
+    return RunResult(1 if failed else 0, jobs=rows)
+
+
+def job_rows(planned: list[Job], outcomes: list, engine) -> list[dict]:
+    """Per planned job: its cell, configuration hash, run ids by seed, what happened."""
+    from safecli.store.queries import runs_frame
+
+    by_label = {o.label: o for o in outcomes}
+    df = runs_frame(engine)
+    rows = []
+    for job in planned:
+        o = by_label.get(job.label)
+        mine = df
+        if not df.empty:
+            mine = df[(df["config_hash"] == job.spec.config_hash) & df["seed"].isin(job.seeds)]
+        rows.append(
+            {
+                "env": job.spec.env,
+                "algo": job.spec.algo,
+                "theta": job.spec.theta,
+                "preset": job.spec.preset,
+                "config_hash": job.spec.config_hash,
+                "run_ids": {int(r.seed): int(r.run_id) for r in mine.itertuples()},
+                "trained_seeds": [] if o is None or o.error else list(o.trained_seeds),
+                "skipped_seeds": [] if o is None else list(o.skipped_seeds),
+                "error": None if o is None else o.error,
+            }
+        )
+    return rows

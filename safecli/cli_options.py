@@ -1,0 +1,134 @@
+"""The command line's shared options, defined once (Typer's ``Annotated`` form).
+
+``run`` and ``sweep-theta`` take the same training option set (`TrainingOptions`), so
+their names, help texts and defaults cannot drift apart; every command takes `DbOption`
+and `ConfigOption`. A cli-side module: only the CLI imports Typer.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+# Help texts are plain text: Typer's rich markup would eat anything in [brackets].
+DbOption = Annotated[
+    str | None,
+    typer.Option(
+        "--db",
+        envvar="SAFECLI_DB",
+        show_envvar=True,
+        help="SQLAlchemy URL of the result store (default: sqlite:///results/safecli.db).",
+        show_default=False,
+    ),
+]
+ConfigOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--config",
+        help="experiments.toml to use (default: ./experiments.toml, else the packaged one).",
+        show_default=False,
+    ),
+]
+JsonOption = Annotated[
+    bool, typer.Option("--json", help="Machine-readable JSON on stdout (notes stay on stderr).")
+]
+
+# ---- the training option set of `run` and `sweep-theta` ----------------------------------
+EnvsOption = Annotated[
+    list[str],
+    typer.Option("--env", help="Domain(s), comma-separated, or 'all'."),
+]
+AlgosOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--algo",
+        "--algos",
+        help="Algorithm(s), comma-separated, or 'all' (run: all; sweep-theta: dqn,vi-dqn,two-dqn).",
+        show_default=False,
+    ),
+]
+ThetasOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--theta",
+        "--thetas",
+        help="Safety threshold(s) θ in [0, 1] for masked algorithms, comma-separated or "
+        "repeated (run: the config's list; sweep-theta: 0.95,0.96,0.97,0.98,0.99).",
+        show_default=False,
+    ),
+]
+SeedsOption = Annotated[
+    int | None,
+    typer.Option(
+        "--seeds", help="Number of seeds 0..N-1 (default: the config's).", show_default=False
+    ),
+]
+SeedOption = Annotated[
+    list[int] | None,
+    typer.Option("--seed", help="Run exactly these seed(s) (repeatable).", show_default=False),
+]
+PresetOption = Annotated[str, typer.Option("--preset", help="Preset of experiments.toml.")]
+JobsOption = Annotated[int, typer.Option("--jobs", "-j", help="Jobs in parallel.")]
+ExecutorOption = Annotated[
+    str, typer.Option("--executor", help="Where jobs run: local (processes) or ray.")
+]
+AddressOption = Annotated[
+    str | None,
+    typer.Option("--address", help="Ray cluster address (--executor ray).", show_default=False),
+]
+DryRunOption = Annotated[
+    bool, typer.Option("--dry-run", help="List the runs and the projected time; train nothing.")
+]
+QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")]
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        help="Override a setting of experiments.toml, KEY=VALUE with KEY its dotted path "
+        "(e.g. domains.urban.lr=5e-4, defaults.train_steps=1000, "
+        "presets.quick.algos.two-dqn.stage1_steps=500); repeatable; part of the runs' "
+        "identity.",
+        show_default=False,
+    ),
+]
+
+
+# ---- --version ------------------------------------------------------------------------------
+def version_text() -> str:
+    """``safecli X.Y.Z``, with the git commit when the package runs from a checkout."""
+    from safecli import __version__
+
+    root = Path(__file__).resolve().parents[1]
+    commit = None
+    if (root / ".git").exists():  # a checkout, not an installed wheel inside another repo
+        try:
+            res = subprocess.run(
+                ["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"],
+                capture_output=True,
+                text=True,
+                timeout=10,
+            )
+            commit = res.stdout.strip() if res.returncode == 0 else None
+        except (OSError, subprocess.SubprocessError):
+            commit = None
+    return f"safecli {__version__}" + (f" (git {commit})" if commit else "")
+
+
+def _show_version(value: bool) -> None:
+    if value:
+        typer.echo(version_text())
+        raise typer.Exit()
+
+
+VersionOption = Annotated[
+    bool,
+    typer.Option(
+        "--version",
+        callback=_show_version,
+        is_eager=True,
+        help="Print the version (and git commit) and exit.",
+    ),
+]

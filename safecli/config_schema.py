@@ -1,0 +1,235 @@
+"""The shape of experiments.toml as pydantic models, built from the settings dataclasses.
+
+Every table of the file — ``[defaults]``, ``[domains.D]``, ``[algos.A]``,
+``[presets.P.…]`` — is a partial layer of `TrainSettings` or `AlgoSettings`: the same
+fields, each optional, with its type, range and choices. Validating the raw file against
+`file_model()` finds every problem at once and names the table it really is in (not the
+merged layer it ends up in); `check_file` turns pydantic's errors into one line. The same
+models give the JSON schema editors use to complete the file (`json_schema`, committed as
+``experiments.schema.json``). Validation only checks: the raw values are what the
+dataclasses are built from, so run identities do not change.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import types
+import typing
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
+
+from safecli import config as cfg
+
+STRICT = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
+
+_POSITIVE = {"gt": 0}
+_UNIT = {"ge": 0.0, "le": 1.0}
+# Ranges of single fields (what the dataclasses' validate() also checks on merged layers).
+RANGES: dict[str, dict[str, float]] = {
+    **dict.fromkeys(
+        (
+            "lr",
+            "batch_size",
+            "buffer_size",
+            "train_freq",
+            "target_update",
+            "train_steps",
+            "checkpoint_every",
+            "eval_episodes",
+            "final_episodes",
+            "seeds",
+            "grad_clip",
+            "reward_scale",
+            "n_envs",
+        ),
+        _POSITIVE,
+    ),
+    **dict.fromkeys(
+        (
+            "eps_start",
+            "eps_end",
+            "eps_fraction",
+            "per_alpha",
+            "per_beta",
+            "safety_eps_end",
+            "safety_eps_fraction",
+            "beta_fraction",
+            "gamma_safe_fraction",
+            "stage1_theta",
+        ),
+        _UNIT,
+    ),
+    "learning_starts": {"ge": 0},
+    "stage1_steps": {"ge": 0},
+    "lambda_safe": {"ge": 0},
+    "gamma": {"gt": 0.0, "le": 1.0},
+    "omega": {"gt": 0.5, "le": 1.0},
+}
+ITEM_RANGES = {"hidden": _POSITIVE, "thetas": _UNIT}
+NON_EMPTY = ("hidden",)
+CHOICES = {
+    "safety_loss": cfg.SAFETY_LOSSES,
+    "stage1_behaviour": cfg.STAGE1_BEHAVIOURS,
+    "safety_horizon": cfg.SAFETY_HORIZONS,
+    "mask_rule": cfg.MASK_RULES,
+}
+THETA_FIELDS = ("thetas", "stage1_theta")
+
+
+def _field_type(name: str, annotation: Any) -> Any:
+    """A dataclass field's annotation as the file writes it (lists, not tuples)."""
+    if name in CHOICES:
+        return Literal[tuple(CHOICES[name])]
+    args = typing.get_args(annotation)
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        annotation = next(a for a in args if a is not type(None))  # TOML has no null
+        args = typing.get_args(annotation)
+    if typing.get_origin(annotation) is tuple:
+        item = Annotated[args[0], Field(**ITEM_RANGES.get(name, {}))]
+        length = {"min_length": 1} if name in NON_EMPTY else {}
+        return Annotated[list[item], Field(**length)]
+    if name in RANGES:
+        return Annotated[annotation, Field(**RANGES[name])]
+    return annotation
+
+
+def layer_model(cls: type, title: str, **extra: Any) -> type[BaseModel]:
+    """A partial layer of dataclass ``cls``: every field optional, its default shown."""
+    hints = typing.get_type_hints(cls)
+    fields: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        shown = list(default) if isinstance(default, tuple) else default
+        extra_schema = {} if shown is None else {"default": shown}
+        fields[f.name] = (
+            _field_type(f.name, hints[f.name]),
+            Field(None, json_schema_extra=extra_schema),
+        )
+    return create_model(title, __config__=STRICT, **fields, **extra)
+
+
+def _named_table(title: str, names: typing.Iterable[str], model: type[BaseModel]):
+    """A table whose keys are known names (domains, algorithms), each a ``model``."""
+    fields = {n.replace("-", "_"): (model, Field(None, alias=n)) for n in names}
+    return create_model(title, __config__=STRICT, **fields)
+
+
+@functools.cache
+def file_model() -> type[BaseModel]:
+    from safecli.domains.registry import DOMAINS
+
+    train = layer_model(cfg.TrainSettings, "TrainLayer")
+    algo = layer_model(cfg.AlgoSettings, "AlgoLayer")
+    algos = _named_table("Algorithms", cfg.ALGORITHMS, algo)
+    domain = layer_model(cfg.TrainSettings, "DomainLayer", algos=(algos, None))
+    domains = _named_table("Domains", DOMAINS, domain)
+    preset = create_model(
+        "Preset",
+        __config__=STRICT,
+        description=(str, None),
+        defaults=(train, None),
+        domains=(domains, None),
+        algos=(algos, None),
+    )
+    return create_model(
+        "ExperimentsFile",
+        __config__=STRICT,
+        defaults=(train, None),
+        domains=(domains, None),
+        algos=(algos, None),
+        presets=(Annotated[dict[str, preset], Field(min_length=1)], ...),
+    )
+
+
+def json_schema() -> dict[str, Any]:
+    schema = file_model().model_json_schema(by_alias=True)
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "safecli experiments.toml",
+        "description": "Per-domain, per-algorithm and per-preset settings of safecli "
+        "(generated by `safecli config schema`).",
+        **{k: v for k, v in schema.items() if k != "title"},
+    }
+
+
+# ---- errors -------------------------------------------------------------------------------
+_EXPECTED = {
+    "int_type": "an integer",
+    "float_type": "a number",
+    "bool_type": "true or false",
+    "string_type": "a string",
+    "list_type": "a list",
+    "dict_type": "a table",
+    "model_type": "a table",
+    "model_attributes_type": "a table",
+}
+_BOUNDS = {
+    "greater_than": (">", "gt"),
+    "greater_than_equal": (">=", "ge"),
+    "less_than": ("<", "lt"),
+    "less_than_equal": ("<=", "le"),
+}
+
+
+def _split(loc: tuple, raw: dict) -> tuple[str, str]:
+    """(table, key) of an error location: tables are the leading parts that are tables in
+    the file; the rest is the key (``hidden[0]`` for a list item)."""
+    node, table = raw, []
+    parts = list(loc)
+    while len(parts) > 1 and isinstance(node, dict) and isinstance(node.get(parts[0]), dict):
+        node = node[parts[0]]
+        table.append(str(parts.pop(0)))
+    key = str(parts[0]) + "".join(f"[{p}]" for p in parts[1:])
+    return ".".join(table), key
+
+
+def _message(err: dict, raw: dict) -> str:
+    table, key = _split(err["loc"], raw)
+    name = key.split("[")[0]
+    where = f"[{table}] {key}" if table else key
+    kind, value = err["type"], err.get("input")
+    if kind == "extra_forbidden":
+        parent = table.rsplit(".", 1)[-1] if table else ""
+        if parent == "domains":
+            return f"[{table}.{key}]: unknown domain"
+        if parent == "algos":
+            return f"[{table}.{key}]: unknown algorithm"
+        if not table:
+            return f"unknown top-level table [{key}]"
+        return f"[{table}]: unknown key {key!r}"
+    if kind == "missing":
+        return f"no [{key}.*] table"
+    if name in THETA_FIELDS and kind in _BOUNDS | {"finite_number": 0}:
+        return f"{where}: θ must be in [0, 1], got {value}"
+    if kind in _BOUNDS:
+        op, ctx_key = _BOUNDS[kind]
+        return f"{where} must be {op} {err['ctx'][ctx_key]}, got {value}"
+    if kind == "finite_number":
+        return f"{where} must be a finite number, got {value}"
+    if kind == "literal_error":
+        return f"{where} must be one of {', '.join(CHOICES.get(name, ()))}, got {value!r}"
+    if kind == "too_short":
+        if table and not name:
+            return f"{where} must not be empty"
+        return f"{where} must be a non-empty list"
+    if kind in _EXPECTED:
+        return f"{where} has the wrong type: expected {_EXPECTED[kind]}, got {value!r}"
+    return f"{where}: {err['msg']}"
+
+
+def problems(raw: dict) -> list[str]:
+    """Every problem of a parsed file, one short sentence each (empty when it is fine)."""
+    try:
+        file_model().model_validate(raw)
+    except ValidationError as e:
+        return list(dict.fromkeys(_message(err, raw) for err in e.errors()))
+    return []
+
+
+def one_line(path: str, found: list[str]) -> str:
+    """All of a file's problems in one line (the bad-input rule: one line on stderr)."""
+    if len(found) == 1:
+        return f"{path}: {found[0]}"
+    return f"{path}: {len(found)} problems: " + "; ".join(found)
