@@ -251,7 +251,7 @@ def _train(
         executor=executor,
         address=address,
         dry_run=dry_run,
-        quiet=quiet or as_json,
+        quiet=quiet,  # progress goes to stderr: --json keeps stdout clean anyway
     )
     if as_json:
         _echo_json(result.summary())
@@ -351,7 +351,7 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
 
 
 # Reports whose printed text is the result itself (stdout); the rest print notes (stderr).
-CONTENT_REPORTS = ("table1", "aggregate", "claims")
+CONTENT_REPORTS = ("table1", "aggregate", "claims", "all")
 
 
 class ReportFormat(StrEnum):
@@ -462,7 +462,7 @@ def report(
         raise UsageError(str(e.args[0])) from None
     target = out or reports_dir_for(db)
     if as_json:  # stdout: the JSON alone; what the report says goes to stderr
-        if printed and name not in CONTENT_REPORTS:
+        if printed:
             typer.echo(printed, err=True)
         _echo_json({"report": name, "out": str(target), "files": [str(f) for f in files]})
         return
@@ -471,8 +471,18 @@ def report(
 
         print_table1(engine, _stdout_console(), deploy.value)  # md when piped or asked for
     elif printed:
-        # A table's text is the output (`--format csv > t.csv`); a figure's lines are notes.
-        typer.echo(printed, err=name not in CONTENT_REPORTS)
+        # A table's text is the output (`--format csv > t.csv`); the lines naming what was
+        # written, and a figure's lines, are notes.
+        marker = f"\n\n{'table1' if name == 'all' else name}: wrote "
+        content, sep, notes = printed.partition(marker)
+        if name not in CONTENT_REPORTS:
+            content, notes = "", printed
+        elif sep:
+            notes = marker.strip("\n") + notes
+        if content:
+            typer.echo(content)
+        if notes:
+            typer.echo(notes, err=True)
     for f in files:
         typer.echo(f"safecli: wrote {f}", err=True)
 

@@ -261,8 +261,9 @@ def test_unsafe_percentage_leaves_out_episodes_started_terminal():
 def test_every_report_runs_on_an_empty_database(empty_db, tmp_path):
     done = safecli("report", "all", "--db", empty_db, "--out", str(tmp_path))
     assert done.returncode == 0, done.stderr
-    assert "no finished runs" in done.stdout
-    assert "no Sub Hunt runs in this database" in done.stdout
+    assert "no finished runs" in done.stdout  # the table is the output
+    assert "no Sub Hunt runs in this database" in done.stderr  # a figure's note
+    assert "wrote" not in done.stdout
     for fig in FIGURES:
         assert (tmp_path / f"{fig}.png").is_file()
     assert json.loads((tmp_path / "fig5.json").read_text())["algos"] == {}
