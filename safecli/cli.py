@@ -252,6 +252,7 @@ def _train(
         address=address,
         dry_run=dry_run,
         quiet=quiet,  # progress goes to stderr: --json keeps stdout clean anyway
+        with_run_ids=as_json,
     )
     if as_json:
         _echo_json(result.summary())

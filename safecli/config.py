@@ -3,9 +3,11 @@
 Layers (later wins): ``[defaults]`` → ``[domains.D]`` → ``[presets.P.defaults]`` →
 ``[presets.P.domains.D]``; algorithm knobs: ``[algos.A]`` → ``[domains.D.algos.A]`` →
 ``[presets.P.algos.A]`` → ``[presets.P.domains.D.algos.A]`` (a preset's knobs win over a
-domain's, so a budget preset like ``quick`` is quick on every domain). Every key is
-checked against the dataclass fields below: an unknown key or a value of the wrong type
-raises `ConfigError` naming the key and the file.
+domain's, so a budget preset like ``quick`` is quick on every domain). Every table is
+checked against the dataclass fields below through pydantic (safecli.config_schema): an
+unknown key, a value of the wrong type or out of range raises `ConfigError` naming every
+such problem of the file, each with its table; ``--set`` overrides
+(safecli.config_overrides) are checked the same way.
 """
 
 from __future__ import annotations

@@ -141,6 +141,7 @@ def run_specs(
     address: str | None,
     dry_run: bool,
     quiet: bool,
+    with_run_ids: bool = False,
 ) -> RunResult:
     """Run every spec for its seeds; the result's code is the process exit code (1 if any
     job failed). Everything shown goes to stderr; the caller prints the result."""
@@ -185,23 +186,31 @@ def run_specs(
         console.print(f"trained {trained} run(s), skipped {skipped} already finished or taken")
     for o in failed:
         console.print(f"[red]failed[/]: {o.label}: {o.error}")
-    rows = job_rows(planned, outcomes, engine)
+    rows = job_rows(planned, outcomes, engine if with_run_ids else None)
     engine.dispose()
     return RunResult(1 if failed else 0, jobs=rows)
 
 
 def job_rows(planned: list[Job], outcomes: list, engine) -> list[dict]:
-    """Per planned job: its cell, configuration hash, run ids by seed, what happened."""
+    """Per planned job: its cell, configuration hash, what happened, and (``engine`` given)
+    the run id of each seed, read back from the store: left out (None) when the store
+    cannot answer, e.g. after the failure that failed the job."""
     from safecli.store.queries import runs_frame
 
     by_label = {o.label: o for o in outcomes}
-    df = runs_frame(engine)
+    df = None
+    if engine is not None:
+        try:
+            df = runs_frame(engine)
+        except Exception:  # a summary must never turn a finished command into an error
+            df = None
     rows = []
     for job in planned:
         o = by_label.get(job.label)
-        mine = df
-        if not df.empty:
-            mine = df[(df["config_hash"] == job.spec.config_hash) & df["seed"].isin(job.seeds)]
+        ids = None
+        if df is not None:
+            mine = df if df.empty else df[df["config_hash"] == job.spec.config_hash]
+            ids = {int(r.seed): int(r.run_id) for r in mine.itertuples() if r.seed in job.seeds}
         rows.append(
             {
                 "env": job.spec.env,
@@ -209,7 +218,7 @@ def job_rows(planned: list[Job], outcomes: list, engine) -> list[dict]:
                 "theta": job.spec.theta,
                 "preset": job.spec.preset,
                 "config_hash": job.spec.config_hash,
-                "run_ids": {int(r.seed): int(r.run_id) for r in mine.itertuples()},
+                "run_ids": ids,
                 "trained_seeds": [] if o is None or o.error else list(o.trained_seeds),
                 "skipped_seeds": [] if o is None else list(o.skipped_seeds),
                 "error": None if o is None else o.error,
