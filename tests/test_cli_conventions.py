@@ -250,7 +250,7 @@ def test_report_csv_on_stdout_is_a_clean_csv_and_json_lists_files(trained):
     assert rows and set(JSON_KEYS) <= set(rows[0]) and rows[0]["env"] == "continuum"
     assert "wrote" in res.stderr and "wrote" not in res.stdout
     j = invoke("report", "fig3", "--json", "--db", db, "--out", str(tmp / "rep"))
-    assert j.exit_code == 0, j.stderr
+    assert j.exit_code == 0, (j.stderr, repr(j.exception))
     payload = json.loads(j.stdout)
     assert payload["report"] == "fig3" and payload["files"]
     assert all(Path(f).exists() for f in payload["files"])
