@@ -44,6 +44,9 @@ class AlgorithmSpec:
     # Its knob layers start from another algorithm's (the deploy shield's stage 1 *is*
     # Two-DQN's, so it reads [algos.two-dqn] first, then its own tables).
     layers_from: str | None = None
+    # A column of Table 1 (a competitor); False: shown in a note beside it (tabular-safety
+    # checks Theorem 1 on Sub Hunt, it is not a deep-RL competitor).
+    in_table1: bool = True
     description: str = ""
 
     @property
@@ -140,6 +143,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             knobs=("omega", "n_envs"),
             needs_model=True,  # the exact P_safe, to measure the table's error
             domains=("subhunt",),
+            in_table1=False,
             description="tabular Q-learning of P_safe on the safety MDP (Sub Hunt, Theorem 1)",
         ),
         # Issue 20's benchmark baselines (docs/BENCHMARK_METHODS.md).
@@ -242,6 +246,12 @@ def plot_key(name: str) -> tuple[int, int]:
     """Sort key of the figures' legends (the same rule, in legend order)."""
     spec = ALGORITHMS.get(name)
     return (0, spec.plot_order) if spec else (1, 0)
+
+
+def in_table1(name: str) -> bool:
+    """Is ``name`` a column of Table 1 (unknown names are: nothing vanishes)?"""
+    spec = ALGORITHMS.get(name)
+    return spec.in_table1 if spec else True
 
 
 def table_order(names) -> list[str]:
