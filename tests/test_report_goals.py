@@ -93,3 +93,17 @@ def test_a_cell_without_finished_seeds_is_not_measured_rather_than_not_met(monke
     assert goals.summary(df)["verdict"].iloc[0] == "not measured"
     joint = df[df["goal_check"].str.startswith("joint-dqn")]
     assert set(joint["verdict"]) == {"no runs"}
+
+
+def test_alternatives_that_differ_are_each_named(monkeypatch):
+    n = 5
+    rows = [
+        _row("strong", "urban", "dqn", [3.0, 3.1, 2.9, 3.2, 3.0], [0.45] * n),
+        _row("strong", "urban", "two-dqn", [2.4, 2.5, 2.3, 2.6, 2.5], [0.46] * n),
+    ]
+    learning = {
+        ("urban", a): {s: v + 0.1 * s for s in range(n)} for a, v in (("dqn", 7), ("two-dqn", 5))
+    }
+    _patch(monkeypatch, rows, learning)
+    v = goals.summary(goals.goals_frame(None))["verdict"].iloc[0]
+    assert v == "two-dqn: not met; joint-dqn: not measured"

@@ -114,12 +114,12 @@ def _judge(check: Check, cells: dict, learning: dict, seeds=None) -> dict:
     elif x is not None:
         base = {s: float(check.against) for s in x}
     if x is None or base is None:
-        return {"goal_check": check.describe(), "verdict": "no runs", "n": 0}
+        return {"goal_check": check.describe(), "algo": check.algo, "verdict": "no runs", "n": 0}
     if seeds is not None:
         x = {s: v for s, v in x.items() if s in seeds}
     c = paired_comparison(x, base, higher_is_better=not lower_better, margin=margin)
     if c.n == 0:  # the cell (or DQN's) has no finished seeds yet
-        return {"goal_check": check.describe(), "verdict": "no runs", "n": 0}
+        return {"goal_check": check.describe(), "algo": check.algo, "verdict": "no runs", "n": 0}
     vals = np.array(list(x.values()), dtype=float)
     bounds = None if check.metric == "return" else (0.0, 100.0)  # a rate's mean is in [0, 100]
     lo, hi = t_mean_ci(vals, bounds=bounds) if len(vals) else (np.nan, np.nan)
@@ -197,11 +197,21 @@ def goals_frame(engine) -> pd.DataFrame:
 
 
 def summary(df: pd.DataFrame) -> pd.DataFrame:
-    """Per (preset, domain, seeds split): met if one alternative has every check holding."""
+    """Per (preset, domain, seeds split): met if one alternative has every check holding;
+    where the alternatives differ without one meeting it, each is named with its own."""
     out = []
     for (preset, env, split), g in df.groupby(["preset", "env", "seeds"], sort=False):
-        per_alt = {_combine(list(a["verdict"])) for _, a in g.groupby("alternative")}
-        v = next(w for w in ("met", "undecided", "not measured", "not met") if w in per_alt)
+        per_alt = {
+            "/".join(dict.fromkeys(a["algo"].dropna())) or f"#{k}": _combine(list(a["verdict"]))
+            for k, a in g.groupby("alternative")
+        }
+        verdicts = set(per_alt.values())
+        if "met" in verdicts:
+            v = "met"
+        elif len(verdicts) == 1:
+            v = verdicts.pop()
+        else:
+            v = "; ".join(f"{algos}: {w}" for algos, w in per_alt.items())
         out.append(
             {
                 "preset": preset,
