@@ -102,6 +102,7 @@ def main() -> None:
     ap.add_argument("--env", required=True)
     ap.add_argument("--algo", default="two-dqn,joint-dqn")
     ap.add_argument("--preset")
+    ap.add_argument("--seeds", help="only these seeds, e.g. 0-4 or 5,6,7 (selection vs held-out)")
     ap.add_argument("--rules", default="absolute,relative,budget")
     ap.add_argument("--thetas", default="0.99,0.999")
     ap.add_argument("--base-theta", type=float, default=0.99)
@@ -116,12 +117,22 @@ def main() -> None:
     runs = runs[runs["status"] == "finished"]
     if a.preset:
         runs = runs[runs["preset"] == a.preset]
+    if a.seeds:
+        runs = runs[runs["seed"].isin(_seed_list(a.seeds))]
     thetas = [float(t) for t in a.thetas.split(",")]
     ev = sweep(engine, a.db, runs, a.rules.split(","), thetas, a.episodes, a.eval_seed)
     out = table(ev, a.base_theta)
     if a.csv:
         ev.to_csv(a.csv, index=False)
     print(markdown(out))
+
+
+def _seed_list(text: str) -> list[int]:
+    out = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        out += list(range(int(lo), int(hi or lo) + 1))
+    return out
 
 
 def markdown(df: pd.DataFrame) -> str:
