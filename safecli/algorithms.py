@@ -26,6 +26,22 @@ _P_SAFE = (
 )
 
 
+# Two-DQN's stage-1 knobs and its mask rule (the deploy shield reads the same ones).
+_STAGE1 = (
+    "safety_eps_end",
+    "safety_eps_fraction",
+    *_SAFETY,
+    "stage1_steps",
+    "safety_loss",
+    "stage1_behaviour",
+    "stage1_theta",
+    "safety_horizon",
+    "safety_double_q",
+    "mask_rule",
+    "safety_n_step",
+)
+
+
 @dataclass(frozen=True)
 class AlgorithmSpec:
     name: str  # CLI name, e.g. "two-dqn"
@@ -92,20 +108,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=1,
             plot_order=2,
             masked=True,
-            knobs=(
-                "safety_eps_end",
-                "safety_eps_fraction",
-                *_SAFETY,
-                "stage1_steps",
-                "mask_bellman",
-                "safety_loss",
-                "stage1_behaviour",
-                "stage1_theta",
-                "safety_horizon",
-                "safety_double_q",
-                "mask_rule",
-                "safety_n_step",
-            ),
+            knobs=(*_STAGE1, "mask_bellman"),
             shares_stage1=True,
             description="Two-DQN: learn P_safe (stage 1), then DQN masked by it (stage 2)",
         ),
@@ -178,20 +181,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=7,
             plot_order=7,
             masked=True,
-            # Two-DQN's stage-1 knobs and the mask rule used at deployment; no masked target.
-            knobs=(
-                "safety_eps_end",
-                "safety_eps_fraction",
-                *_SAFETY,
-                "stage1_steps",
-                "safety_loss",
-                "stage1_behaviour",
-                "stage1_theta",
-                "safety_horizon",
-                "safety_double_q",
-                "mask_rule",
-                "safety_n_step",
-            ),
+            knobs=_STAGE1,  # Two-DQN's stage 1 and the mask rule used at test; no masked target
             shares_stage1=True,
             layers_from="two-dqn",
             description="DQN trained unmasked, Two-DQN's learned mask applied at test time only",
