@@ -116,15 +116,21 @@ def _named_table(title: str, names: typing.Iterable[str], model: type[BaseModel]
     return create_model(title, __config__=STRICT, **fields)
 
 
-@functools.cache
 def file_model() -> type[BaseModel]:
+    """The file's model for the algorithm and domain tables as they are now (a row added
+    at run time — a plugin, a test's toy algorithm — gets a model that knows it)."""
     from safecli.domains.registry import DOMAINS
 
+    return _file_model(tuple(cfg.ALGORITHMS), tuple(DOMAINS))
+
+
+@functools.cache
+def _file_model(algorithms: tuple[str, ...], domain_names: tuple[str, ...]) -> type[BaseModel]:
     train = layer_model(cfg.TrainSettings, "TrainLayer")
     algo = layer_model(cfg.AlgoSettings, "AlgoLayer")
-    algos = _named_table("Algorithms", cfg.ALGORITHMS, algo)
+    algos = _named_table("Algorithms", algorithms, algo)
     domain = layer_model(cfg.TrainSettings, "DomainLayer", algos=(algos, None))
-    domains = _named_table("Domains", DOMAINS, domain)
+    domains = _named_table("Domains", domain_names, domain)
     preset = create_model(
         "Preset",
         __config__=STRICT,
