@@ -935,9 +935,10 @@ def config_schema(
 ) -> None:
     """The JSON schema of experiments.toml (every table, key, type, range and default),
     for editors: taplo / VS Code's Even Better TOML read it from a `#:schema` line."""
+    from safecli.config import schema_spec
     from safecli.config_schema import json_schema
 
-    text = json.dumps(json_schema(), indent=2, ensure_ascii=False) + "\n"
+    text = json.dumps(json_schema(schema_spec()), indent=2, ensure_ascii=False) + "\n"
     if out is None:
         typer.echo(text, nl=False)
         return

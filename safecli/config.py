@@ -417,6 +417,25 @@ def _build(cls, values: dict[str, Any], where: str):
     return cls(**kwargs)
 
 
+def schema_spec():
+    """What `safecli.config_schema` builds the file's pydantic model and JSON schema from."""
+    from safecli.config_schema import SchemaSpec
+    from safecli.domains.registry import DOMAINS
+
+    return SchemaSpec(
+        train=TrainSettings,
+        algo=AlgoSettings,
+        choices=(
+            ("safety_loss", SAFETY_LOSSES),
+            ("stage1_behaviour", STAGE1_BEHAVIOURS),
+            ("safety_horizon", SAFETY_HORIZONS),
+            ("mask_rule", MASK_RULES),
+        ),
+        algorithms=algorithm_names(),
+        domains=tuple(DOMAINS),
+    )
+
+
 def load_experiments(path: str | Path, overrides: list[str] | None = None) -> Experiments:
     """Parse and check the whole file (every layer of every preset), or raise ConfigError
     naming every problem found. ``overrides``: ``--set key=value`` items, applied to the
@@ -431,7 +450,7 @@ def load_experiments(path: str | Path, overrides: list[str] | None = None) -> Ex
         raise ConfigError(str(e)) from None
     raw, origin = apply_overrides(raw, overrides or [])
     where = f"{path}{origin}"
-    found = problems(raw)  # types, ranges, names: every table of the file at once
+    found = problems(raw, schema_spec())  # types, ranges, names: every table at once
     if found:
         raise ConfigError(one_line(where, found))
     presets = raw["presets"]

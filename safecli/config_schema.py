@@ -20,8 +20,6 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
-from safecli import config as cfg
-
 STRICT = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
 
 _POSITIVE = {"gt": 0}
@@ -69,19 +67,26 @@ RANGES: dict[str, dict[str, float]] = {
 }
 ITEM_RANGES = {"hidden": _POSITIVE, "thetas": _UNIT}
 NON_EMPTY = ("hidden",)
-CHOICES = {
-    "safety_loss": cfg.SAFETY_LOSSES,
-    "stage1_behaviour": cfg.STAGE1_BEHAVIOURS,
-    "safety_horizon": cfg.SAFETY_HORIZONS,
-    "mask_rule": cfg.MASK_RULES,
-}
 THETA_FIELDS = ("thetas", "stage1_theta")
 
 
-def _field_type(name: str, annotation: Any) -> Any:
+@dataclasses.dataclass(frozen=True)
+class SchemaSpec:
+    """What the file's model is built from, handed in by `safecli.config` (which imports
+    this module, not the other way round): its two settings dataclasses, the knobs with a
+    fixed set of values, and the algorithm and domain names as they are now."""
+
+    train: type
+    algo: type
+    choices: tuple[tuple[str, tuple[str, ...]], ...]
+    algorithms: tuple[str, ...]
+    domains: tuple[str, ...]
+
+
+def _field_type(name: str, annotation: Any, choices: dict[str, tuple[str, ...]]) -> Any:
     """A dataclass field's annotation as the file writes it (lists, not tuples)."""
-    if name in CHOICES:
-        return Literal[tuple(CHOICES[name])]
+    if name in choices:
+        return Literal[tuple(choices[name])]
     args = typing.get_args(annotation)
     if typing.get_origin(annotation) in (typing.Union, types.UnionType):
         annotation = next(a for a in args if a is not type(None))  # TOML has no null
@@ -95,7 +100,9 @@ def _field_type(name: str, annotation: Any) -> Any:
     return annotation
 
 
-def layer_model(cls: type, title: str, **extra: Any) -> type[BaseModel]:
+def layer_model(
+    cls: type, title: str, choices: dict[str, tuple[str, ...]], **extra: Any
+) -> type[BaseModel]:
     """A partial layer of dataclass ``cls``: every field optional, its default shown."""
     hints = typing.get_type_hints(cls)
     fields: dict[str, Any] = {}
@@ -104,7 +111,7 @@ def layer_model(cls: type, title: str, **extra: Any) -> type[BaseModel]:
         shown = list(default) if isinstance(default, tuple) else default
         extra_schema = {} if shown is None else {"default": shown}
         fields[f.name] = (
-            _field_type(f.name, hints[f.name]),
+            _field_type(f.name, hints[f.name], choices),
             Field(None, json_schema_extra=extra_schema),
         )
     return create_model(title, __config__=STRICT, **fields, **extra)
@@ -116,21 +123,16 @@ def _named_table(title: str, names: typing.Iterable[str], model: type[BaseModel]
     return create_model(title, __config__=STRICT, **fields)
 
 
-def file_model() -> type[BaseModel]:
-    """The file's model for the algorithm and domain tables as they are now (a row added
-    at run time — a plugin, a test's toy algorithm — gets a model that knows it)."""
-    from safecli.domains.registry import DOMAINS
-
-    return _file_model(tuple(cfg.ALGORITHMS), tuple(DOMAINS))
-
-
 @functools.cache
-def _file_model(algorithms: tuple[str, ...], domain_names: tuple[str, ...]) -> type[BaseModel]:
-    train = layer_model(cfg.TrainSettings, "TrainLayer")
-    algo = layer_model(cfg.AlgoSettings, "AlgoLayer")
-    algos = _named_table("Algorithms", algorithms, algo)
-    domain = layer_model(cfg.TrainSettings, "DomainLayer", algos=(algos, None))
-    domains = _named_table("Domains", domain_names, domain)
+def file_model(spec: SchemaSpec) -> type[BaseModel]:
+    """The file's model for ``spec`` (a row added to the algorithm table at run time — a
+    plugin, a test's toy algorithm — makes a new spec, so a model that knows it)."""
+    choices = dict(spec.choices)
+    train = layer_model(spec.train, "TrainLayer", choices)
+    algo = layer_model(spec.algo, "AlgoLayer", choices)
+    algos = _named_table("Algorithms", spec.algorithms, algo)
+    domain = layer_model(spec.train, "DomainLayer", choices, algos=(algos, None))
+    domains = _named_table("Domains", spec.domains, domain)
     preset = create_model(
         "Preset",
         __config__=STRICT,
@@ -149,8 +151,8 @@ def _file_model(algorithms: tuple[str, ...], domain_names: tuple[str, ...]) -> t
     )
 
 
-def json_schema() -> dict[str, Any]:
-    schema = file_model().model_json_schema(by_alias=True)
+def json_schema(spec: SchemaSpec) -> dict[str, Any]:
+    schema = file_model(spec).model_json_schema(by_alias=True)
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": "safecli experiments.toml",
@@ -191,7 +193,7 @@ def _split(loc: tuple, raw: dict) -> tuple[str, str]:
     return ".".join(table), key
 
 
-def _message(err: dict, raw: dict) -> str:
+def _message(err: dict, raw: dict, choices: dict[str, tuple[str, ...]]) -> str:
     table, key = _split(err["loc"], raw)
     name = key.split("[")[0]
     where = f"[{table}] {key}" if table else key
@@ -215,7 +217,7 @@ def _message(err: dict, raw: dict) -> str:
     if kind == "finite_number":
         return f"{where} must be a finite number, got {value}"
     if kind == "literal_error":
-        return f"{where} must be one of {', '.join(CHOICES.get(name, ()))}, got {value!r}"
+        return f"{where} must be one of {', '.join(choices.get(name, ()))}, got {value!r}"
     if kind == "too_short":
         if table and not name:
             return f"{where} must not be empty"
@@ -225,12 +227,12 @@ def _message(err: dict, raw: dict) -> str:
     return f"{where}: {err['msg']}"
 
 
-def problems(raw: dict) -> list[str]:
+def problems(raw: dict, spec: SchemaSpec) -> list[str]:
     """Every problem of a parsed file, one short sentence each (empty when it is fine)."""
     try:
-        file_model().model_validate(raw)
+        file_model(spec).model_validate(raw)
     except ValidationError as e:
-        return list(dict.fromkeys(_message(err, raw) for err in e.errors()))
+        return list(dict.fromkeys(_message(err, raw, dict(spec.choices)) for err in e.errors()))
     return []
 
 

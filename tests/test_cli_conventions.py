@@ -197,17 +197,23 @@ def test_every_error_of_the_file_at_once_in_its_own_table(tmp_path):
 
 
 def test_committed_schema_is_up_to_date():
+    from safecli.config import schema_spec
     from safecli.config_schema import json_schema
 
     committed = json.loads((REPO / "experiments.schema.json").read_text())
-    assert committed == json_schema(), "run: safecli config schema --out experiments.schema.json"
+    fresh = json_schema(schema_spec())
+    assert committed == fresh, "run: safecli config schema --out experiments.schema.json"
     assert (REPO / "experiments.toml").read_text().startswith("#:schema ./experiments.schema.json")
     out = invoke("config", "schema")
     assert out.exit_code == 0 and json.loads(out.stdout) == committed
 
 
 def test_schema_rejects_what_the_loader_rejects(tmp_path):
-    from safecli.config_schema import problems
+    from safecli.config import schema_spec
+    from safecli.config_schema import problems as check
+
+    def problems(raw):
+        return check(raw, schema_spec())
 
     good = load_experiments(REPO / "experiments.toml")
     assert good.presets and problems({"presets": {"a": {}}}) == []

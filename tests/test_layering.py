@@ -100,9 +100,9 @@ def test_the_ground_floor_imports_nothing_above_it():
 
 
 def test_only_the_cli_knows_typer():
-    known = {"safecli.runner.scheduling"}  # issue 17's branch removes it
     users = {m for m in MODULES if any(i.split(".")[0] == "typer" for i in IMPORTS[m])}
-    assert users - {"safecli.cli", "safecli.cli_usage"} == known
+    # cli.py, its one-line usage errors and its shared option definitions
+    assert users == {"safecli.cli", "safecli.cli_usage", "safecli.cli_options"}
 
 
 def test_the_store_owns_every_query():

@@ -2,7 +2,7 @@
 
 The same numbers as ``table1.md`` (safecli.report.table1): mean over seeds with its
 interval, best complete cell of a domain in bold, partial cells marked; the learners
-that are not competitors (`table1.NOT_COMPETING`) in a note below, as in the Markdown.
+that are not competitors (the algorithm table's `in_table1`) in a note below, as in the Markdown.
 Printed by ``safecli report table1`` when stdout is a terminal; piped, or with
 ``--format md``, the Markdown is printed instead.
 """
@@ -13,6 +13,7 @@ import pandas as pd
 from rich.console import Console
 from rich.table import Table
 
+from safecli.algorithms import in_table1
 from safecli.report import table1 as t1
 from safecli.report.stats import MEAN_CI_LABEL
 
@@ -23,8 +24,8 @@ def rich_tables(df: pd.DataFrame) -> list[Table | str]:
         return ["Table 1: no finished runs in this database yet."]
     out: list[Table | str] = []
     for preset, p in df.groupby("preset", sort=False):
-        aside = p[p["algo"].isin(t1.NOT_COMPETING)]
-        p = p[~p["algo"].isin(t1.NOT_COMPETING)]
+        aside = p[~p["algo"].map(in_table1)]
+        p = p[p["algo"].map(in_table1)]
         best = " (best checkpoint deployed)" if p["deploy"].iloc[0] == "best" else ""
         table = Table(title=f"Table 1 — preset {preset}{best}")
         for col in ("domain", "algorithm", "θ", "return", "unsafe %", "seeds×episodes"):

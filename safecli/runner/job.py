@@ -26,6 +26,7 @@ from safecli.agents.loop import Checkpoint
 from safecli.algorithms import get_algorithm
 from safecli.config import RunSpec
 from safecli.core import provenance
+from safecli.core.metrics import metric_row
 from safecli.core.trainer import Trainer
 from safecli.domains import get_domain
 from safecli.runner import best as best_checkpoint
@@ -291,7 +292,7 @@ def _train_and_record(
 
 
 def _row(run_id: int, step: int, phase: str, stage: int, summary: dict, t_start: float) -> dict:
-    row = {k: summary[k] for k in store.METRIC_FIELDS if k in summary}
+    row = metric_row(summary)
     row.update(run_id=run_id, step=step, phase=phase, stage=stage)
     row["wall_seconds"] = time.time() - t_start
     return row

@@ -19,6 +19,7 @@ import numpy as np
 from sqlalchemy import Engine, select, update
 from sqlalchemy.orm import Session
 
+from safecli.core.metrics import METRIC_FIELDS  # the metric columns, named once
 from safecli.store.retry import retrying
 from safecli.store.schema import (
     FAILED,
@@ -256,24 +257,6 @@ def release_owned(engine: Engine, owners: Iterable[str]) -> int:
             .values(status=PENDING, owner=None)
         )
     return done.rowcount
-
-
-METRIC_FIELDS = (
-    "stage",
-    "episodes",
-    "goal",
-    "unsafe",
-    "timeout",
-    "started_terminal",
-    "return_mean",
-    "return_std",
-    "steps_mean",
-    "goal_steps_mean",
-    "mask_fallback_rate",
-    "mask_removed_mean",
-    "wall_seconds",
-    "extra_json",
-)
 
 
 @retrying
