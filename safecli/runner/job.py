@@ -276,7 +276,7 @@ def _train_and_record(
         final_rows.append(_row(run_id, step, FINAL, last_stage, final_eval(), t_start))
         best_row = best.evaluate(i, final_eval) if best is not None else None
         if best_row is not None:  # the best checkpoint, on the same final episodes
-            step, phase = best_row["best_step"], best_checkpoint.FINAL_BEST
+            step, phase = best_row.pop("best_step"), best_checkpoint.FINAL_BEST  # the row's key
             final_rows.append(_row(run_id, step, phase, last_stage, best_row, t_start))
         for name, array in report_arrays(spec.env, trainer, i).items():
             store.put_array(engine, run_id, name, array)
