@@ -341,7 +341,7 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
 
 
 # Reports whose printed text is the result itself (stdout); the rest print notes (stderr).
-CONTENT_REPORTS = ("table1", "aggregate", "claims", "all")
+CONTENT_REPORTS = ("table1", "aggregate", "claims", "goals", "benchmark", "all")
 
 
 class ReportFormat(StrEnum):
@@ -617,12 +617,14 @@ def sweep(
         value = f"{param}={value_of(s, param)}" if reads(s.algo, param) else "reference"
         typer.echo(f"sweep: {s.env}/{s.algo} {value} ({s.config_hash})", err=True)
     results_dir = validation.writable_dir(_results_dir(db), "results folder")
-    code = run_specs(
+    result = run_specs(
         specs, seeds_override=None, n_seeds=given.seeds, db=given.db_url,
         results_dir=results_dir, jobs=jobs, executor="local", address=None,
         dry_run=dry_run, quiet=quiet,
     )  # fmt: skip
-    raise typer.Exit(code)
+    if result.plan_text is not None:  # the plan is the output, as for `run --dry-run`
+        typer.echo(result.plan_text)
+    raise typer.Exit(result.code)
 
 
 class ExportFormat(StrEnum):
