@@ -7,7 +7,9 @@ resume. The exit code follows the shell's convention (130 for SIGINT, 143 for SI
 
 from __future__ import annotations
 
+import _thread
 import signal
+import sys
 import threading
 
 
@@ -22,9 +24,26 @@ def _raise_terminated(_signum, _frame) -> None:
 
 
 def install_sigterm_handler() -> None:
-    """In the main thread only (Python's rule for signal handlers); elsewhere a no-op."""
+    """In the main thread only (Python's rule for signal handlers); elsewhere a no-op.
+
+    Also: an interrupt that lands inside a finaliser or weakref callback (a garbage-
+    collected SQLAlchemy object, say) cannot propagate, so Python would print it as an
+    "Exception ignored … Traceback" and drop it. Such an interrupt is handed back to the
+    main thread instead, where the command stops the usual way."""
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _raise_terminated)
+        previous = sys.unraisablehook
+
+        def redeliver(unraisable) -> None:
+            if isinstance(unraisable.exc_value, KeyboardInterrupt):
+                code = getattr(unraisable.exc_value, "exit_code", None)
+                sig = signal.SIGTERM if code == 143 else signal.SIGINT
+                # From another thread, a moment later: after this callback has returned.
+                threading.Timer(0.05, _thread.interrupt_main, args=(sig,)).start()
+                return
+            previous(unraisable)
+
+        sys.unraisablehook = redeliver
 
 
 def exit_code(e: KeyboardInterrupt) -> int:
