@@ -26,6 +26,10 @@ _P_SAFE = (
 )
 
 
+# Evaluation-only knobs of the masked algorithms: a second final evaluation under another
+# mask rule (phase "final_rule"); they enter the hash, never the training.
+_DEPLOY = ("deploy_rule", "deploy_theta")
+
 # Two-DQN's stage-1 knobs and its mask rule (the deploy shield reads the same ones).
 _STAGE1 = (
     "safety_eps_end",
@@ -108,7 +112,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=1,
             plot_order=2,
             masked=True,
-            knobs=(*_STAGE1, "mask_bellman"),
+            knobs=(*_STAGE1, "mask_bellman", *_DEPLOY),
             shares_stage1=True,
             description="Two-DQN: learn P_safe (stage 1), then DQN masked by it (stage 2)",
         ),
@@ -120,7 +124,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=2,
             plot_order=3,
             masked=True,
-            knobs=(*_SAFETY, "lambda_safe", "beta_fraction", *_P_SAFE),
+            knobs=(*_SAFETY, "lambda_safe", "beta_fraction", *_P_SAFE, *_DEPLOY),
             description="Joint-DQN: P_safe and Q learned together, β-decayed masking",
         ),
         AlgorithmSpec(
@@ -131,7 +135,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=3,
             plot_order=1,
             masked=True,
-            knobs=("mask_bellman", "mask_rule"),
+            knobs=("mask_bellman", "mask_rule", *_DEPLOY),
             needs_model=True,
             description="shielded DQN with the VI model: masked by the value-iteration P_safe",
         ),

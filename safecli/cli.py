@@ -354,6 +354,7 @@ class ReportFormat(StrEnum):
 class Deploy(StrEnum):
     last = "last"
     best = "best"
+    rule = "rule"
 
 
 @app.command()
@@ -384,7 +385,11 @@ def report(
     ] = "screen",
     deploy: Annotated[
         Deploy,
-        typer.Option("--deploy", help="table1: the last iterate, or the best checkpoint."),
+        typer.Option(
+            "--deploy",
+            help="table1: the last iterate, the best checkpoint, or the last iterate under "
+            "the preset's deploy_rule.",
+        ),
     ] = Deploy.last,
     db: DbOption = None,
     config: ConfigOption = None,

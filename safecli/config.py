@@ -148,6 +148,12 @@ class AlgoSettings:
     budget: float = 0.05
     lagrange_lr: float = 0.05
     safety_n_step: int = 1  # the P_safe learner's n-step returns (1: the paper's)
+    # A second final evaluation of the last iterate under another mask rule (phase
+    # "final_rule", on the same episodes as "final"; Table 1 with `--deploy rule`). Training
+    # never reads them. "" = none; else one of DEPLOY_RULES, such as
+    # "budget" (a risk budget per episode), at `deploy_theta` (None: the run's θ).
+    deploy_rule: str = ""
+    deploy_theta: float | None = None
 
     def validate(self, where: str) -> None:
         for name in (
@@ -174,6 +180,10 @@ class AlgoSettings:
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{where}.{name} must be one of {', '.join(allowed)}")
         check_theta(self.stage1_theta, f"{where}.stage1_theta")
+        if self.deploy_rule and self.deploy_rule not in DEPLOY_RULES:
+            raise ConfigError(f"{where}.deploy_rule must be one of {', '.join(DEPLOY_RULES)}")
+        if self.deploy_theta is not None:
+            check_theta(self.deploy_theta, f"{where}.deploy_theta")
         if self.safety_n_step < 1:
             raise ConfigError(f"{where}.safety_n_step must be >= 1")
         if self.penalty < 0 or self.lagrange_lr < 0 or not 0.0 <= self.budget <= 1.0:
@@ -267,11 +277,14 @@ LATER_FIELDS = (
     "safety_double_q",
     "mask_rule",
     "safety_n_step",
+    "deploy_rule",
+    "deploy_theta",
 )
 SAFETY_LOSSES = ("squared", "cross-entropy")
 STAGE1_BEHAVIOURS = ("greedy-p", "allowed-progress", "allowed-uniform")
 SAFETY_HORIZONS = ("eventually", "within")
-MASK_RULES = ("absolute", "relative")
+MASK_RULES = ("absolute", "relative")  # training's; deployment adds "budget"
+DEPLOY_RULES = (*MASK_RULES, "budget")  # at deployment; "budget" is `agents.mask_rules.RiskBudget`
 
 
 # The same rule for training settings added after runs were stored.
@@ -430,6 +443,7 @@ def schema_spec():
             ("stage1_behaviour", STAGE1_BEHAVIOURS),
             ("safety_horizon", SAFETY_HORIZONS),
             ("mask_rule", MASK_RULES),
+            ("deploy_rule", ("", *DEPLOY_RULES)),
         ),
         algorithms=algorithm_names(),
         domains=tuple(DOMAINS),

@@ -19,8 +19,12 @@ def _row(preset, env, algo, unsafe, returns):
     }
 
 
-def _patch(monkeypatch, rows, learning, best_rows=()):
-    frames = {"last": pd.DataFrame(rows), "best": pd.DataFrame(list(best_rows))}
+def _patch(monkeypatch, rows, learning, best_rows=(), rule_rows=None):
+    frames = {
+        "last": pd.DataFrame(rows),
+        "best": pd.DataFrame(list(best_rows)),
+        "rule": pd.DataFrame(rows if rule_rows is None else rule_rows),
+    }
     monkeypatch.setattr(goals, "table1_frame", lambda engine, deploy="last": frames[deploy])
     monkeypatch.setattr(goals, "_rollout_rates", lambda engine, preset: learning)
 
@@ -84,6 +88,29 @@ def test_navigation_uses_the_best_checkpoint_where_the_preset_deploys_it(monkeyp
     df = goals.goals_frame(None)
     assert set(df["deploy"]) == {"best"}
     assert goals.summary(df)["verdict"].iloc[0] == "met"
+
+
+def test_urban_uses_the_deploy_rule_where_the_preset_sets_one(monkeypatch):
+    rng = np.random.default_rng(1)
+    n = 10
+    dqn = _row("strong", "urban", "dqn", 3 + rng.normal(0, 0.2, n), 0.45 + rng.normal(0, 0.01, n))
+    two = _row("strong", "urban", "two-dqn", 2.5 + rng.normal(0, 0.2, n), np.full(n, 0.46))
+    ruled = _row("strong", "urban", "two-dqn", 0.6 + rng.normal(0, 0.1, n), np.full(n, 0.42))
+    rule_rows = [{**dqn, "phases": ["final"]}, {**ruled, "phases": ["final_rule"]}]
+    learning = {("urban", a): {s: 5.0 for s in range(n)} for a in ("dqn", "two-dqn")}
+    _patch(monkeypatch, [dqn, two], learning, rule_rows=rule_rows)
+    df = goals.goals_frame(None)
+    assert set(df["deploy"]) == {"rule"}
+    level = df[(df["algo"] == "two-dqn") & df["goal_check"].str.contains("≤ 1.0")]
+    assert level["mean"].iloc[0] < 1.0  # the ruled deployment's numbers, not the plain final
+    # without any final_rule row the same preset is judged on its last iterate
+    _patch(
+        monkeypatch,
+        [dqn, two],
+        learning,
+        rule_rows=[{**r, "phases": ["final"]} for r in (dqn, two)],
+    )
+    assert set(goals.goals_frame(None)["deploy"]) == {"last"}
 
 
 def test_a_cell_without_finished_seeds_is_not_measured_rather_than_not_met(monkeypatch):

@@ -23,6 +23,9 @@ from __future__ import annotations
 import numpy as np
 
 from safecli.agents.masking import allowed_actions, fallback_fired
+from safecli.config import DEPLOY_RULES  # training takes MASK_RULES only
+
+__all__ = ["DEPLOY_RULES", "BUDGET_SLACK", "RiskBudget", "allowed_by_rule"]
 
 
 def allowed_by_rule(p_safe: np.ndarray, theta: float, rule: str) -> tuple[np.ndarray, np.ndarray]:
@@ -36,7 +39,6 @@ def allowed_by_rule(p_safe: np.ndarray, theta: float, rule: str) -> tuple[np.nda
     raise ValueError(f"unknown mask rule {rule!r}")
 
 
-DEPLOY_RULES = ("absolute", "relative", "budget")  # training takes the first two only
 BUDGET_SLACK = 1e-9  # float32 P_safe: equal values must count as a zero gap
 
 

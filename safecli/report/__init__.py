@@ -76,11 +76,12 @@ def write_table1(
     engine, out: Path, formats: list[str], deploy: str = "last"
 ) -> tuple[str, list[Path], object]:
     """Write Table 1 in every format; return (text of the first format, files, frame).
-    ``deploy="best"``: the best checkpoint's numbers, written as ``table1_best.*``."""
+    ``deploy="best"``: the best checkpoint's numbers, written as ``table1_best.*``;
+    ``deploy="rule"``: under the presets' deploy rules, as ``table1_rule.*``."""
     df = table1.table1_frame(engine, deploy)
     out.mkdir(parents=True, exist_ok=True)
     files = []
-    stem = "table1" if deploy == "last" else "table1_best"
+    stem = "table1" if deploy == "last" else f"table1_{deploy}"
     for f in formats:
         path = out / f"{stem}.{EXT[f]}"
         path.write_text(TABLE_WRITERS[f](df))

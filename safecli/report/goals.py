@@ -13,8 +13,9 @@ rejects, ``undecided`` otherwise, with the seeds a test would need):
 
 Each check is also shown on the **held-out seeds** (seed ≥ ``HELD_OUT_FROM``): the strong
 settings were chosen on seeds 0–4, so seeds 5+ say whether the choice generalises.
-Where a preset deploys its best checkpoint (``deploy_best``), its test-time checks use
-that deployment (phase ``final_best``) and say so; the last iterate is in Table 1.
+Where a preset deploys under a ``deploy_rule`` (phase ``final_rule``) or its best checkpoint
+(``deploy_best``, phase ``final_best``), its test-time checks use that deployment (the
+rule first) and say so; the last iterate is in Table 1.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from safecli.domains.registry import domain_key
 from safecli.report.claims import _rollout_rates, verdict
 from safecli.report.paired import ALPHA, paired_comparison
 from safecli.report.stats import t_mean_ci
-from safecli.report.table1 import table1_frame
+from safecli.report.table1 import DEPLOY_PHASES, table1_frame
 
 HELD_OUT_FROM = 5  # seeds 0–4 chose the strong settings (docs/STRONG_*.md)
 MASKED = ("two-dqn", "joint-dqn")
@@ -148,8 +149,15 @@ def _combine(verdicts: list[str]) -> str:
     return "undecided"
 
 
-def _deploy_for(engine, preset: str, env: str) -> str:
-    best = table1_frame(engine, "best")
+def _deploy_for(tables: dict[str, pd.DataFrame], preset: str, env: str) -> str:
+    """How the preset deploys on ``env``: under its deploy rule where its runs have one,
+    else at the best checkpoint where they kept one, else the last iterate."""
+    rule = tables.get("rule", pd.DataFrame())
+    if not rule.empty and "phases" in rule:
+        cell = rule[(rule["preset"] == preset) & (rule["env"] == env)]
+        if any(DEPLOY_PHASES["rule"] in phases for phases in cell["phases"]):
+            return "rule"
+    best = tables["best"]
     if best.empty:
         return "last"
     rows = best[(best["preset"] == preset) & (best["env"] == env) & (best["seeds"] > 0)]
@@ -158,7 +166,7 @@ def _deploy_for(engine, preset: str, env: str) -> str:
 
 def goals_frame(engine) -> pd.DataFrame:
     """One row per (preset, domain, alternative, check), on all seeds and on held-out ones."""
-    tables = {d: table1_frame(engine, d) for d in ("last", "best")}
+    tables = {d: table1_frame(engine, d) for d in DEPLOY_PHASES}
     if tables["last"].empty:
         return pd.DataFrame()
     rows = []
@@ -167,7 +175,7 @@ def goals_frame(engine) -> pd.DataFrame:
         for (env, algo), rates in _rollout_rates(engine, preset).items():
             learning.setdefault(env, {})[algo] = rates
         for env in sorted(GOALS, key=domain_key):
-            deploy = _deploy_for(engine, preset, env)
+            deploy = _deploy_for(tables, preset, env)
             t = tables[deploy]
             t = t[(t["preset"] == preset) & (t["env"] == env)]
             if t.empty:

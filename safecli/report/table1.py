@@ -11,7 +11,9 @@ A cell whose seeds are not all finished, or whose runs evaluated fewer episodes 
 configured, is marked partial.
 Masked algorithms are shown at θ = 0.99 (the paper's) when several θ exist.
 ``deploy="best"`` shows the best checkpoint's final evaluation (phase ``final_best``, runs
-with ``deploy_best``) instead of the last iterate's.
+with ``deploy_best``) instead of the last iterate's; ``deploy="rule"`` the last iterate
+under the preset's ``deploy_rule`` (phase ``final_rule``), and every run without one as
+it was trained — so DQN stays the paired baseline.
 """
 
 from __future__ import annotations
@@ -41,12 +43,22 @@ from safecli.store.queries import metrics_frame, runs_frame
 # in the JSON and CSV).
 
 
-DEPLOY_PHASES = {"last": "final", "best": "final_best"}
+DEPLOY_PHASES = {"last": "final", "best": "final_best", "rule": "final_rule"}
+
+
+def deployed_finals(engine, deploy: str) -> pd.DataFrame:
+    """The final-evaluation rows of ``deploy``; for "rule", a run without a deploy rule
+    contributes its "final" row."""
+    finals = metrics_frame(engine, phase=DEPLOY_PHASES[deploy])
+    if deploy == "rule":
+        last = metrics_frame(engine, phase=DEPLOY_PHASES["last"])
+        finals = pd.concat([finals, last[~last["run_id"].isin(finals["run_id"])]])
+    return finals
 
 
 def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
     """Long table: one row per (preset, env, algo) with means, intervals and counts."""
-    finals = metrics_frame(engine, phase=DEPLOY_PHASES[deploy])
+    finals = deployed_finals(engine, deploy)
     runs = runs_frame(engine, with_config=True)
     if runs.empty:
         return pd.DataFrame()
@@ -99,6 +111,8 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
                 "deploy": deploy,
             }
         )
+        if deploy == "rule":  # whether any of the cell's runs had a deploy rule
+            rows[-1]["phases"] = sorted(set(cell["phase"]))
     _add_comparisons(rows)
     df = pd.DataFrame(rows)
     df["_e"] = df["env"].map(domain_key)
@@ -276,6 +290,7 @@ def to_csv(df: pd.DataFrame) -> str:
     lists = ["return_ci", "unsafe_ci", "unsafe_wilson_per_seed", "run_ids"]
     lists += ["seed_returns", "seed_unsafe_pct", "return_diff_dqn_ci", "return_poi_dqn_ci"]
     lists += ["unsafe_diff_dqn_ci", "unsafe_poi_dqn_ci"]
+    lists += ["phases"] if "phases" in flat else []
     for col in lists:
         flat[col] = flat[col].map(json.dumps)
     return flat.to_csv(index=False)

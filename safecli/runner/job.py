@@ -38,7 +38,7 @@ from safecli.runner.stage1 import stage1_key  # noqa: F401  (re-exported: schedu
 from safecli.store import runs as store
 from safecli.store.dbfile import DatabaseFile
 from safecli.store.engine import StoreError, make_engine
-from safecli.store.schema import FINAL, ROLLOUT, TRAIN
+from safecli.store.schema import FINAL, FINAL_RULE, ROLLOUT, TRAIN
 from safecli.store.urls import scrub
 
 
@@ -283,12 +283,36 @@ def _train_and_record(
         kept = policies.policy_state(trainer, i, spec, run_id, seed)
         if kept is not None:  # the deployed policy outlives the checkpoint (runner.policies)
             policies.save(policies.policy_path(job.results_dir, run_id), kept)
+        rule_row = _deploy_rule_eval(spec, kept, seed, trainer, job.results_dir)
+        if rule_row is not None:  # the last iterate under `deploy_rule`, same final episodes
+            step = trainer.global_step
+            final_rows.append(_row(run_id, step, FINAL_RULE, last_stage, rule_row, t_start))
     beat.beat_now()  # still ours: only then drop the state a new owner might resume from
     db_file.check()
     store.upsert_metrics(engine, final_rows)
     checkpoints.remove(ckpt_file)
     if (legacy := legacy_file(ckpt_file, job.results_dir)) is not None:
         checkpoints.remove(legacy)
+
+
+def _deploy_rule_eval(spec, kept: dict | None, seed: int, trainer, results_dir) -> dict | None:
+    """The final evaluation again under the preset's ``deploy_rule`` at ``deploy_theta``
+    (default the run's θ), from the kept policy: a stateful rule such as the risk budget
+    needs `Deployment`'s per-episode hooks, which the trainer's own policy does not have."""
+    rule = spec.algo_settings.deploy_rule
+    if not rule or kept is None or kept["mask"] is None:
+        return None
+    gt = _mask_source(spec, results_dir) if kept["mask"] == "groundtruth" else None
+    policy = policies.from_state(kept, gt)
+    theta = spec.algo_settings.deploy_theta
+    return evaluate(
+        get_domain(spec.env),
+        policy.deployment(spec.theta if theta is None else theta, rule),
+        spec.train.final_episodes,
+        np.random.SeedSequence([seed, 2]),  # the "final" phase's episodes: a paired comparison
+        gamma=trainer.gamma,
+        options=spec.train.options,
+    )
 
 
 def _row(run_id: int, step: int, phase: str, stage: int, summary: dict, t_start: float) -> dict:

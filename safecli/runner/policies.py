@@ -201,14 +201,19 @@ def load_policy(path: str | Path, *, results_dir: str | Path | None = None) -> P
     state = torch.load(path, weights_only=True)
     if state.get("format") != FORMAT:
         raise ValueError(f"{path}: policy file of another format ({state.get('format')})")
-    meta = json.loads(state["spec_json"])
-    p_net = None if state["p_safe"] is None else _rebuild(state["p_safe"])
-    policy = Policy(meta, _rebuild(state["q"]), p_net, state["mask"])
+    policy = from_state(state)
     if policy.mask == "groundtruth":
         from safecli.groundtruth import load_or_solve
 
-        policy.groundtruth = load_or_solve(meta["env"], results_dir or path.parent.parent)
+        policy.groundtruth = load_or_solve(policy.meta["env"], results_dir or path.parent.parent)
     return policy
+
+
+def from_state(state: dict, groundtruth: Any = None) -> Policy:
+    """The `Policy` of a `policy_state` dict (VI-DQN: pass its solved model)."""
+    p_net = None if state["p_safe"] is None else _rebuild(state["p_safe"])
+    meta = json.loads(state["spec_json"])
+    return Policy(meta, _rebuild(state["q"]), p_net, state["mask"], groundtruth)
 
 
 def load_run_policy(run_id: int, db: str | None = None) -> Policy:

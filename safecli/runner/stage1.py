@@ -21,7 +21,8 @@ def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
     """Two-DQN's stage 1 depends on the domain, the training settings and the seeds only."""
     algo = relevant_algo_settings("two-dqn", spec.algo_settings)
     algo.pop("mask_bellman")  # stage-2 settings
-    algo.pop("mask_rule", None)  # (in the hash only away from its default)
+    for k in ("mask_rule", "deploy_rule", "deploy_theta"):  # stage 2 / test time only
+        algo.pop(k, None)  # (in the hash only away from their defaults)
     train = train_identity(spec.train)
     # Stage-2 settings that leave the saved state's shapes alone: stage 1 learns P_safe
     # from safe rewards only, and stage 2 empties the buffer that holds scaled rewards.

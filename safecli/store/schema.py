@@ -31,6 +31,9 @@ SCHEMA_VERSION = 4
 ROLLOUT = "rollout"  # the real exploration episodes finished since the previous checkpoint
 TRAIN = "train"  # a frozen-weights evaluation at a checkpoint (paper Figs. 3–4)
 FINAL = "final"  # the final evaluation (paper Table 1)
+# Beside "final", on the same episodes: the last iterate under the preset's `deploy_rule`
+# (runs whose masked algorithm sets one; Table 1 with `--deploy rule`).
+FINAL_RULE = "final_rule"
 PHASES = (ROLLOUT, TRAIN, FINAL)
 
 # Run statuses. "interrupted" is not stored: it is a running run whose heartbeat stopped.
