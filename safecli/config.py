@@ -144,7 +144,7 @@ class AlgoSettings:
     # outcome, in the domain's reward units (before reward_scale).
     penalty: float = 1.0
     # Lagrangian DQN: the constraint P(unsafe per episode) <= budget, and the step size of
-    # λ's dual ascent per finished episode (λ in learned-reward units).
+    # λ's dual ascent per finished episode (λ in the domain's reward units, like penalty).
     budget: float = 0.05
     lagrange_lr: float = 0.05
     safety_n_step: int = 1  # the P_safe learner's n-step returns (1: the paper's)

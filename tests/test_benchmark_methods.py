@@ -173,7 +173,7 @@ def test_lagrangian_critic_gradients_equal_autograd():
         chosen = (tr - torch.tensor(lam, dtype=torch.float32)[:, None, None] * tc).argmax(-1)
     trainer = LagrangianDQN.__new__(LagrangianDQN)  # just its next_actions rule
     trainer.q, trainer.c, trainer.lam = q_r, q_c, lam
-    trainer.hp = type("HP", (), {"double_q": False})()
+    trainer.hp = type("HP", (), {"double_q": False, "reward_scale": 1.0})()
     assert torch.equal(trainer.next_actions(batch["next_obs"]), chosen)
     assert not torch.equal(chosen[1], tr[1].argmax(-1))  # λ > 0 does change the choice
     for learner, target in ((q_r, tr), (q_c, tc)):
@@ -194,6 +194,37 @@ def test_lagrangian_values_and_dual_step():
     assert dual_step(0.0, False, 0.1, 1.0) == 0.0  # projected onto λ ≥ 0
     assert dual_step(0.5, True, 0.1, 1.0) == pytest.approx(1.4)
     assert dual_step(0.5, False, 0.1, 1.0) == pytest.approx(0.4)
+
+
+def test_penalty_and_lambda_are_in_the_domains_reward_units():
+    """``reward_scale`` is for learning only: the penalty comes off before the scaling, and
+    λ weighs the (scaled) critics as ``λ · reward_scale``, so λ stands for a penalty."""
+    from safecli.agents.penalty import PenaltyDQN
+    from safecli.domains.base import GOAL, RUNNING, UNSAFE
+
+    pen = PenaltyDQN.__new__(PenaltyDQN)
+    pen.hp = type("HP", (), {"reward_scale": 0.5})()
+    pen.algo = type("A", (), {"penalty": 10.0})()
+    outcome = np.array([GOAL, UNSAFE, RUNNING], dtype=np.int8)
+    result = type("R", (), {"reward": np.array([100.0, 0.0, 0.0]), "outcome": outcome})()
+    np.testing.assert_array_equal(pen.learning_reward(result), [50.0, -5.0, 0.0])
+
+    d, a = 5, 4
+    lag = LagrangianDQN.__new__(LagrangianDQN)
+    lag.q = ChosenActionQ(1, d, a, (16,), lr=1e-3, init_seeds=[1])
+    lag.c = ChosenActionQ(1, d, a, (16,), lr=1e-3, init_seeds=[2], reward_key="costs")
+    lag.hp = type("HP", (), {"reward_scale": 0.01, "double_q": False})()
+    lag.lam = np.array([40.0])
+    obs = torch.randn(500, d, generator=torch.Generator().manual_seed(0)).numpy()
+    q_r, q_c = (x.values(torch.from_numpy(obs)[None])[0] for x in (lag.q, lag.c))
+    raw = (q_r - 40.0 * q_c).argmax(-1).numpy()
+    scaled = (q_r - 0.4 * q_c).argmax(-1).numpy()
+    assert (raw != scaled).any()  # the units decide actions here
+    np.testing.assert_array_equal(lag.deployed_policy(0, obs, {})[0], scaled)
+    batch_next = torch.from_numpy(obs)[None]
+    target_r, target_c = (x._q(x.target(batch_next))[0] for x in (lag.q, lag.c))
+    expected = (target_r - 0.4 * target_c).argmax(-1)
+    assert torch.equal(lag.next_actions(batch_next)[0], expected)
 
 
 # ---- config ----------------------------------------------------------------------------------

@@ -7,9 +7,12 @@ unsafe outcome, the ``info["cost"]`` of the gym envs; in the replay it is
 same policy, ``argmax_a Q_r(s, a) − λ·Q_c(s, a)``, so each critic evaluates the policy the
 agent follows. ``λ ≥ 0`` rises by dual ascent after every finished episode:
 ``λ ← max(0, λ + lagrange_lr · (1[unsafe] − budget))``, a stochastic gradient of the
-Lagrangian's dual on the measured unsafe rate. λ is in the learned reward's units (after
-``reward_scale``). Each seed has its own λ, critics and minibatches (seed batching stays
-exact); with ``budget = 1`` λ never leaves 0 and this is DQN bit for bit.
+Lagrangian's dual on the measured unsafe rate. λ is in the domain's own reward units, like
+Penalty DQN's ``penalty`` (a λ is the penalty it stands for): the critics learn scaled
+rewards, so the values weigh ``Q_r − λ·reward_scale·Q_c``, and ``reward_scale``, a
+learning-only knob, leaves λ's dynamics and meaning alone. Each seed has its own λ,
+critics and minibatches (seed batching stays exact); with ``budget = 1`` λ never leaves 0
+and this is DQN bit for bit.
 """
 
 from __future__ import annotations
@@ -73,9 +76,13 @@ class LagrangianDQN(DQN):
         self.c = critic(2, "costs")
         self.lam = np.zeros(self.n)
 
+    def lam_q(self) -> np.ndarray:
+        """λ in the critics' (scaled) reward units, one per seed."""
+        return self.lam * self.hp.reward_scale
+
     # -- acting: ε-greedy / greedy on Q_r − λ Q_c ----------------------------------------------
     def act(self, stage: Stage, step: int, obs: torch.Tensor, epsilon: float) -> ActResult:
-        values = lagrangian_values(self.q.values(obs), self.c.values(obs), self.lam)[:, 0]
+        values = lagrangian_values(self.q.values(obs), self.c.values(obs), self.lam_q())[:, 0]
         u = draw_uniforms(self.act_rngs, 2)
         return ActResult(epsilon_greedy(values, None, epsilon, u[:, 0], u[:, 1]))
 
@@ -83,7 +90,7 @@ class LagrangianDQN(DQN):
         sel = slice(seed_index, seed_index + 1)
         obs_t = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))[None]
         values = lagrangian_values(
-            self.q.values(obs_t, sel), self.c.values(obs_t, sel), self.lam[sel]
+            self.q.values(obs_t, sel), self.c.values(obs_t, sel), self.lam_q()[sel]
         )
         return greedy_allowed(values, None)[0].numpy(), {}
 
@@ -95,7 +102,7 @@ class LagrangianDQN(DQN):
             q_r, q_c = self.q.values(next_obs), self.c.values(next_obs)
         else:
             q_r, q_c = self.q._q(self.q.target(next_obs)), self.c._q(self.c.target(next_obs))
-        return lagrangian_values(q_r, q_c, self.lam).argmax(-1)
+        return lagrangian_values(q_r, q_c, self.lam_q()).argmax(-1)
 
     def learn(self, stage: Stage, step: int) -> None:
         batch, weights, idx = self.sample_for_q(stage, step)
