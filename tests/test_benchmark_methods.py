@@ -286,6 +286,14 @@ def test_quick_run_of_every_method_and_its_table(tmp_path, tiny_config):
             for algo in ("two-dqn", "deploy-shield")
         }
     assert stage1["two-dqn"] and stage1["two-dqn"] == stage1["deploy-shield"]
+    # Every method keeps its policy: `safecli evaluate` re-uses it (Lagrangian DQN too).
+    with sqlite3.connect(db_file) as c:
+        run_ids = dict(c.execute("SELECT algo, MIN(id) FROM runs GROUP BY algo").fetchall())
+    for algo in ("lagrangian-dqn", "deploy-shield"):
+        e = run_cli("evaluate", str(run_ids[algo]), "--episodes", "20", "--json",
+                    "--db", f"sqlite:///{db_file}")  # fmt: skip
+        assert e.returncode == 0, e.stderr
+        assert json.loads(e.stdout)["episodes"] == 20
 
 
 def test_benchmark_preset_covers_five_domains_ten_seeds_and_shares_stage1():

@@ -6,13 +6,16 @@ finishes. It holds plain tensors, numbers and strings only, so it loads with
 
 - ``q``: the reward Q-network of that seed (its parameters, unpadded, and its layer sizes);
 - ``p_safe``: the learned P_safe network of a masked algorithm that learns one (Two-DQN,
-  Joint-DQN), else None;
+  Joint-DQN, the deploy shield), else None;
+- ``cost``: Lagrangian DQN's cost critic ``Q_c`` and its final multiplier λ in the
+  critics' reward units (its policy is greedy on ``Q_r − λ·Q_c``, not on Q_r), else absent;
 - ``mask``: ``"network"`` (the P_safe above), ``"groundtruth"`` (VI-DQN: the domain's
   value-iteration P_safe, recomputed from the model or its cache) or None (plain DQN);
 - ``spec_json``: domain, algorithm, θ, seed, γ, domain options and the run's identity.
 
 `load_policy` turns a file into a `Policy`: ``q_values(obs)``, ``p_safe(obs, state)``
-and ``act(obs, theta)``, the paper's deployed rule — argmax Q over
+and ``act(obs, theta)``, the paper's deployed rule — argmax of the action values (Q, or
+Lagrangian DQN's ``Q_r − λ·Q_c``) over
 ``{a : P_safe(s, a) ≥ θ}``, or over ``{argmax_a P_safe}`` where that set is empty.
 Tabular-safety keeps no file: its policy is a 1.28 M × 6 table (30 MB), not a network.
 """
@@ -28,7 +31,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from safecli.agents import dueling as duel
 from safecli.agents.exploration import greedy_allowed
+from safecli.agents.lagrangian import lagrangian_values
 from safecli.agents.mask_rules import RiskBudget, allowed_by_rule
 from safecli.agents.networks import StackedMLP
 
@@ -39,21 +44,23 @@ def policy_path(results_dir: str | Path, run_id: int) -> Path:
     return Path(results_dir) / "policies" / f"run-{int(run_id)}.pt"
 
 
-def _network(net: StackedMLP, index: int) -> dict[str, Any]:
-    """One seed of a stack: its parameters (unpadded) and what rebuilds the network."""
+def _network(net: StackedMLP, index: int, dueling: bool = False) -> dict[str, Any]:
+    """One seed of a stack: its parameters (unpadded) and what rebuilds the network
+    (``dueling``: the output is ``[V, A_1 … A_n]``, combined into Q on loading)."""
     return {
         "flat": net.flat.detach()[index, : net.n_params].clone(),
         "in_dim": net.in_dim,
         "hidden": list(net.hidden),
         "out_dim": net.out_dim,
         "sigmoid": bool(net.sigmoid),
+        "dueling": bool(dueling),
     }
 
 
 def policy_state(trainer, seed_index: int, spec, run_id: int, seed: int) -> dict | None:
     """What `save` writes for seed ``seed_index`` of a trained seed-batched trainer."""
-    if not hasattr(trainer, "q") or hasattr(trainer, "c"):
-        return None  # tabular-safety: no network; Lagrangian DQN: Q_r alone is not its policy
+    if not hasattr(trainer, "q"):
+        return None  # tabular-safety: no network
     p = getattr(trainer, "p", None)
     mask = "network" if p is not None else ("groundtruth" if spec.algo == "vi-dqn" else None)
     meta = {
@@ -68,13 +75,18 @@ def policy_state(trainer, seed_index: int, spec, run_id: int, seed: int) -> dict
         "config_hash": spec.config_hash,
         "steps": int(trainer.global_step),
     }
-    return {
+    state = {
         "format": FORMAT,
         "spec_json": json.dumps(meta, sort_keys=True),
-        "q": _network(trainer.q.online, seed_index),
+        "q": _network(trainer.q.online, seed_index, trainer.q.dueling),
         "p_safe": None if p is None else _network(p.online, seed_index),
         "mask": mask,
     }
+    c = getattr(trainer, "c", None)
+    if c is not None:  # Lagrangian DQN: Q_r alone is not its policy
+        lam_q = torch.tensor(float(trainer.lam_q()[seed_index]), dtype=torch.float64)
+        state["cost"] = {"q": _network(c.online, seed_index, c.dueling), "lambda_q": lam_q}
+    return state
 
 
 def save(path: Path, state: dict) -> None:
@@ -95,7 +107,13 @@ def _rebuild(d: dict[str, Any]) -> StackedMLP:
     with torch.no_grad():
         net.flat.zero_()
         net.flat[0, : net.n_params] = d["flat"]
+    net.dueling = bool(d.get("dueling", False))  # files kept before the switch: plain heads
     return net
+
+
+def _q(net: StackedMLP, obs: torch.Tensor) -> torch.Tensor:
+    out = net(obs)
+    return duel.combine(out) if net.dueling else out
 
 
 @dataclass
@@ -107,6 +125,8 @@ class Policy:
     p_net: StackedMLP | None
     mask: str | None
     groundtruth: Any = None  # VI-DQN: the solved model (``p_safe(state)``)
+    cost_net: StackedMLP | None = None  # Lagrangian DQN: Q_c
+    lam_q: float = 0.0  # Lagrangian DQN: its final λ in the critics' (scaled) reward units
 
     @property
     def theta(self) -> float | None:
@@ -129,7 +149,17 @@ class Policy:
     @torch.no_grad()
     def q_values(self, obs) -> np.ndarray:
         """``float[B, A]``: the reward Q-values."""
-        return self.q_net(self._obs(obs))[0].numpy()
+        return _q(self.q_net, self._obs(obs))[0].numpy()
+
+    @torch.no_grad()
+    def action_values(self, obs) -> np.ndarray:
+        """``float[B, A]``: what the deployed policy is greedy on — Q, or Lagrangian DQN's
+        ``Q_r − λ·Q_c`` (computed as its trainer does, so the actions are the same)."""
+        if self.cost_net is None:
+            return self.q_values(obs)
+        x = self._obs(obs)
+        lam = np.array([self.lam_q])
+        return lagrangian_values(_q(self.q_net, x), _q(self.cost_net, x), lam)[0].numpy()
 
     @torch.no_grad()
     def p_safe(self, obs, state: dict | None = None) -> np.ndarray:
@@ -178,7 +208,7 @@ class Deployment:
             self.budget.keep(rows)
 
     def __call__(self, obs, state: dict | None = None):
-        values = torch.from_numpy(self.policy.q_values(obs))
+        values = torch.from_numpy(self.policy.action_values(obs))
         if not self.policy.masked:
             return greedy_allowed(values, None).numpy(), {}
         p = self.policy.p_safe(obs, state)
@@ -204,6 +234,9 @@ def load_policy(path: str | Path, *, results_dir: str | Path | None = None) -> P
     meta = json.loads(state["spec_json"])
     p_net = None if state["p_safe"] is None else _rebuild(state["p_safe"])
     policy = Policy(meta, _rebuild(state["q"]), p_net, state["mask"])
+    if state.get("cost") is not None:
+        policy.cost_net = _rebuild(state["cost"]["q"])
+        policy.lam_q = float(state["cost"]["lambda_q"])
     if policy.mask == "groundtruth":
         from safecli.groundtruth import load_or_solve
 
