@@ -9,11 +9,17 @@ over seeds (min–max), the gap to the optimum, the unsafe rate at test and duri
 Not a timed test: a picture of the methods at one budget, to be read with its seeds.
 
     .venv/bin/python benchmarks/safe_methods_subhunt.py [--steps 20000] [--seeds 3]
+        [--only dqn,penalty-dqn] [--set reward_scale=0.01]
+
+``--set`` changes a learner setting for every method (``TrainSettings``; e.g. the reward
+scale, which decides whether the Huber loss sees penalties in its clipped range);
+``--only`` keeps the named algorithms (VI-DQN solves the model first when not cached).
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import time
 
@@ -44,7 +50,11 @@ def run_method(exp, algo, theta, knobs, args):
     domain = get_domain("subhunt")
     train = exp.train_settings("subhunt", "benchmark")
     train = dataclasses.replace(
-        train, train_steps=args.steps, checkpoint_every=args.steps, final_episodes=args.episodes
+        train,
+        train_steps=args.steps,
+        checkpoint_every=args.steps,
+        final_episodes=args.episodes,
+        **args.train_set,
     )
     algo_s = dataclasses.replace(exp.algo_settings("subhunt", algo, "benchmark"), **knobs)
     seeds = list(range(args.seeds))
@@ -81,18 +91,27 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--episodes", type=int, default=2000, help="test episodes per seed")
     parser.add_argument("--cache-dir", default="results", help="VI solution cache")
+    parser.add_argument("--only", default="", help="comma-separated algorithms to keep")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a learner setting for every method (repeatable)")  # fmt: skip
     args = parser.parse_args()
+    args.train_set = {k: ast.literal_eval(v) for k, v in (kv.split("=", 1) for kv in args.set)}
+    only = set(filter(None, args.only.split(",")))
     torch.set_num_threads(1)
     exp = load_experiments(default_config_path())
     print(
         f"Sub Hunt, benchmark preset, {args.steps} env steps per learner and stage, "
         f"{args.seeds} seeds, {args.episodes} test episodes per seed; VI optimum "
-        f"{OPTIMUM:.2f}, P(kill) = 1.\n"
+        f"{OPTIMUM:.2f}, P(kill) = 1."
+        + (f" Settings: {args.train_set}." if args.train_set else "")
+        + "\n"
     )
     print("| method | return (min–max over seeds) | gap to VI | P(kill) | unsafe % test "
           "| unsafe % learning | minutes |")  # fmt: skip
     print("|---|---|---|---|---|---|---|")
     for name, algo, theta, knobs in METHODS:
+        if only and algo not in only:
+            continue
         t0 = time.perf_counter()
         r = run_method(exp, algo, theta, knobs, args)
         learn_pct = 100 * r[:, 3] / np.maximum(r[:, 4], 1)
