@@ -17,8 +17,9 @@ import numpy as np
 import torch
 
 from safecli.agents.exploration import draw_uniforms, epsilon_greedy
-from safecli.agents.loop import ActResult, Stage, spawn_generators
+from safecli.agents.loop import ActResult, Stage
 from safecli.agents.two_stage import TwoDQN
+from safecli.core.seeding import training_generators
 from safecli.domains.base import RowRNG
 
 
@@ -38,10 +39,10 @@ class DeployShieldDQN(TwoDQN):
         # DQN's starting point: its generators as spawned from the seed, fresh episodes
         # (episodes running at the boundary are dropped; the checkpoint there logged all
         # finished ones). Idempotent, so a resume landing on the boundary redoes it alike.
-        gens = [spawn_generators(s) for s in self.seeds]
-        self.env_rngs = [g[0] for g in gens]
-        self.act_rngs = [g[1] for g in gens]
-        self.replay_rngs = [g[2] for g in gens]
+        gens = [training_generators(s) for s in self.seeds]
+        self.env_rngs = [g.env for g in gens]
+        self.act_rngs = [g.act for g in gens]
+        self.replay_rngs = [g.replay for g in gens]
         self.env_rng = RowRNG(self.env_rngs, self.n)
         self.ep_return[:], self.ep_discount[:], self.ep_length[:] = 0.0, 1.0, 0
         self._reset_rows(np.arange(self.n))

@@ -16,11 +16,7 @@ from safecli.agents.learner import QLearner
 from safecli.agents.loop import ActResult, SeedBatchTrainer, Stage
 from safecli.agents.mask_rules import allowed_by_rule
 from safecli.agents.schedules import linear
-
-
-def init_seed(seed: int, learner: int) -> int:
-    """A torch init seed per (run seed, learner) — independent of the batch."""
-    return int(np.random.SeedSequence([seed, 1000 + learner]).generate_state(1)[0])
+from safecli.core.seeding import init_seed
 
 
 class DQN(SeedBatchTrainer):

@@ -17,10 +17,11 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from safecli.agents.dqn import DQN, init_seed
+from safecli.agents.dqn import DQN
 from safecli.agents.exploration import draw_uniforms, epsilon_greedy, greedy_allowed
 from safecli.agents.learner import QLearner
 from safecli.agents.loop import ActResult, Stage
+from safecli.core.seeding import init_seed
 from safecli.domains.base import UNSAFE
 
 

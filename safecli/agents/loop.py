@@ -25,6 +25,7 @@ from safecli.agents.prioritized import make_replay
 from safecli.agents.safety_learner import remaining_horizon, with_time
 from safecli.agents.schedules import linear
 from safecli.config import AlgoSettings, TrainSettings
+from safecli.core.seeding import restore_rng_states, rng_states, training_generators
 from safecli.domains.base import GOAL, OUTCOME_NAMES, STARTED_TERMINAL, DomainSpec, RowRNG
 
 
@@ -133,19 +134,6 @@ class Stage:
     eps_fraction: float
 
 
-def spawn_generators(seed: int) -> tuple[np.random.Generator, ...]:
-    env, act, replay = np.random.SeedSequence(seed).spawn(3)
-    return tuple(np.random.default_rng(s) for s in (env, act, replay))
-
-
-def _rng_state(g: np.random.Generator) -> dict:
-    return g.bit_generator.state
-
-
-def _set_rng_state(g: np.random.Generator, state: dict) -> None:
-    g.bit_generator.state = state
-
-
 class SeedBatchTrainer(ABC):
     """N seeds of one (domain, algorithm, θ), each with its own env row, buffer and RNGs."""
 
@@ -174,10 +162,10 @@ class SeedBatchTrainer(ABC):
             raise ValueError(f"safety_horizon 'within' needs a time limit; {domain.name} has none")
         self.obs_dim = self.sim.obs_dim + int(self.time_input)
         self.n_actions = self.sim.n_actions
-        gens = [spawn_generators(s) for s in self.seeds]
-        self.env_rngs = [g[0] for g in gens]
-        self.act_rngs = [g[1] for g in gens]
-        self.replay_rngs = [g[2] for g in gens]
+        gens = [training_generators(s) for s in self.seeds]
+        self.env_rngs = [g.env for g in gens]
+        self.act_rngs = [g.act for g in gens]
+        self.replay_rngs = [g.replay for g in gens]
         self.env_rng = RowRNG(self.env_rngs, self.n)
         self.replay = make_replay(
             self.n,
@@ -372,9 +360,9 @@ class SeedBatchTrainer(ABC):
                 for k, v in self.sim.get_state().items()
             },
             "rngs": {
-                "env": [_rng_state(g) for g in self.env_rngs],
-                "act": [_rng_state(g) for g in self.act_rngs],
-                "replay": [_rng_state(g) for g in self.replay_rngs],
+                "env": rng_states(self.env_rngs),
+                "act": rng_states(self.act_rngs),
+                "replay": rng_states(self.replay_rngs),
             },
             "replay": self.replay.state_dict(),
             "episode": {
@@ -396,8 +384,7 @@ class SeedBatchTrainer(ABC):
             ("act", self.act_rngs),
             ("replay", self.replay_rngs),
         ):
-            for g, st in zip(gens, sd["rngs"][name], strict=True):
-                _set_rng_state(g, st)
+            restore_rng_states(gens, sd["rngs"][name])
         self.replay.load_state_dict(sd["replay"])
         ep = sd["episode"]
         self.ep_return = ep["return"].numpy().copy()

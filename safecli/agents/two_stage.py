@@ -25,12 +25,13 @@ import numpy as np
 import torch
 
 from safecli.agents.behaviour import needs_progress_order, progress_order, stage1_actions
-from safecli.agents.dqn import MaskedDQN, init_seed
+from safecli.agents.dqn import MaskedDQN
 from safecli.agents.exploration import draw_uniforms, greedy_allowed
 from safecli.agents.loop import ActResult, Stage
 from safecli.agents.safety_learner import SafetyLearner
 from safecli.agents.schedules import linear
 from safecli.config import stage1_budget
+from safecli.core.seeding import init_seed
 
 
 def safety_learner(trainer, learner_index: int) -> SafetyLearner:

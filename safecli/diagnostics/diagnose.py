@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from safecli.core.seeding import DiagnosticStream, stream_seed
 from safecli.diagnostics import calibration, mask_quality, precrash, trace
 from safecli.diagnostics.policy import PolicyView
 from safecli.domains.base import GOAL, TIMEOUT, UNSAFE, DomainSpec
@@ -36,7 +37,7 @@ def diagnose(
     then compare with VI (where ``truth`` is given and the mask is learned), look back
     before crashes and roll sampled pairs out (where the policy has a P_safe)."""
     tr = trace.record(
-        domain, policy, budget.episodes, np.random.SeedSequence([seed, 3]), options=options
+        domain, policy, budget.episodes, stream_seed(seed, DiagnosticStream.TRACE), options=options
     )
     out: dict = {
         "budget": asdict(budget),
@@ -56,7 +57,7 @@ def diagnose(
         p_vi = mask_quality.truth_p_safe(truth, tr)
         out["vs_vi"] = mask_quality.compare_with_vi(tr, p_vi, theta, domain.name)
     out["before_crash"] = precrash.allowed_before_crash(tr, theta, budget.k_max, p_vi)
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 4]))
+    rng = np.random.default_rng(stream_seed(seed, DiagnosticStream.PAIRS))
     dec, act = calibration.sample_pairs(tr, budget.pairs, rng, domain.sim_cls.n_actions)
     ro = calibration.rollout(
         domain,
@@ -65,7 +66,7 @@ def diagnose(
         dec,
         act,
         budget.rollouts,
-        np.random.SeedSequence([seed, 5]),
+        stream_seed(seed, DiagnosticStream.ROLLOUTS),
         options=options,
     )
     out["calibration"] = calibration.calibration_table(ro)

@@ -24,6 +24,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from safecli.core.seeding import restore_rng_states, rng_states
 from safecli.domains.base import UNSAFE, BatchedSim, RowRNG, load_sim_class
 
 
@@ -89,7 +90,7 @@ class SafeCLIVectorEnv(VectorEnv):
             self.sim.reset(self._rng, restart)
             fresh = {k: v[restart].copy() for k, v in self.sim.state.items()}
             gens = [self._rng.per_row[i] for i in restart]
-            saved = [g.bit_generator.state for g in gens]
+            saved = rng_states(gens)
         result = self.sim.step(actions, self._rng)
         reward = result.reward.copy()
         terminated, truncated = result.terminated.copy(), result.truncated.copy()
@@ -97,8 +98,7 @@ class SafeCLIVectorEnv(VectorEnv):
         if len(restart):
             for k, v in fresh.items():
                 self.sim.state[k][restart] = v
-            for g, st in zip(gens, saved, strict=True):
-                g.bit_generator.state = st
+            restore_rng_states(gens, saved)
             reward[restart], cost[restart] = 0.0, 0.0
             terminated[restart], truncated[restart] = False, False
         self._needs_reset = terminated | truncated

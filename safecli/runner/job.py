@@ -18,7 +18,6 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 from sqlalchemy.exc import SQLAlchemyError
 
@@ -27,6 +26,7 @@ from safecli.algorithms import get_algorithm
 from safecli.config import RunSpec
 from safecli.core import provenance
 from safecli.core.metrics import metric_row
+from safecli.core.seeding import Stream, stream_seed
 from safecli.core.trainer import Trainer
 from safecli.domains import get_domain
 from safecli.runner import best as best_checkpoint
@@ -236,7 +236,7 @@ def _train_and_record(
                 domain,
                 lambda obs, st, i=i: ck.policy(i, obs, st),
                 spec.train.eval_episodes,
-                np.random.SeedSequence([seed, 1, ck.step]),
+                stream_seed(seed, Stream.CHECKPOINT_EVAL, ck.step),
                 gamma=trainer.gamma,
                 options=spec.train.options,
             )
@@ -267,7 +267,7 @@ def _train_and_record(
                 domain,
                 lambda obs, st: trainer.deployed_policy(i, obs, st),
                 spec.train.final_episodes,
-                np.random.SeedSequence([seed, 2]),
+                stream_seed(seed, Stream.FINAL_EVAL),
                 gamma=trainer.gamma,
                 options=spec.train.options,
             )

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from safecli.core.seeding import Stream, stream_seed
 from safecli.domains import get_domain
 from safecli.domains.base import OUTCOME_NAMES, RowRNG
 from safecli.runner.evaluation import evaluate
@@ -22,7 +23,7 @@ from safecli.store import runs as store
 from safecli.store.runs import METRIC_FIELDS, utcnow
 from safecli.store.schema import FINISHED, Run
 
-EVAL_STREAM = 3  # the SeedSequence stream of re-evaluations (1: checkpoints, 2: final)
+EVAL_STREAM = Stream.REEVALUATION  # never a checkpoint's or the final evaluation's
 
 
 class PolicyUnavailable(ValueError):
@@ -76,7 +77,7 @@ def reevaluate(
         get_domain(run.env),
         policy.deployment(used_theta, mask_rule),
         episodes,
-        np.random.SeedSequence([run.seed, EVAL_STREAM, eval_seed]),
+        stream_seed(run.seed, EVAL_STREAM, eval_seed),
         gamma=policy.meta["gamma"],
         options=policy.meta["options"],
     )
@@ -116,7 +117,7 @@ def watch(
     run, policy = run_policy(engine, run_id, results_dir)
     check_theta_for(policy, theta)
     domain = get_domain(run.env)
-    gen = np.random.default_rng(np.random.SeedSequence([run.seed, EVAL_STREAM, eval_seed]))
+    gen = np.random.default_rng(stream_seed(run.seed, EVAL_STREAM, eval_seed))
     summaries, frames = [], []
     for _ in range(episodes):
         sim = domain.make_sim(1, evaluation=True, **policy.meta["options"])
