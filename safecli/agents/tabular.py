@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from safecli.core.seeding import restore_rng_states, rng_states, training_generators
 from safecli.domains.base import GOAL, TIMEOUT, UNSAFE, RowRNG
 from safecli.domains.subhunt import SIZE, SubHuntSim, kill_index, n_states, state_index
 
@@ -145,6 +146,74 @@ class TabularSafetyQ:
         self.omega, self.glie_c = (float(x) for x in state["hyper"])
 
 
+class SubHuntGames:
+    """One learner's ``n_envs`` Sub Hunt games stepped together: the loop both drivers share
+    (`train_tabular_safety` for tests and benchmarks, the runner's `TabularSafetyTrainer`).
+
+    Its generators are the run seed's training ones (`core.seeding`: the environment's and
+    the exploration's). A step acts ε-greedily on every game, applies the transitions to
+    the table (``r_safe = 1`` on a kill) and restarts finished games at once.
+    """
+
+    def __init__(self, agent: TabularSafetyQ, n_envs: int, seed: int, gamma: float, size=SIZE):
+        gens = training_generators(seed)
+        self.agent, self.size, self.gamma = agent, size, gamma
+        self.env_gen, self.act_gen = gens.env, gens.act
+        self.rng = RowRNG(self.env_gen, n_envs)
+        self.sim = SubHuntSim(n_envs, None, size=size)
+        self.returns = np.zeros(n_envs)  # discounted return of each running game
+        self.lengths = np.zeros(n_envs, dtype=np.int64)
+
+    def start(self) -> None:
+        self.sim.reset(self.rng)
+
+    def step(self) -> Finished:
+        """One batched step of every game; the games that ended in it."""
+        sim, agent = self.sim, self.agent
+        s = state_index(sim.state, self.size)
+        discount = self.gamma ** sim.state["t"]
+        a = agent.act(s, self.act_gen)
+        result = sim.step(a, self.rng)
+        killed = result.outcome == GOAL
+        agent.update(
+            s, a, state_index(sim.state, self.size), killed.astype(np.float64), result.terminated
+        )
+        self.returns += discount * result.reward
+        self.lengths += 1
+        done = np.flatnonzero(result.done)
+        ended = Finished(result.outcome[done], self.returns[done], self.lengths[done], killed[done])
+        self.returns[done] = 0.0
+        self.lengths[done] = 0
+        if len(done):
+            sim.reset(self.rng, done)
+        return ended
+
+    def state_dict(self) -> dict:
+        """The games (not the table): simulator state, both generators, running returns."""
+        return {
+            "sim": self.sim.get_state(),
+            "rngs": rng_states((self.env_gen, self.act_gen)),
+            "returns": self.returns.copy(),
+            "lengths": self.lengths.copy(),
+        }
+
+    def load_state_dict(self, sd: dict) -> None:
+        self.sim.set_state(sd["sim"])
+        restore_rng_states((self.env_gen, self.act_gen), sd["rngs"])
+        self.returns = np.array(sd["returns"], dtype=np.float64)
+        self.lengths = np.array(sd["lengths"], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class Finished:
+    """The games one step ended: outcome code, discounted return, length, killed or not."""
+
+    outcomes: np.ndarray
+    returns: np.ndarray
+    lengths: np.ndarray
+    killed: np.ndarray
+
+
 @dataclass
 class _EpisodeLog:
     """Outcomes and returns of the episodes finished since the last checkpoint."""
@@ -156,6 +225,11 @@ class _EpisodeLog:
     @classmethod
     def empty(cls) -> _EpisodeLog:
         return cls([], [], [])
+
+    def add(self, ended: Finished) -> None:
+        self.outcomes.extend(ended.outcomes.tolist())
+        self.returns.extend(ended.returns.tolist())
+        self.safety_returns.extend(ended.killed.astype(float).tolist())
 
     def info(self) -> dict[str, Any]:
         out = np.array(self.outcomes, dtype=np.int64)
@@ -199,30 +273,12 @@ def train_tabular_safety(
     """
     if agent is None:
         agent = TabularSafetyQ(n_states(size), 6, kill_index(size), omega=omega, glie_c=glie_c)
-    env_seed, act_seed = np.random.SeedSequence(seed).spawn(2)
-    env_rng = RowRNG(np.random.default_rng(env_seed), n_envs)
-    act_rng = np.random.default_rng(act_seed)
-    sim = SubHuntSim(n_envs, None, size=size)
-    sim.reset(env_rng)
-    ret = np.zeros(n_envs)
+    games = SubHuntGames(agent, n_envs, seed, gamma, size=size)
+    games.start()
     log = _EpisodeLog.empty()
     done_steps, next_checkpoint = 0, checkpoint_every
     while done_steps < steps:
-        s = state_index(sim.state, size)
-        discount = gamma ** sim.state["t"]
-        a = agent.act(s, act_rng)
-        result = sim.step(a, env_rng)
-        s_next = state_index(sim.state, size)
-        killed = result.outcome == GOAL
-        agent.update(s, a, s_next, killed.astype(np.float64), result.terminated)
-        ret += discount * result.reward
-        done = np.flatnonzero(result.done)
-        if len(done):
-            log.outcomes.extend(result.outcome[done].tolist())
-            log.returns.extend(ret[done].tolist())
-            log.safety_returns.extend(killed[done].astype(float).tolist())
-            ret[done] = 0.0
-            sim.reset(env_rng, done)
+        log.add(games.step())
         done_steps += n_envs
         if done_steps >= next_checkpoint or done_steps >= steps:
             if on_checkpoint is not None:

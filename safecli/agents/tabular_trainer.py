@@ -16,10 +16,10 @@ import numpy as np
 import torch
 
 from safecli.agents.loop import Checkpoint, EpisodeLog, Stage
-from safecli.agents.tabular import TabularSafetyQ
+from safecli.agents.tabular import SubHuntGames, TabularSafetyQ
 from safecli.config import AlgoSettings, TrainSettings
-from safecli.domains.base import GOAL, DomainSpec, RowRNG
-from safecli.domains.subhunt import SubHuntSim, kill_index, n_states, state_index
+from safecli.domains.base import DomainSpec
+from safecli.domains.subhunt import kill_index, n_states, state_index
 
 GLIE_C = 1000.0  # ε(s) = c / (c + N(s)); see safecli.agents.tabular
 
@@ -48,12 +48,11 @@ class TabularSafetyTrainer:
             TabularSafetyQ(n_states(), 6, kill_index(), omega=algo.omega, glie_c=GLIE_C)
             for _ in self.seeds
         ]
-        self.sims = [SubHuntSim(self.n_envs, None) for _ in self.seeds]
-        gens = [np.random.SeedSequence(s).spawn(2) for s in self.seeds]
-        self.env_gens = [np.random.default_rng(g[0]) for g in gens]
-        self.act_gens = [np.random.default_rng(g[1]) for g in gens]
-        self.returns = [np.zeros(self.n_envs) for _ in self.seeds]
-        self.lengths = [np.zeros(self.n_envs, dtype=np.int64) for _ in self.seeds]
+        # the same games `train_tabular_safety` steps, one set per seed
+        self.games = [
+            SubHuntGames(agent, self.n_envs, s, self.gamma)
+            for agent, s in zip(self.agents, self.seeds, strict=True)
+        ]
         self.logs = [EpisodeLog() for _ in self.seeds]
         self.global_step = 0
         self._started = False
@@ -65,13 +64,10 @@ class TabularSafetyTrainer:
     def total_steps(self) -> int:
         return self.hp.train_steps
 
-    def _rng(self, i: int) -> RowRNG:
-        return RowRNG(self.env_gens[i], self.n_envs)
-
     def train(self, on_checkpoint) -> None:
         if not self._started:
-            for i, sim in enumerate(self.sims):
-                sim.reset(self._rng(i))
+            for games in self.games:
+                games.start()
             self._started = True
         while self.global_step < self.total_steps:
             for i in range(len(self.seeds)):
@@ -95,25 +91,10 @@ class TabularSafetyTrainer:
                 )
 
     def _step_seed(self, i: int) -> None:
-        sim, agent = self.sims[i], self.agents[i]
-        s = state_index(sim.state)
-        discount = self.gamma ** sim.state["t"]
-        a = agent.act(s, self.act_gens[i])
-        result = sim.step(a, self._rng(i))
-        killed = result.outcome == GOAL
-        agent.update(s, a, state_index(sim.state), killed.astype(np.float64), result.terminated)
-        self.returns[i] += discount * result.reward
-        self.lengths[i] += 1
-        done = np.flatnonzero(result.done)
-        log = self.logs[i]
-        for r in done:
-            log.outcomes.append(int(result.outcome[r]))
-            log.returns.append(float(self.returns[i][r]))
-            log.lengths.append(int(self.lengths[i][r]))
-        self.returns[i][done] = 0.0
-        self.lengths[i][done] = 0
-        if len(done):
-            sim.reset(self._rng(i), done)
+        ended, log = self.games[i].step(), self.logs[i]
+        log.outcomes.extend(ended.outcomes.tolist())
+        log.returns.extend(ended.returns.tolist())
+        log.lengths.extend(ended.lengths.tolist())
 
     def _rollout_summary(self, i: int) -> dict:
         summary = self.logs[i].summary()
@@ -130,6 +111,7 @@ class TabularSafetyTrainer:
 
     # ---- checkpoints (tensors and plain numbers only) --------------------------------------
     def state_dict(self) -> dict:
+        games = [g.state_dict() for g in self.games]
         return {
             "seeds": list(self.seeds),
             "global_step": self.global_step,
@@ -137,11 +119,12 @@ class TabularSafetyTrainer:
                 {k: torch.from_numpy(np.asarray(v)) for k, v in a.state_dict().items()}
                 for a in self.agents
             ],
-            "sims": [{k: torch.from_numpy(v) for k, v in s.get_state().items()} for s in self.sims],
-            "env_rngs": [g.bit_generator.state for g in self.env_gens],
-            "act_rngs": [g.bit_generator.state for g in self.act_gens],
-            "returns": [torch.from_numpy(r.copy()) for r in self.returns],
-            "lengths": [torch.from_numpy(x.copy()) for x in self.lengths],
+            # the games' parts under the keys checkpoints have always used
+            "sims": [{k: torch.from_numpy(v) for k, v in g["sim"].items()} for g in games],
+            "env_rngs": [g["rngs"][0] for g in games],
+            "act_rngs": [g["rngs"][1] for g in games],
+            "returns": [torch.from_numpy(g["returns"]) for g in games],
+            "lengths": [torch.from_numpy(g["lengths"]) for g in games],
             "logs": [log.state() for log in self.logs],
         }
 
@@ -151,13 +134,16 @@ class TabularSafetyTrainer:
         self.global_step = int(sd["global_step"])
         for agent, st in zip(self.agents, sd["agents"], strict=True):
             agent.load_state_dict({k: v.numpy() for k, v in st.items()})
-        for sim, st in zip(self.sims, sd["sims"], strict=True):
-            sim.set_state({k: v.numpy() for k, v in st.items()})
-        for g, st in zip(self.env_gens, sd["env_rngs"], strict=True):
-            g.bit_generator.state = st
-        for g, st in zip(self.act_gens, sd["act_rngs"], strict=True):
-            g.bit_generator.state = st
-        self.returns = [r.numpy().copy() for r in sd["returns"]]
-        self.lengths = [x.numpy().copy() for x in sd["lengths"]]
+        keys = ("sims", "env_rngs", "act_rngs", "returns", "lengths")
+        parts = zip(*(sd[k] for k in keys), strict=True)
+        for games, (sim, env_rng, act_rng, returns, lengths) in zip(self.games, parts, strict=True):
+            games.load_state_dict(
+                {
+                    "sim": {k: v.numpy() for k, v in sim.items()},
+                    "rngs": [env_rng, act_rng],
+                    "returns": returns.numpy(),
+                    "lengths": lengths.numpy(),
+                }
+            )
         self.logs = [EpisodeLog.from_state(x) for x in sd["logs"]]
         self._started = True
