@@ -98,9 +98,9 @@ def train(
     from safecli.domains.registry import available_domains, get_domain
     from safecli.groundtruth import has_ground_truth
     from safecli.runner.executor import plan_jobs, run_local
-    from safecli.runner.paths import results_dir_of_url
     from safecli.runner.scheduling import seeds_for, stage1_waves
     from safecli.store.engine import make_engine
+    from safecli.store.paths import results_dir_of_url
 
     envs = _names(env, "env")
     algos = _names(algo, "algo")

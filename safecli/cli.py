@@ -37,6 +37,7 @@ from safecli.cli_options import (
     VersionOption,
 )
 from safecli.cli_usage import OneLineGroup
+from safecli.store.paths import results_dir_for as _results_dir  # x.db → x.results/
 
 app = typer.Typer(
     cls=OneLineGroup,  # Click's usage errors in safecli's one-line form, exit 2
@@ -101,13 +102,6 @@ def _engine(db: str | None, *, create: bool = True, check: bool = True):
     from safecli.store.engine import make_engine
 
     return make_engine(db, create=create, check=check)
-
-
-def _results_dir(db: str | None) -> Path:
-    """The database's results folder (``x.db`` → ``x.results/``; see safecli.runner.paths)."""
-    from safecli.runner.paths import results_dir_for
-
-    return results_dir_for(db)
 
 
 def _resolve_envs(names: list[str]) -> list[str]:
@@ -408,7 +402,7 @@ def report(
     from safecli.report.output import TrackedFileError, write_report
     from safecli.report.plotting import STYLES
     from safecli.report.plotting import style as figure_style
-    from safecli.runner.paths import reports_dir_for
+    from safecli.store.paths import reports_dir_for
 
     validation.database(db, writes=False)
     if out is not None:
@@ -417,8 +411,8 @@ def report(
         if min(episodes, pairs, rollouts) < 1:
             raise UsageError("--episodes, --pairs and --rollouts must be at least 1")
         envs = _resolve_envs(validation.names(env, "--env")) if env else None
+        from safecli.diagnostics.cells import mask_report
         from safecli.diagnostics.diagnose import Budget
-        from safecli.report.mask_report import mask_report
 
         engine = _engine(db, create=False)
         budget = Budget(episodes=episodes, pairs=pairs, rollouts=rollouts)

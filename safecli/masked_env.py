@@ -58,7 +58,7 @@ class SafetyMaskWrapper(gym.Wrapper):
         default: the default store's results folder, where ``safecli run`` caches it;
         ``params`` go to the solver, e.g. a coarser grid)."""
         from safecli.groundtruth import has_ground_truth, load_or_solve
-        from safecli.runner.paths import results_dir_for
+        from safecli.store.paths import results_dir_for
 
         cache_dir = results_dir_for(None) if cache_dir is None else cache_dir
 

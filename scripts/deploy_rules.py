@@ -23,9 +23,9 @@ import pandas as pd
 from sqlalchemy import text
 
 from safecli.report.stats import t_mean_ci
-from safecli.runner.paths import results_dir_for
 from safecli.runner.reevaluate import reevaluate
 from safecli.store.engine import make_engine
+from safecli.store.paths import results_dir_for
 
 
 def _done(engine) -> pd.DataFrame:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from safecli.report import table1
 from safecli.report.plotting import FigureResult
+from safecli.store.paths import results_dir_of as results_dir  # noqa: F401  (caches live there)
 
 TABLE_WRITERS = {
     "md": table1.to_markdown,
@@ -29,14 +30,6 @@ EXT = {"md": "md", "csv": "csv", "json": "json", "tex": "tex"}
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7")
 STATS_REPORTS = ("aggregate", "claims", "goals")
 REPORTS = ("table1", *FIGURES, *STATS_REPORTS, "all", "benchmark")  # benchmark: not in all
-
-
-def results_dir(engine) -> Path:
-    """The database's results folder, where caches live (the same place ``safecli run``
-    keeps them, so Figure 5 reuses VI-DQN's solution; see safecli.runner.paths)."""
-    from safecli.runner.paths import results_dir_of_url
-
-    return results_dir_of_url(engine.url)
 
 
 def render_figure(name: str, engine, out: Path) -> FigureResult:

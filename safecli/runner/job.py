@@ -32,12 +32,12 @@ from safecli.domains import get_domain
 from safecli.runner import best as best_checkpoint
 from safecli.runner import checkpoints, policies, stage1
 from safecli.runner.evaluation import evaluate
-from safecli.runner.paths import legacy_file
 from safecli.runner.report_arrays import report_arrays
 from safecli.runner.stage1 import stage1_key  # noqa: F401  (re-exported: scheduling reads it)
 from safecli.store import runs as store
 from safecli.store.dbfile import DatabaseFile
 from safecli.store.engine import StoreError, make_engine
+from safecli.store.paths import legacy_file
 from safecli.store.schema import FINAL, ROLLOUT, TRAIN
 from safecli.store.urls import scrub
 

@@ -214,7 +214,7 @@ def load_policy(path: str | Path, *, results_dir: str | Path | None = None) -> P
 def load_run_policy(run_id: int, db: str | None = None) -> Policy:
     """The kept policy of run ``run_id`` of the database ``db`` (default: ``SAFECLI_DB`` or
     the default store), found in that database's results folder."""
-    from safecli.runner.paths import results_dir_for
+    from safecli.store.paths import results_dir_for
 
     results = results_dir_for(db)
     path = policy_path(results, run_id)

@@ -7,6 +7,9 @@ in one folder beside it, ``DIR/NAME.results/`` (the default store
 folders into the directory that holds it and two databases there never share files.
 A server database (PostgreSQL) or an in-memory one uses ``$SAFECLI_RESULTS``, else
 ``results/``.
+
+The one definition of that rule: the CLI, the runner, the reports and the API all ask here
+(``safecli.runner.paths`` re-exports it for older imports).
 """
 
 from __future__ import annotations
@@ -22,6 +25,11 @@ def results_dir_for(db: str | None) -> Path:
     from safecli.store.engine import parse_url, resolve_url
 
     return results_dir_of_url(parse_url(resolve_url(db)))
+
+
+def results_dir_of(engine) -> Path:
+    """The results folder of an open database (`report` and the API ask this way)."""
+    return results_dir_of_url(engine.url)
 
 
 def results_dir_of_url(url) -> Path:
