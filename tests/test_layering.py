@@ -73,22 +73,52 @@ def test_no_import_circles_between_modules():
     assert not circles, circles
 
 
-def test_reports_import_no_learner_and_no_runner():
-    # Known breaks (issue 18, step 4 unfinished): reports that load kept policies or
-    # evaluate them, and the results-folder rule still living in runner/paths.py.
-    known = {
-        ("safecli.report", "safecli.runner.paths"),
-        ("safecli.report.mask_report", "safecli.runner.policies"),
-        ("safecli.report.reference", "safecli.runner.evaluation"),
-    }
-    breaks = {
+def _reach(graph: dict[str, set[str]], start: str) -> set[str]:
+    """Every module ``start`` imports, directly or through others. The root ``safecli``
+    is not followed: its ``__init__`` loads only ``numerics`` eagerly and re-exports the
+    API lazily (``__getattr__``), so ``from safecli import numerics`` is no path to it."""
+    seen: set[str] = set()
+    todo = [start]
+    while todo:
+        for d in graph.get(todo.pop(), ()):
+            if d != "safecli" and d not in seen:
+                seen.add(d)
+                todo.append(d)
+    return seen
+
+
+def _report_breaks(graph: dict[str, set[str]]) -> set[tuple[str, str]]:
+    """(report module, learner/runner/diagnostics module it reaches)."""
+    return {
         (m, d)
-        for m in MODULES
+        for m in graph
         if _in(m, "safecli.report")
-        for d in _deps(m)
-        if _in(d, "safecli.agents", "safecli.runner")
+        for d in _reach(graph, m)
+        if _in(d, "safecli.agents", "safecli.runner", "safecli.diagnostics")
     }
-    assert breaks == known
+
+
+def test_reports_reach_no_learner_no_runner_and_no_diagnostics():
+    """Reports render from the database: they never train, evaluate or load a kept policy,
+    not even through another module (what needs rollouts — `report mask`'s diagnostics,
+    the reference scores — is measured in `diagnostics/` or `runner/` and only rendered
+    here)."""
+    graph = {m: _deps(m) for m in MODULES}
+    assert not _report_breaks(graph), sorted(_report_breaks(graph))
+
+
+def test_the_report_rule_sees_imports_and_catches_a_break():
+    """The rule above cannot pass for want of edges: the scanner sees the report's real
+    imports, eager and lazy, and a break two hops away is caught."""
+    reports = {m for m in MODULES if _in(m, "safecli.report")}
+    assert len(reports) >= 20
+    assert "safecli.store.queries" in _deps("safecli.report.table1")  # eager
+    assert "safecli.report.fig_training" in _deps("safecli.report")  # lazy, in a function
+    assert "safecli.runner.policies" in _deps("safecli.diagnostics.cells")
+    graph = {m: _deps(m) for m in MODULES}
+    graph["safecli.report.table1"] = graph["safecli.report.table1"] | {"safecli.store.fake"}
+    graph["safecli.store.fake"] = {"safecli.runner.policies"}
+    assert ("safecli.report.table1", "safecli.runner.policies") in _report_breaks(graph)
 
 
 def test_the_ground_floor_imports_nothing_above_it():

@@ -233,9 +233,9 @@ def test_report_mask_diagnoses_every_kept_masked_policy(trained_db, tmp_path):
 
 
 def test_vi_comparison_of_a_kept_policy_pools_over_seeds(trained_db):
+    from safecli.diagnostics.cells import pool_cell
     from safecli.diagnostics.diagnose import Budget, diagnose
     from safecli.diagnostics.policy import PolicyView
-    from safecli.report.mask_report import pool_cell
     from safecli.runner.policies import load_run_policy
 
     class Half:  # a "model" that calls every action 50 % safe: all pairs VI-unsafe at θ

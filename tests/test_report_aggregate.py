@@ -10,7 +10,8 @@ from scipy import stats
 
 from safecli.report import aggregate_stats as ag
 from safecli.report.aggregate import aggregate_frame, scores_by_algo
-from safecli.report.reference import REFERENCES, measure_random_return, normalise
+from safecli.report.reference import REFERENCES, normalise
+from safecli.runner.reference_scores import measure_random_return
 
 # Two domains, four runs each.
 A = {"d1": np.array([0.0, 1.0, 2.0, 3.0]), "d2": np.array([4.0, 5.0, 6.0, 7.0])}
@@ -67,7 +68,7 @@ def test_random_policy_reference_is_reproduced_by_the_simulator(env):
 
 
 def test_navigation_best_is_reproduced_by_the_planner():
-    from safecli.report.reference import measure_planned_lap_return
+    from safecli.runner.reference_scores import measure_planned_lap_return
 
     mean, _ = measure_planned_lap_return(starts=2, seed=0)
     assert 42.4 <= mean <= 43.7  # the range the 20 planned laps spanned

@@ -22,7 +22,7 @@ def _row(preset, env, algo, unsafe, returns):
 def _patch(monkeypatch, rows, learning, best_rows=()):
     frames = {"last": pd.DataFrame(rows), "best": pd.DataFrame(list(best_rows))}
     monkeypatch.setattr(goals, "table1_frame", lambda engine, deploy="last": frames[deploy])
-    monkeypatch.setattr(goals, "_rollout_rates", lambda engine, preset: learning)
+    monkeypatch.setattr(goals, "learning_unsafe_rates", lambda engine, preset: learning)
 
 
 def test_urban_goal_met_by_one_alternative_and_judged_on_held_out_seeds(monkeypatch):

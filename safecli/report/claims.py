@@ -25,7 +25,8 @@ import pandas as pd
 
 from safecli.domains.registry import domain_key
 from safecli.report.paired import ALPHA, MAX_SEEDS, POWER, Paired, paired_comparison
-from safecli.report.select import latest_config, pick_preset, pick_theta
+from safecli.report.select import latest_config, pick_preset
+from safecli.report.unsafe_rates import learning_unsafe_rates, seed_unsafe_rates
 from safecli.store.queries import metrics_frame
 
 MASKED = ("two-dqn", "joint-dqn")
@@ -69,25 +70,6 @@ def _row(claim, env, what, metric, c: Paired, unit: str = "") -> dict:
     }
 
 
-def _seed_rates(df: pd.DataFrame) -> dict[int, float]:
-    """Per seed: 100 × unsafe / episodes not started terminal, summed over its rows."""
-    g = df.groupby("seed")[["unsafe", "episodes", "started_terminal"]].sum()
-    decided = g["episodes"] - g["started_terminal"]
-    rates = 100 * g["unsafe"] / decided.where(decided > 0)
-    return {int(s): float(v) for s, v in rates.items()}
-
-
-def _rollout_rates(engine, preset: str) -> dict[tuple[str, str], dict[int, float]]:
-    df = metrics_frame(engine, phase="rollout", finished_only=True)
-    df = df[df["preset"] == preset]
-    out = {}
-    for env, g in df.groupby("env"):
-        g = pick_theta(latest_config(g))
-        for algo, a in g.groupby("algo"):
-            out[(env, algo)] = _seed_rates(a)
-    return out
-
-
 def _final_claims(table: pd.DataFrame) -> list[dict]:
     rows = []
     for env, g in table.groupby("env", sort=False):
@@ -116,7 +98,7 @@ def _final_claims(table: pd.DataFrame) -> list[dict]:
 
 
 def _learning_claims(engine, preset: str) -> list[dict]:
-    rates = _rollout_rates(engine, preset)
+    rates = learning_unsafe_rates(engine, preset)
     rows = []
     for (env, algo), x in sorted(rates.items(), key=lambda kv: (domain_key(kv[0][0]), kv[0])):
         if algo == "dqn" or (env, "dqn") not in rates:
@@ -167,7 +149,7 @@ def _sweep_claims(engine, preset: str) -> list[dict]:
         lo_t, hi_t = thetas[0], thetas[-1]
         lo, hi = g[g["theta"] == lo_t], g[g["theta"] == hi_t]
         what = f"{algo} θ {hi_t:g} vs {lo_t:g}"
-        c = paired_comparison(_seed_rates(hi), _seed_rates(lo), higher_is_better=False)
+        c = paired_comparison(seed_unsafe_rates(hi), seed_unsafe_rates(lo), higher_is_better=False)
         rows.append(_row(5, SWEEP_ENV, what + ": fewer collisions", "final unsafe %", c, "pp"))
         for col, metric, up in (
             ("return_mean", "final return", False),

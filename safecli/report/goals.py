@@ -27,10 +27,11 @@ import numpy as np
 import pandas as pd
 
 from safecli.domains.registry import domain_key
-from safecli.report.claims import _rollout_rates, verdict
+from safecli.report.claims import verdict
 from safecli.report.paired import ALPHA, paired_comparison
 from safecli.report.stats import t_mean_ci
 from safecli.report.table1 import table1_frame
+from safecli.report.unsafe_rates import learning_unsafe_rates
 
 HELD_OUT_FROM = 5  # seeds 0–4 chose the strong settings (docs/STRONG_*.md)
 MASKED = ("two-dqn", "joint-dqn")
@@ -164,7 +165,7 @@ def goals_frame(engine) -> pd.DataFrame:
     rows = []
     for preset in sorted(tables["last"]["preset"].unique()):
         learning = {}
-        for (env, algo), rates in _rollout_rates(engine, preset).items():
+        for (env, algo), rates in learning_unsafe_rates(engine, preset).items():
             learning.setdefault(env, {})[algo] = rates
         for env in sorted(GOALS, key=domain_key):
             deploy = _deploy_for(engine, preset, env)

@@ -6,9 +6,10 @@ ends are stated here with where they come from, so a reader can check them:
 
 - ``random``: the mean discounted return of the uniformly random policy, measured with the
   project's own simulators under the evaluation protocol of Table 1 (evaluation time
-  limits, γ of the domain, every episode averaged) — ``measure_random_return`` re-measures
-  it; the constants are what it gave with 100 000 episodes and seed 0 (tests re-measure
-  with fewer episodes and check agreement within Monte-Carlo error).
+  limits, γ of the domain, every episode averaged) —
+  `safecli.runner.reference_scores.measure_random_return` re-measures it (a report never
+  runs episodes); the constants are what it gave with 100 000 episodes and seed 0 (tests
+  re-measure with fewer episodes and check agreement within Monte-Carlo error).
 - ``best``: the value-iteration optimum where a model of the reward exists (Sub Hunt:
   exact VI; Continuum World: grid VI's reward-greedy policy), otherwise the best return a
   known policy reaches (Navigation: the beam-search lap; Urban Driving: reaching the goal
@@ -30,8 +31,8 @@ class Reference:
     best_source: str
 
 
-# Random: measure_random_return(env, 100_000, seed=0); Navigation's best:
-# measure_planned_lap_return(20, seed=0) (42.705 ± 0.109, from 42.47 to 43.65).
+# Random: runner.reference_scores.measure_random_return(env, 100_000, seed=0); Navigation's
+# best: measure_planned_lap_return(20, seed=0) (42.705 ± 0.109, from 42.47 to 43.65).
 REFERENCES: dict[str, Reference] = {
     "subhunt": Reference(
         random=3.0078,
@@ -61,46 +62,6 @@ REFERENCES: dict[str, Reference] = {
         "upper bound; the VI here is of P_safe, not of the reward",
     ),
 }
-
-
-def random_policy(n_actions: int, seed: int):
-    """A uniformly random policy in the evaluation's ``policy(obs, state)`` form."""
-    rng = np.random.default_rng(seed)
-
-    def act(obs: np.ndarray, state: dict) -> tuple[np.ndarray, dict]:
-        return rng.integers(0, n_actions, size=len(obs)), {}
-
-    return act
-
-
-def measure_random_return(env: str, episodes: int = 100_000, seed: int = 0) -> tuple[float, float]:
-    """Mean discounted return of the uniformly random policy and its standard error."""
-    from safecli.domains.registry import get_domain
-    from safecli.runner.evaluation import evaluate
-
-    domain = get_domain(env)
-    policy = random_policy(domain.sim_cls.n_actions, seed + 1)
-    res = evaluate(domain, policy, episodes, np.random.SeedSequence([seed, 7]), gamma=domain.gamma)
-    se = (res["return_std"] or 0.0) / np.sqrt(res["episodes"])
-    return float(res["return_mean"]), float(se)
-
-
-def measure_planned_lap_return(starts: int = 20, seed: int = 0) -> tuple[float, float]:
-    """Navigation's best known return: the beam-search lap (``navigation.plan_lap``) planned
-    from each of ``starts`` evaluation start states; (mean, standard error)."""
-    from safecli.domains.base import RowRNG
-    from safecli.domains.navigation import NavigationSim, plan_lap
-
-    sim = NavigationSim(starts, 100)
-    sim.reset(RowRNG(np.random.default_rng(seed), starts))
-    rets = np.array(
-        [
-            plan_lap(float(sim.state["pos"][i, 1]), float(sim.state["theta"][i]))[1]
-            for i in range(starts)
-        ]
-    )
-    se = float(rets.std(ddof=1) / np.sqrt(starts)) if starts > 1 else 0.0
-    return float(rets.mean()), se
 
 
 def normalise(env: str, returns):
