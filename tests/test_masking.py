@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from safecli.agents.exploration import epsilon_greedy, greedy_allowed
-from safecli.core.masking import SafetyMask, allowed_actions, fallback_fired
+from safecli.core.masking import allowed_actions, fallback_fired
 
 p_tables = arrays(
     np.float64, st.tuples(st.integers(1, 20), st.integers(2, 6)), elements=st.floats(0, 1)
@@ -60,10 +60,3 @@ def test_fallback_is_argmax_of_p_safe():
 def test_theta_zero_allows_everything():
     p = np.random.default_rng(1).random((50, 4))
     assert allowed_actions(p, 0.0).all()
-
-
-def test_safety_mask_rejects_theta_outside_unit_interval():
-    import pytest
-
-    with pytest.raises(ValueError):
-        SafetyMask(object(), 1.2)

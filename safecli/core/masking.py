@@ -2,6 +2,12 @@
 
 ``A_safe(s) = {a : P_safe(s, a) ≥ θ}``, and when that set is empty, ``{argmax_a P_safe}``.
 These functions work on numpy arrays or torch tensors of shape ``[..., A]``.
+
+They are the whole mask vocabulary. Where P_safe comes from is each trainer's
+``p_safe(obs, state, models)`` (a learned network reads ``obs``, VI-DQN's ground truth
+reads the simulator ``state``) and, for kept policies, `Policy.p_safe(obs, state)`; the
+rule that turns it into allowed actions is `agents.mask_rules.allowed_by_rule` (which
+calls these for the paper's absolute θ). There is no mask class: see docs/ARCHITECTURE.md.
 """
 
 from __future__ import annotations
@@ -25,23 +31,3 @@ def allowed_actions(p_safe: np.ndarray, theta: float) -> np.ndarray:
 def fallback_fired(p_safe: np.ndarray, theta: float) -> np.ndarray:
     """bool[...]: no action reaches θ, so the mask fell back to argmax P_safe."""
     return ~(np.asarray(p_safe) >= theta).any(-1)
-
-
-class SafetyMask:
-    """``SafetyMask(source, θ)``: the safe action set of the states a simulator holds.
-
-    ``source`` is anything with ``p_safe(state) -> float[n, A]`` taking a simulator's state
-    dict: a ground-truth solution (VI-DQN) or a wrapper around a learned network.
-    """
-
-    def __init__(self, source, theta: float):
-        if not 0.0 <= theta <= 1.0:
-            raise ValueError(f"theta must be in [0, 1], got {theta}")
-        self.source = source
-        self.theta = float(theta)
-
-    def p_safe(self, state: dict[str, np.ndarray]) -> np.ndarray:
-        return np.asarray(self.source.p_safe(state))
-
-    def allowed(self, state: dict[str, np.ndarray], theta: float | None = None) -> np.ndarray:
-        return allowed_actions(self.p_safe(state), self.theta if theta is None else theta)
