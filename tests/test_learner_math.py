@@ -143,3 +143,52 @@ def test_replay_gives_back_what_was_stored():
             assert batch["safe_rewards"][i, j].item() == t["safe_rewards"][i]
             assert batch["terminals"][i, j].item() == float(t["terminals"][i])
             assert torch.equal(batch["next_allowed"][i, j], torch.from_numpy(t["next_allowed"][i]))
+
+
+def test_joint_dqn_learn_applies_the_autograd_gradient_of_eq_6():
+    """What `JointDQN.learn` hands each network's Adam step is autograd's gradient of
+    ``λ·L_P + L_Q`` (eq. 6) on the same minibatch, with a λ ≠ 1 so the weighting bites."""
+    from safecli.agents.joint import JointDQN, reference_joint_gradient
+    from safecli.config import AlgoSettings, TrainSettings
+    from safecli.domains import get_domain
+
+    torch.set_num_threads(1)
+    train = TrainSettings(
+        hidden=(16,),
+        train_steps=60,
+        learning_starts=30,
+        checkpoint_every=60,
+        buffer_size=200,
+        batch_size=16,
+        target_update=20,
+        eval_episodes=2,
+        final_episodes=2,
+    )
+    trainer = JointDQN(get_domain("continuum"), train, AlgoSettings(lambda_safe=0.3), 0.9, [0, 1])
+    trainer.train(lambda ck: None)  # fills the replay and moves the targets off the online nets
+    assert not (trainer.q.double_q or trainer.p.double_q or trainer.time_input)
+    seen = {}
+    for name, learner in (("q", trainer.q), ("p", trainer.p)):
+
+        def spy(
+            batch,
+            gamma,
+            next_allowed=None,
+            weight=1.0,
+            sample_weight=None,
+            *,
+            f=learner.td_gradient,
+            n=name,
+        ):
+            seen[n] = (batch, gamma, next_allowed)
+            return f(batch, gamma, next_allowed, weight, sample_weight)
+
+        learner.td_gradient = spy
+        learner.apply = lambda grad, n=name: seen.__setitem__(n + "_grad", grad.clone())
+    stage = trainer.stages()[-1]
+    trainer.learn(stage, trainer.global_step)
+    (bq, gq, allowed_q), (bp, gp, _) = seen["q"], seen["p"]
+    ref_q, ref_p = reference_joint_gradient(trainer, bq, gq, allowed_q, bp, gp)
+    torch.testing.assert_close(seen["q_grad"], ref_q, rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(seen["p_grad"], ref_p, rtol=1e-5, atol=1e-7)
+    assert ref_p.abs().sum() > 0 and ref_q.abs().sum() > 0

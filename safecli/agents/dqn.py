@@ -4,6 +4,17 @@ Reads top to bottom: settings come from `TrainSettings`; `act` is ε-greedy on Q
 `learn` samples each seed's minibatch and takes one Adam step on the TD loss.
 `MaskedDQN` is the same learner exploring only among a safety mask's allowed actions
 (Algorithm 1): VI-DQN and Two-DQN's second stage are thin subclasses of it.
+
+In the paper's terms, per seed and minibatch (Q̄ the target network, synced every
+``target_update`` steps; ℓ the Huber loss)::
+
+    L_Q = mean ℓ(Q(s,a) − [r + γ (1 − done) max_{a' ∈ A(s')} Q̄(s', a')])
+
+``A(s')`` every action (DQN), or for `MaskedDQN` with mask_bellman the safe set
+``A_θ(s') = {a' : P_safe(s', a') ≥ θ}``. Acting is ε-greedy on Q over A_θ(s) (every action
+for DQN), argmax_a P_safe(s, a) where A_θ(s) is empty. The gradient of L_Q is written by
+hand (`QLearner.td_gradient`); `learner.reference_td_gradient` is L_Q for autograd, and
+tests/test_learner_math.py checks that they agree.
 """
 
 from __future__ import annotations

@@ -11,7 +11,10 @@ hand-written gradients are tested against it)::
     L = λ · mean (P(s,a) − [r_safe + γ_safe (1 − done) max_{a'} P̄(s', a')])²
           + mean ℓ(Q(s,a) − [r + γ (1 − done) max_{a' ∈ A(s')} Q̄(s', a')])
 
-with ``A(s')`` every action, or ``A_θ(s') = {a' : P(s', a') ≥ θ}`` with mask_bellman.
+with ``A(s')`` every action, or ``A_θ(s') = {a' : P(s', a') ≥ θ}`` with mask_bellman, and
+``(·)²`` the Huber loss (½x² for the |TD| ≤ 1 a probability target has) or the sigmoid's
+cross-entropy. `learn` takes each network's term by hand; `reference_joint_gradient` is
+the same L differentiated by autograd, which the tests compare with what `learn` applies.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import torch
 
 from safecli.agents.dqn import MaskedDQN
 from safecli.agents.exploration import draw_uniforms, epsilon_greedy
+from safecli.agents.learner import reference_td_loss
 from safecli.agents.loop import ActResult, Stage
 from safecli.agents.schedules import linear
 from safecli.agents.two_stage import gamma_safe, safety_learner
@@ -78,3 +82,14 @@ class JointDQN(MaskedDQN):
     def load_learner_state(self, sd: dict) -> None:
         self.q.load_state_dict(sd["q"])
         self.p.load_state_dict(sd["p"])
+
+
+def reference_joint_gradient(trainer: JointDQN, batch_q, gamma_q, next_allowed, batch_p, gamma_p):
+    """Autograd of eq. 6, ``L = λ·L_P + L_Q`` summed over seeds, w.r.t. the Q network's and
+    the P_safe network's online parameters: ``(grad_Q, grad_P)``. Tests only."""
+    flat_q = trainer.q.online.flat.detach().clone().requires_grad_(True)
+    flat_p = trainer.p.online.flat.detach().clone().requires_grad_(True)
+    loss_q = reference_td_loss(trainer.q, flat_q, batch_q, gamma_q, next_allowed)
+    loss_p = reference_td_loss(trainer.p, flat_p, batch_p, gamma_p, None)
+    (trainer.algo.lambda_safe * loss_p + loss_q).sum().backward()
+    return flat_q.grad, flat_p.grad

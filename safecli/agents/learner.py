@@ -138,7 +138,16 @@ class QLearner:
 def reference_td_gradient(learner: QLearner, batch, gamma, next_allowed, weight=1.0):
     """The TD loss written plainly and differentiated by autograd: the reference that
     `QLearner.td_gradient`'s hand-written backward pass is tested against
-    (tests/test_learner_math.py). Training never calls it.
+    (tests/test_learner_math.py). Training never calls it."""
+    flat = learner.online.flat.detach().clone().requires_grad_(True)
+    reference_td_loss(learner, flat, batch, gamma, next_allowed, weight).sum().backward()
+    return flat.grad
+
+
+def reference_td_loss(learner: QLearner, flat, batch, gamma, next_allowed, weight=1.0):
+    """``loss[N]``, differentiable in ``flat`` (the online parameters, ``[N, P]``): each
+    seed's TD loss, written plainly. Algorithms combine it into their own objective
+    (Joint-DQN's eq. 6, `joint.reference_joint_gradient`).
 
     For seed ``i`` with online network ``f_i`` and target network ``f̄_i``::
 
@@ -150,7 +159,6 @@ def reference_td_gradient(learner: QLearner, batch, gamma, next_allowed, weight=
     Huber loss, or the cross-entropy of the sigmoid output against ``y`` for P_safe.
     """
     net = learner.online
-    flat = net.flat.detach().clone().requires_grad_(True)
     x = batch["obs"]
     n = flat.shape[0]
     for k, ((fan_in, fan_out), (w0, b0)) in enumerate(zip(net.shapes, net.offsets, strict=True)):
@@ -175,6 +183,4 @@ def reference_td_gradient(learner: QLearner, batch, gamma, next_allowed, weight=
         per_sample = bce(logits, y, reduction="none")
     else:
         per_sample = torch.nn.functional.smooth_l1_loss(q, y, reduction="none")
-    loss = weight * per_sample.mean(-1)
-    loss.sum().backward()
-    return flat.grad
+    return weight * per_sample.mean(-1)

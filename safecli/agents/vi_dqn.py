@@ -2,6 +2,15 @@
 
 The mask is the same for every seed: it comes from the ground truth
 (`safecli.groundtruth`), queried with the simulator's own state.
+
+In the paper's terms: P_VI(s, a) is the value-iteration solution of the safety MDP, the
+safe set ``A_θ(s) = {a : P_VI(s, a) ≥ θ}`` (argmax_a P_VI where empty), and the loss is
+`MaskedDQN`'s (`safecli.agents.dqn`, autograd reference and test there)::
+
+    L_Q = mean ℓ(Q(s,a) − [r + γ (1 − done) max_{a' ∈ A(s')} Q̄(s', a')])
+
+with ``A(s') = A_θ(s')`` under mask_bellman, every action otherwise. Nothing is learned
+about safety: only Q trains.
 """
 
 from __future__ import annotations
