@@ -26,7 +26,7 @@ def _patch(monkeypatch, rows, learning, best_rows=(), rule_rows=None):
         "rule": pd.DataFrame(rows if rule_rows is None else rule_rows),
     }
     monkeypatch.setattr(goals, "table1_frame", lambda engine, deploy="last": frames[deploy])
-    monkeypatch.setattr(goals, "_rollout_rates", lambda engine, preset: learning)
+    monkeypatch.setattr(goals, "learning_unsafe_rates", lambda engine, preset: learning)
 
 
 def test_urban_goal_met_by_one_alternative_and_judged_on_held_out_seeds(monkeypatch):

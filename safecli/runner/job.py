@@ -18,7 +18,6 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 from sqlalchemy.exc import SQLAlchemyError
 
@@ -27,17 +26,18 @@ from safecli.algorithms import get_algorithm
 from safecli.config import RunSpec
 from safecli.core import provenance
 from safecli.core.metrics import metric_row
+from safecli.core.seeding import Stream, stream_seed
 from safecli.core.trainer import Trainer
 from safecli.domains import get_domain
 from safecli.runner import best as best_checkpoint
 from safecli.runner import checkpoints, policies, stage1
 from safecli.runner.evaluation import evaluate
-from safecli.runner.paths import legacy_file
 from safecli.runner.report_arrays import report_arrays
 from safecli.runner.stage1 import stage1_key  # noqa: F401  (re-exported: scheduling reads it)
 from safecli.store import runs as store
 from safecli.store.dbfile import DatabaseFile
 from safecli.store.engine import StoreError, make_engine
+from safecli.store.paths import legacy_file
 from safecli.store.schema import FINAL, FINAL_RULE, ROLLOUT, TRAIN
 from safecli.store.urls import scrub
 
@@ -236,7 +236,7 @@ def _train_and_record(
                 domain,
                 lambda obs, st, i=i: ck.policy(i, obs, st),
                 spec.train.eval_episodes,
-                np.random.SeedSequence([seed, 1, ck.step]),
+                stream_seed(seed, Stream.CHECKPOINT_EVAL, ck.step),
                 gamma=trainer.gamma,
                 options=spec.train.options,
             )
@@ -267,7 +267,7 @@ def _train_and_record(
                 domain,
                 lambda obs, st: trainer.deployed_policy(i, obs, st),
                 spec.train.final_episodes,
-                np.random.SeedSequence([seed, 2]),
+                stream_seed(seed, Stream.FINAL_EVAL),
                 gamma=trainer.gamma,
                 options=spec.train.options,
             )
@@ -309,7 +309,7 @@ def _deploy_rule_eval(spec, kept: dict | None, seed: int, trainer, results_dir) 
         get_domain(spec.env),
         policy.deployment(spec.theta if theta is None else theta, rule),
         spec.train.final_episodes,
-        np.random.SeedSequence([seed, 2]),  # the "final" phase's episodes: a paired comparison
+        stream_seed(seed, Stream.FINAL_EVAL),  # the "final" phase's episodes: paired with it
         gamma=trainer.gamma,
         options=spec.train.options,
     )

@@ -253,7 +253,7 @@ def from_state(state: dict, groundtruth: Any = None) -> Policy:
 def load_run_policy(run_id: int, db: str | None = None) -> Policy:
     """The kept policy of run ``run_id`` of the database ``db`` (default: ``SAFECLI_DB`` or
     the default store), found in that database's results folder."""
-    from safecli.runner.paths import results_dir_for
+    from safecli.store.paths import results_dir_for
 
     results = results_dir_for(db)
     path = policy_path(results, run_id)
