@@ -60,7 +60,7 @@ class DQN(SeedBatchTrainer):
         return allowed_by_rule(p, theta, self.algo.mask_rule)
 
     def act(self, stage: Stage, step: int, obs: torch.Tensor, epsilon: float) -> ActResult:
-        values = self.q.values(obs)[:, 0]
+        values = self.q.values(obs).select(1, 0)
         u = draw_uniforms(self.act_rngs, 2)
         allowed, fallback = self.mask(obs, self.sim.state)
         allowed_t = None if allowed is None else torch.from_numpy(allowed[:, 0])

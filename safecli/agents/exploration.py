@@ -12,7 +12,10 @@ import torch
 
 def draw_uniforms(rngs: list[np.random.Generator], k: int) -> np.ndarray:
     """``[N, k]`` uniforms in [0, 1), one row from each seed's own generator."""
-    return np.stack([rng.random(k) for rng in rngs])
+    out = np.empty((len(rngs), k))
+    for i, rng in enumerate(rngs):  # each seed's own draw, written in place (no np.stack)
+        rng.random(k, out=out[i])
+    return out
 
 
 def greedy_allowed(values: torch.Tensor, allowed: torch.Tensor | None) -> torch.Tensor:

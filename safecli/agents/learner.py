@@ -44,10 +44,12 @@ class QLearner:
         self.grad_clip = grad_clip
         self.loss = loss
         self.last_td_error: torch.Tensor | None = None  # ``[N, B]`` of the latest gradient
+        self._coef_key: tuple | None = None
+        self._coef_value: torch.Tensor | None = None
 
     def values(self, obs: torch.Tensor, models: slice | None = None) -> torch.Tensor:
         """``obs[N, B, d] → [N, B, A]`` from the online network."""
-        return self._q(self.online(obs, models))
+        return self._q(self.online.forward(obs, models))  # .forward: no Module hooks to run
 
     def _q(self, out: torch.Tensor) -> torch.Tensor:
         return duel.combine(out) if self.dueling else out
@@ -56,14 +58,14 @@ class QLearner:
         """``[N, B]``: the target network's value of the next state, over the allowed
         actions; with ``double_q`` at the online network's choice of action. A row with
         nothing allowed bootstraps 0."""
-        next_q = self._q(self.target(next_obs))
+        next_q = self._q(self.target.forward(next_obs))
         chooser = self.values(next_obs) if self.double_q else next_q
         if next_allowed is not None:
             chooser = chooser.masked_fill(~next_allowed, float("-inf"))
         if self.double_q:
             best = next_q.gather(-1, chooser.argmax(-1, keepdim=True)).squeeze(-1)
         else:
-            best = chooser.max(-1).values
+            best = chooser.amax(-1)  # the max's value only (no argmax to compute)
         if next_allowed is not None:
             best = torch.where(next_allowed.any(-1), best, torch.zeros_like(best))
         return best
@@ -89,20 +91,28 @@ class QLearner:
         """
         out, inputs = self.online.forward_train(batch["obs"])
         q_all = self._q(out)
-        actions = batch["actions"][..., None]
+        actions = batch["actions"].unsqueeze(-1)
         q = q_all.gather(-1, actions).squeeze(-1)
         best = self.bootstrap(batch["next_obs"], next_allowed)
-        y = batch[self.reward_key] + gamma * (1.0 - batch["terminals"]) * best
-        coef = torch.tensor(weight, dtype=q.dtype) / q.shape[-1]  # the batch mean's 1/B
+        y = batch[self.reward_key] + gamma * torch.rsub(batch["terminals"], 1.0) * best
+        coef = self._coef(weight, q.shape[-1], q.dtype)  # the batch mean's 1/B
         self.last_td_error = td = q - y
         # d BCE(sigmoid(z), y) / dz = sigmoid(z) - y: no vanishing factor near 0 or 1;
         # d Huber(q - y) / dq = clamp(q - y, -1, 1).
         d_q = td.mul(coef) if self.loss == "cross-entropy" else td.clamp(-1.0, 1.0).mul_(coef)
         if sample_weight is not None:
             d_q.mul_(sample_weight)
-        d_q_all = torch.zeros_like(q_all).scatter_(-1, actions, d_q[..., None])
+        d_q_all = torch.zeros_like(q_all).scatter_(-1, actions, d_q.unsqueeze(-1))
         d_out = duel.backward(d_q_all) if self.dueling else d_q_all
         return self.online.backward(inputs, d_out, d_logits=self.loss == "cross-entropy")
+
+    def _coef(self, weight: float, batch: int, dtype: torch.dtype) -> torch.Tensor:
+        """``weight / batch`` as a 0-d tensor, remade only when its inputs change: a new
+        tensor every step costs two dispatches; the division is the same float32 one."""
+        key = (weight, batch, dtype)
+        if self._coef_key != key:
+            self._coef_key, self._coef_value = key, torch.tensor(weight, dtype=dtype) / batch
+        return self._coef_value
 
     def update(
         self,

@@ -301,11 +301,11 @@ class SeedBatchTrainer(ABC):
                 self.on_stage_start(stage)
             eps = linear(self.hp.eps_start, stage.eps_end, stage.eps_fraction, step, stage.steps)
             obs = torch.from_numpy(self.observe())
-            acted = self.act(stage, step, obs[:, None, :], eps)
+            acted = self.act(stage, step, obs.unsqueeze(1), eps)
             result = self.sim.step(acted.actions, self.env_rng)
             next_obs = self.observe()
             safe_reward = (result.outcome == GOAL).astype(np.float32)
-            next_allowed = self.next_allowed(stage, torch.from_numpy(next_obs)[:, None, :])
+            next_allowed = self.next_allowed(stage, torch.from_numpy(next_obs).unsqueeze(1))
             self.replay.add(
                 obs,
                 acted.actions,

@@ -23,6 +23,9 @@ from torch import nn
 
 ALIGN = 64  # floats; a multiple of any SIMD width, so per-seed slices line up identically
 NARROW = 16  # results with fewer columns than this (and more rows) use the transposed GEMM
+# The overloads themselves: calling the packet (``torch.ops.aten.x``) resolves one per call.
+_THRESHOLD_BACKWARD = torch.ops.aten.threshold_backward.default
+_SIGMOID_BACKWARD = torch.ops.aten.sigmoid_backward.default
 
 
 class StackedMLP(nn.Module):
@@ -57,6 +60,8 @@ class StackedMLP(nn.Module):
         self.flat = nn.Parameter(torch.zeros(n_models, padded), requires_grad=False)
         # The whole stack's layer views, made once: every update writes ``flat`` in place.
         self._views = self._layer_views(self.flat)
+        # …and their transposes, which the backward pass and the narrow head's GEMM read.
+        self._views_t = [w.transpose(1, 2) for w, _ in self._views]
         self.reset_parameters(seeds)
 
     def twin(self) -> StackedMLP:
@@ -98,22 +103,24 @@ class StackedMLP(nn.Module):
 
     def forward(self, x: torch.Tensor, models: slice | None = None) -> torch.Tensor:
         """``x[N, B, in] → [N, B, out]``; ``models`` evaluates a slice of the stack only."""
+        if models is None:
+            return self._pass(x, self._views, None, self._views_t)
         return self._pass(x, self.layers(models), None)
 
     def forward_train(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """The whole stack's output and what `backward` needs: each layer's input, then the
         output (for the sigmoid's derivative)."""
         inputs: list[torch.Tensor] = []
-        out = self._pass(x, self._views, inputs)
+        out = self._pass(x, self._views, inputs, self._views_t)
         inputs.append(out)
         return out, inputs
 
-    def _pass(self, x, layers, inputs: list[torch.Tensor] | None) -> torch.Tensor:
+    def _pass(self, x, layers, inputs: list[torch.Tensor] | None, w_t=None) -> torch.Tensor:
         last = len(layers) - 1
         for k, (w, b) in enumerate(layers):
             if inputs is not None:
                 inputs.append(x)
-            x = affine(x, w, b)
+            x = affine(x, w, b, None if w_t is None else w_t[k])
             if k < last:
                 x = torch.relu(x)
         return torch.sigmoid(x) if self.sigmoid else x
@@ -128,14 +135,14 @@ class StackedMLP(nn.Module):
         already the derivative w.r.t. the sigmoid's input (as a cross-entropy gives it).
         """
         through_sigmoid = self.sigmoid and not d_logits
-        dz = torch.ops.aten.sigmoid_backward(d_out, inputs[-1]) if through_sigmoid else d_out
+        dz = _SIGMOID_BACKWARD(d_out, inputs[-1]) if through_sigmoid else d_out
         grads: list[list[torch.Tensor]] = [[] for _ in self.shapes]
         for k in range(len(self.shapes) - 1, -1, -1):
             x = inputs[k]
-            grads[k] = [matmul(x.transpose(1, 2), dz).reshape(dz.shape[0], -1), dz.sum(1)]
+            grads[k] = [matmul_tn(x, dz).reshape(dz.shape[0], -1), dz.sum(1)]
             if k > 0:
-                dx = matmul(dz, self._views[k][0].transpose(1, 2))
-                dz = torch.ops.aten.threshold_backward(dx, x, 0)
+                dx = matmul(dz, self._views_t[k])
+                dz = _THRESHOLD_BACKWARD(dx, x, 0)
         pieces = [g for layer in grads for g in layer]  # flat's order: W, b per layer
         pad = self.flat.shape[1] - self.n_params
         if pad:
@@ -158,10 +165,23 @@ def matmul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.bmm(a, b)
 
 
-def affine(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``x @ w + b`` for a stack: one fused GEMM, or `matmul`'s layout for narrow results."""
+def matmul_tn(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``aᵀ @ b`` (a weight gradient), the kernels `matmul(a.transpose(1, 2), b)` calls
+    without transposing ``a`` twice on the narrow path."""
+    if _narrow(a.shape[-1], b.shape[-1]):
+        return torch.bmm(b.transpose(1, 2), a).transpose(1, 2)
+    return torch.bmm(a.transpose(1, 2), b)
+
+
+def affine(
+    x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, w_t: torch.Tensor | None = None
+) -> torch.Tensor:
+    """``x @ w + b`` for a stack: one fused GEMM, or `matmul`'s layout for narrow results
+    (``w_t``: ``w``'s transpose, where the caller keeps one)."""
     if _narrow(x.shape[-2], w.shape[-1]):
-        return matmul(x, w) + b
+        if w_t is None:
+            return matmul(x, w) + b
+        return torch.bmm(w_t, x.transpose(1, 2)).transpose(1, 2) + b
     return torch.baddbmm(b, x, w)
 
 
@@ -172,6 +192,8 @@ def clip_per_model_(grad: torch.Tensor, max_norm: float) -> torch.Tensor:
     Returns the per-model norms before clipping.
     """
     norms = torch.linalg.vector_norm(grad, dim=1)
-    coef = (max_norm / (norms + 1e-6)).clamp(max=1.0)
-    grad.mul_(coef[:, None])
+    # ``(max_norm / (norms + 1e-6)).clamp(max=1)`` as torch evaluates it (a scalar over a
+    # tensor is ``reciprocal() * scalar``), in place and without the Python operators.
+    coef = norms.add(1e-6).reciprocal_().mul_(max_norm).clamp_(max=1.0)
+    grad.mul_(coef.unsqueeze(1))
     return norms

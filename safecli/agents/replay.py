@@ -35,7 +35,10 @@ class StackedReplay:
             "safe_rewards": slice(2 * d + 2, 2 * d + 3),  # 1 on reaching a goal, else 0
             "terminals": slice(2 * d + 3, 2 * d + 4),  # 1 at goal/unsafe; 0 at time-limit cuts
         }
+        self._split = (d, d, 4)  # `gather`'s one split of a row, in ``columns``' order
         self.data = torch.zeros(n, capacity, 2 * d + 4)
+        self._row = np.zeros((n, 2 * d + 4), dtype=np.float32)
+        self._row_t = torch.from_numpy(self._row)  # shares ``_row``'s memory
         # The next state's allowed actions, for a mask-restricted Bellman target (optional).
         self.next_allowed = (
             torch.ones(n, capacity, n_actions, dtype=torch.bool) if store_mask else None
@@ -55,15 +58,16 @@ class StackedReplay:
         self, obs, actions, rewards, safe_rewards, terminals, next_obs, next_allowed=None, done=None
     ):
         """Append one transition per seed (arrays with leading dim N)."""
-        row = np.concatenate(
-            [
-                np.asarray(obs, dtype=np.float32).reshape(self.n, -1),
-                np.asarray(next_obs, dtype=np.float32).reshape(self.n, -1),
-                np.stack([actions, rewards, safe_rewards, terminals], axis=-1).astype(np.float32),
-            ],
-            axis=1,
-        )
-        self.data[:, self.ptr] = torch.from_numpy(row)
+        # One float32 row per seed, assembled in a buffer kept for it (each field cast to
+        # float32 as np.concatenate/astype did) and copied into the slot in one call.
+        row, d = self._row, self.obs_dim
+        row[:, :d] = np.asarray(obs).reshape(self.n, -1)
+        row[:, d : 2 * d] = np.asarray(next_obs).reshape(self.n, -1)
+        row[:, 2 * d] = actions
+        row[:, 2 * d + 1] = rewards
+        row[:, 2 * d + 2] = safe_rewards
+        row[:, 2 * d + 3] = terminals
+        self.data.select(1, self.ptr).copy_(self._row_t)
         if self.next_allowed is not None and next_allowed is not None:
             self.next_allowed[:, self.ptr] = torch.as_tensor(next_allowed)
         if self.dones is not None:
@@ -72,7 +76,10 @@ class StackedReplay:
         self.size = min(self.size + 1, self.capacity)
 
     def sample_indices(self, rngs: list[np.random.Generator], batch_size: int) -> torch.Tensor:
-        idx = np.stack([rng.integers(0, self.size, batch_size) for rng in rngs])
+        # Each seed's own draw, as before; filling one array skips ``np.stack``'s Python.
+        idx = np.empty((len(rngs), batch_size), dtype=np.int64)
+        for i, rng in enumerate(rngs):
+            idx[i] = rng.integers(0, self.size, batch_size)
         return torch.from_numpy(idx)
 
     def gather(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -80,14 +87,16 @@ class StackedReplay:
         n, b = idx.shape
         flat = (idx + self._offsets).reshape(-1)
         rows = self.data.view(n * self.capacity, -1).index_select(0, flat).view(n, b, -1)
-        c = self.columns
+        # The fields as views, two calls: obs | next_obs | the four scalar columns.
+        obs, next_obs, scalars = rows.split(self._split, dim=-1)
+        actions, rewards, safe_rewards, terminals = scalars.unbind(-1)
         batch = {
-            "obs": rows[..., c["obs"]],
-            "next_obs": rows[..., c["next_obs"]],
-            "actions": rows[..., c["actions"]][..., 0].long(),
-            "rewards": rows[..., c["rewards"]][..., 0],
-            "safe_rewards": rows[..., c["safe_rewards"]][..., 0],
-            "terminals": rows[..., c["terminals"]][..., 0],
+            "obs": obs,
+            "next_obs": next_obs,
+            "actions": actions.long(),
+            "rewards": rewards,
+            "safe_rewards": safe_rewards,
+            "terminals": terminals,
             "index": idx,  # where they came from (n-step returns read the rows after)
         }
         if self.next_allowed is not None:

@@ -53,7 +53,14 @@ class RowRNG:
         assert self.per_row is not None
         if len(rows) == 0:
             return fn(np.random.default_rng(0), (0, *shape))
-        return np.stack([fn(self.per_row[i], shape) for i in rows])
+        # Row by row from each row's own generator, written into one array (np.stack's
+        # Python is a visible share of a small simulator's step).
+        first = np.asarray(fn(self.per_row[rows[0]], shape))
+        out = np.empty((len(rows), *first.shape), dtype=first.dtype)
+        out[0] = first
+        for j in range(1, len(rows)):
+            out[j] = fn(self.per_row[rows[j]], shape)
+        return out
 
     def normal(self, rows=None, shape=()) -> np.ndarray:
         """Standard normal draws, shape ``[len(rows), *shape]``."""
