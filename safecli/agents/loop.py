@@ -317,9 +317,9 @@ class SeedBatchTrainer(ABC):
                 done=result.done,
             )
             self._log_step(acted, result)
-            done = np.flatnonzero(result.done)
-            if len(done):
-                self._reset_rows(done)
+            done = result.done
+            if done.any():  # most steps end no episode: skip flatnonzero's Python
+                self._reset_rows(np.flatnonzero(done))
             self.global_step += 1
             step += 1
             if step > self.hp.learning_starts and step % self.hp.train_freq == 0:
@@ -341,7 +341,8 @@ class SeedBatchTrainer(ABC):
                 log.mask_steps += 1
                 log.mask_removed += int(removed[i])
                 log.mask_fallbacks += int(acted.fallback[i]) if acted.fallback is not None else 0
-        for i in np.flatnonzero(result.done):
+        done = result.done
+        for i in np.flatnonzero(done) if done.any() else ():
             log = self.logs[i]
             log.outcomes.append(int(result.outcome[i]))
             log.returns.append(float(self.ep_return[i]))
