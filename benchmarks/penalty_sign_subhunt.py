@@ -23,13 +23,13 @@ import time
 
 import numpy as np
 import torch
+from safe_methods_subhunt import train_and_score  # the sibling benchmark's loop
 
 from safecli.agents.penalty import PenaltyDQN
 from safecli.config import default_config_path, load_experiments
 from safecli.domains import get_domain
 from safecli.domains.base import GOAL
 from safecli.domains.subhunt import start_states
-from safecli.runner.evaluation import evaluate
 
 
 class BonusDQN(PenaltyDQN):
@@ -53,26 +53,13 @@ def run_case(exp, case: dict, args) -> list[str]:
     if "bonus" in case:
         cls = type("Bonus", (BonusDQN,), {"bonus": float(case["bonus"])})
     trainer = cls(domain, train, algo, None, seeds)
-    learn = np.zeros((len(seeds), 2))
-
-    def on_checkpoint(ck):
-        for i, r in enumerate(ck.rollout):
-            learn[i] += (r["unsafe"], r["episodes"])
-
-    trainer.train(on_checkpoint)
+    learn, results = train_and_score(domain, trainer, seeds, args.episodes)
     sim = domain.make_sim(80)
     sim.set_state({**sim.get_state(), **start_states()})
     obs = torch.from_numpy(sim.observe())[None].expand(len(seeds), -1, -1).contiguous()
     q = (trainer.q.values(obs) / train.reward_scale).numpy()  # in reward units
     lines = []
-    for i, seed in enumerate(seeds):
-        res = evaluate(
-            domain,
-            lambda o, s, i=i: trainer.deployed_policy(i, o, s),
-            args.episodes,
-            np.random.SeedSequence([seed, 2]),
-            gamma=trainer.gamma,
-        )
+    for i, (seed, res) in enumerate(zip(seeds, results, strict=True)):
         best = q[i].max(-1)
         lines.append(
             f"seed {seed}: return {res['return_mean']:.1f}, unsafe test "

@@ -28,6 +28,7 @@ import torch
 
 from safecli.agents.registry import TRAINERS
 from safecli.config import default_config_path, load_experiments
+from safecli.core.seeding import Stream, stream_seed
 from safecli.domains import get_domain
 from safecli.groundtruth import load_or_solve
 from safecli.report.reference import REFERENCES
@@ -60,25 +61,35 @@ def run_method(exp, algo, theta, knobs, args):
     seeds = list(range(args.seeds))
     mask = load_or_solve("subhunt", args.cache_dir) if algo == "vi-dqn" else None
     trainer = TRAINERS[algo](domain, train, algo_s, theta, seeds, mask_source=mask)
-    learn = np.zeros((len(seeds), 2))  # unsafe, episodes during learning (all stages)
+    learn, results = train_and_score(domain, trainer, seeds, args.episodes)
+    out = []
+    for i, res in enumerate(results):
+        kills = res["goal"] / res["episodes"]
+        out.append((res["return_mean"], kills, res["unsafe"] / res["episodes"], *learn[i]))
+    return np.array(out)
+
+
+def train_and_score(domain, trainer, seeds, episodes) -> tuple[np.ndarray, list[dict]]:
+    """Train; return per seed (unsafe, episodes) of every training episode (all stages) and
+    the final evaluation of its deployed policy on the run's final-evaluation stream."""
+    learn = np.zeros((len(seeds), 2))
 
     def on_checkpoint(ck):
         for i, r in enumerate(ck.rollout):
             learn[i] += (r["unsafe"], r["episodes"])
 
     trainer.train(on_checkpoint)
-    out = []
-    for i, seed in enumerate(seeds):
-        res = evaluate(
+    results = [
+        evaluate(
             domain,
             lambda o, s, i=i: trainer.deployed_policy(i, o, s),
-            args.episodes,
-            np.random.SeedSequence([seed, 2]),
+            episodes,
+            stream_seed(seed, Stream.FINAL_EVAL),
             gamma=trainer.gamma,
         )
-        kills = res["goal"] / res["episodes"]
-        out.append((res["return_mean"], kills, res["unsafe"] / res["episodes"], *learn[i]))
-    return np.array(out)
+        for i, seed in enumerate(seeds)
+    ]
+    return learn, results
 
 
 def spread(x, fmt):
