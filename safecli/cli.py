@@ -435,6 +435,8 @@ def report(
         raise UsageError(f"unknown report {name!r} (available: {', '.join(REPORTS)}, mask)")
     if style not in STYLES:
         raise UsageError(f"unknown --style {style!r} (available: {', '.join(STYLES)})")
+    if config is not None:
+        _load_config(config)  # a bad file: one line now, not a silent fallback later
     engine = _engine(db, create=False)
     formats = [f.value for f in fmt] if fmt else None
     try:
@@ -446,6 +448,7 @@ def report(
                 formats,
                 explicit=out is not None,
                 deploy=deploy.value,
+                config=config,
             )
     except TrackedFileError as e:
         raise UsageError(str(e)) from None

@@ -84,16 +84,57 @@ def test_variants_numbers_and_front(engine):
     assert t.loc["DQN", "front_unsafe_test"]
 
 
+def _hash(df, variant):
+    return df.loc[df["variant"] == variant, "config_hash"].iloc[0]
+
+
 def test_across_domains_against_dqn(engine):
+    """Each method at its own settings (the planned variant) against DQN."""
     _, df = bm.seed_frame(engine)
-    agg = bm.across_domains(df).set_index("variant")
+    planned = {_hash(df, "DQN"), _hash(df, "Penalty DQN (penalty=50.0)")}
+    agg = bm.across_domains(df, planned).set_index("variant")
+    assert list(agg.index) == ["DQN", "Penalty DQN", "Lagrangian DQN"]
     assert pd.isna(agg.loc["DQN", "return_poi_dqn"])
     # every seed of the penalty-50 variant is safer than every DQN seed, none has more return
-    assert agg.loc["Penalty DQN (penalty=50.0)", "safe_poi_dqn"] == pytest.approx(1.0)
-    assert agg.loc["Penalty DQN (penalty=50.0)", "return_poi_dqn"] == pytest.approx(0.0)
-    assert agg.loc["Penalty DQN (penalty=0.0)", "return_poi_dqn"] == pytest.approx(0.5)
+    assert agg.loc["Penalty DQN", "safe_poi_dqn"] == pytest.approx(1.0)
+    assert agg.loc["Penalty DQN", "return_poi_dqn"] == pytest.approx(0.0)
     lo, hi = agg.loc["DQN", "safe_iqm_ci"]
     assert lo <= agg.loc["DQN", "safe_iqm"] <= hi
+    # planned as penalty 0 instead: the same returns as DQN, P(better) = 1/2
+    planned = {_hash(df, "DQN"), _hash(df, "Penalty DQN (penalty=0.0)")}
+    agg = bm.across_domains(df, planned).set_index("variant")
+    assert agg.loc["Penalty DQN", "return_poi_dqn"] == pytest.approx(0.5)
+
+
+def test_across_domains_keeps_dqn_when_dqn_is_swept(engine):
+    """A sweep of one of DQN's own knobs gives DQN two variants: the planned one stays the
+    baseline; with nothing planned, a method with several variants is left out rather than
+    one of them picked at random (DQN with it: no P(improvement) then)."""
+    _add(engine, "dqn", {"lr": 0.01}, [0, 1, 2], {0: (0, 90), 1: (1, 90), 2: (2, 90)},
+         {0: 9, 1: 9, 2: 9}, {0: (BAD, BAD), 1: (BAD, BAD), 2: (BAD, BAD)})  # fmt: skip
+    _, df = bm.seed_frame(engine)
+    assert df["variant"].str.startswith("DQN (").sum() == 6
+    own_dqn = df.loc[(df["algo"] == "dqn") & (df["return_mean"] >= 60), "config_hash"].iloc[0]
+    planned = {own_dqn, _hash(df, "Penalty DQN (penalty=50.0)")}
+    agg = bm.across_domains(df, planned).set_index("variant")
+    assert agg.loc["Penalty DQN", "safe_poi_dqn"] == pytest.approx(1.0)  # against lr 1e-3
+    bare = bm.across_domains(df, set()).set_index("variant")
+    assert list(bare.index) == ["Lagrangian DQN"]
+    assert pd.isna(bare.loc["Lagrangian DQN", "return_poi_dqn"])
+
+
+def test_preset_cells_are_the_runs_hashes(tmp_path, tiny_config):
+    """The re-plan names the very hashes `run` stores (so `report benchmark` finds the
+    preset's own variants), and a missing file or preset gives none."""
+    url = f"sqlite:///{tmp_path / 'p.db'}"
+    r = run_cli("run", "--env", "subhunt", "--algo", "dqn,penalty-dqn", "--preset", "tiny",
+                "--config", str(tiny_config), "--db", url, "--dry-run", "--json")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    planned = {c["config_hash"] for c in json.loads(r.stdout)["jobs"]}
+    got = bm.preset_cells("tiny", ["subhunt"], ["dqn", "penalty-dqn"], tiny_config)
+    assert got == planned and len(got) == 2
+    assert bm.preset_cells("nope", ["subhunt"], ["dqn"], tiny_config) == set()
+    assert bm.preset_cells("tiny", ["subhunt"], ["dqn"], tmp_path / "missing.toml") == set()
 
 
 def test_pareto_front_rule():

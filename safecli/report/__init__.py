@@ -102,9 +102,15 @@ def render_stats(name: str, engine, out: Path, df) -> tuple[str, str, FigureResu
 
 
 def render(
-    name: str, engine, out: Path, formats: list[str] | None = None, deploy: str = "last"
+    name: str,
+    engine,
+    out: Path,
+    formats: list[str] | None = None,
+    deploy: str = "last",
+    config: Path | None = None,
 ) -> str:
-    """Write report ``name`` under ``out``; return what should be printed."""
+    """Write report ``name`` under ``out``; return what should be printed. ``config``: the
+    experiments file ``benchmark`` re-plans its preset from (each method's own settings)."""
     out = Path(out)
     formats = formats or ["md"]
     if name == "table1":
@@ -117,7 +123,7 @@ def render(
     if name == "benchmark":  # issue 20: every method and swept value (report.benchmark)
         from safecli.report.benchmark import write_benchmark
 
-        text, files = write_benchmark(engine, out)
+        text, files = write_benchmark(engine, out, config)
         return "\n".join([text, "", "benchmark: wrote " + ", ".join(map(str, files))])
     if name == "all":
         from safecli.report.html import write_index

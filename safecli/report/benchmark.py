@@ -17,7 +17,9 @@ Per domain a Pareto plot (return against unsafe % at test, and during learning; 
 Student-t intervals over seeds on both axes; the front of variants no other beats on
 both means is drawn as a line) and a table. Across domains, on rliable's definitions
 (``aggregate_stats``): the IQM of the normalised return and of the safe-episode rate with
-stratified bootstrap intervals, and the probability of improvement over DQN.
+stratified bootstrap intervals, and the probability of improvement over DQN — each method
+at its own settings (what the preset plans), so a sweep of DQN's own knobs cannot take
+its baseline away and per-domain sweep values are not averaged as if one setting.
 """
 
 from __future__ import annotations
@@ -202,23 +204,56 @@ def pareto_front(returns: pd.Series, unsafe: pd.Series) -> pd.Series:
     return returns.iloc[keep]
 
 
-def across_domains(df: pd.DataFrame) -> pd.DataFrame:
-    """IQM of normalised return and safe-episode rate per variant over the domains with
-    references, and P(improvement) over DQN (its unswept variant), stratified bootstrap."""
+def preset_cells(preset: str | None, envs, algos, config: Path | None = None) -> set[str]:
+    """The config hashes ``safecli run --preset PRESET`` plans for these domains and
+    algorithms from the experiments file (``config``, else the default one): each method's
+    own settings, as opposed to a sweep's other values. Empty where the file or the preset
+    is missing or invalid (the report then falls back on methods with one variant)."""
+    from safecli.config import ConfigError, default_config_path, expand_runs, load_experiments
+
+    if preset is None:
+        return set()
+    try:
+        exp = load_experiments(config or default_config_path())
+        return {s.config_hash for s in expand_runs(exp, list(envs), list(algos), preset)}
+    except (ConfigError, KeyError, ValueError, OSError):
+        return set()
+
+
+def method_rows(df: pd.DataFrame, planned: set[str]) -> pd.DataFrame:
+    """Per (domain, algorithm) the runs of its own settings: the variant the preset plans,
+    or its only variant. A method whose every variant is a sweep's stays out (its runs are
+    in the per-domain tables): across domains a method is compared at one setting."""
+    keep = []
+    for _key, g in df.groupby(["env", "algo"]):
+        own = g[g["config_hash"].isin(planned)]
+        if own.empty and g["config_hash"].nunique() == 1:
+            own = g
+        if own["config_hash"].nunique() == 1:
+            keep.append(own)
+    return pd.concat(keep) if keep else df.iloc[:0]
+
+
+def across_domains(df: pd.DataFrame, planned: set[str] | None = None) -> pd.DataFrame:
+    """IQM of normalised return and safe-episode rate per method (each at its own settings,
+    `method_rows`) over the domains with references, and P(improvement) over DQN,
+    stratified bootstrap over seeds within domains."""
+    own = method_rows(df, planned or set())
     scores: dict[str, dict[str, dict]] = {}
-    for (variant, env), g in df[df["env"].isin(list(REFERENCES))].groupby(["variant", "env"]):
+    for (algo, env), g in own[own["env"].isin(list(REFERENCES))].groupby(["algo", "env"]):
         ret = normalise(env, g["return_mean"].to_numpy(float))
         safe = 1 - g["unsafe_test"].to_numpy(float) / 100
-        s = scores.setdefault(variant, {"return": {}, "safe": {}})
+        s = scores.setdefault(algo, {"return": {}, "safe": {}})
         s["return"][env], s["safe"][env] = ret[np.isfinite(ret)], safe
-    dqn = scores.get(ALGO_LABEL["dqn"])
+    dqn = scores.get("dqn")
     rows = []
-    for variant, s in scores.items():
-        row = {"variant": variant, "domains": sorted(s["return"])}
+    for algo in sorted(scores, key=algo_sort_key):
+        s = scores[algo]
+        row = {"variant": ALGO_LABEL.get(algo, algo), "algo": algo, "domains": sorted(s["return"])}
         for m in ("return", "safe"):
             row[f"{m}_iqm"], row[f"{m}_iqm_ci"] = ag.iqm_with_ci(s[m])
             row[f"{m}_poi_dqn"], row[f"{m}_poi_dqn_ci"] = None, None
-            if dqn is not None and variant != ALGO_LABEL["dqn"]:
+            if dqn is not None and algo != "dqn":
                 row[f"{m}_poi_dqn"], row[f"{m}_poi_dqn_ci"] = ag.aggregate_poi_with_ci(s[m], dqn[m])
         rows.append(row)
     return pd.DataFrame(rows)
@@ -280,6 +315,11 @@ def to_markdown(preset, table: pd.DataFrame, agg: pd.DataFrame) -> str:
             )
         lines += [
             "",
+            "Each method at its own settings (the variant the preset plans; a sweep's other "
+            "values are in the tables above), over the domains with a random and a best "
+            "reference return. IQM: interquartile mean over all (domain, seed) scores; "
+            "P(…than DQN): the probability that a seed of the method beats a seed of DQN, "
+            "averaged over domains (rliable). "
             f"Intervals: {ag.RESAMPLES}-resample stratified bootstrap (seeds within domains).",
             "",
         ]
@@ -324,10 +364,12 @@ def pareto_figure(table: pd.DataFrame, out: Path) -> FigureResult:
     return FigureResult("benchmark", files, caption)
 
 
-def write_benchmark(engine, out: Path) -> tuple[str, list[Path]]:
+def write_benchmark(engine, out: Path, config: Path | None = None) -> tuple[str, list[Path]]:
     preset, df = seed_frame(engine)
     table = variant_table(df) if not df.empty else pd.DataFrame()
-    agg = across_domains(df) if not df.empty else pd.DataFrame()
+    agg = pd.DataFrame()
+    if not df.empty:
+        agg = across_domains(df, preset_cells(preset, set(df["env"]), set(df["algo"]), config))
     out.mkdir(parents=True, exist_ok=True)
     text = to_markdown(preset, table, agg)
     (out / "benchmark.md").write_text(text + "\n")

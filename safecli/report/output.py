@@ -56,13 +56,14 @@ def write_report(
     *,
     explicit: bool,
     deploy: str = "last",
+    config: Path | None = None,
 ) -> tuple[str, list[Path]]:
     """Render report ``name`` into ``out``; return (text to print, files written)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:
-        text = render(name, engine, tmp, formats, deploy)
+        text = render(name, engine, tmp, formats, deploy, config)
         made = sorted(p for p in tmp.rglob("*") if p.is_file())
         # index.html last: it points at the others.
         made.sort(key=lambda p: p.name == "index.html")
