@@ -137,6 +137,22 @@ def test_preset_cells_are_the_runs_hashes(tmp_path, tiny_config):
     assert bm.preset_cells("tiny", ["subhunt"], ["dqn"], tmp_path / "missing.toml") == set()
 
 
+def test_paired_differences_from_dqn(engine):
+    """Δ vs DQN over shared seeds: penalty 50 returns exactly 10 less on every seed; its
+    unsafe % is 9, 10, 11 points lower (mean −10 ± t(0.975, 2)·1/√3); DQN's own row has
+    no difference from itself."""
+    _, df = bm.seed_frame(engine)
+    planned = {_hash(df, "DQN")}
+    t = bm.paired_with_dqn(df, bm.variant_table(df), planned).set_index("variant")
+    r = t.loc["Penalty DQN (penalty=50.0)"]
+    assert r.d_return == pytest.approx(-10) and r.d_return_ci == pytest.approx([-10, -10])
+    half = 4.302652729911275 / np.sqrt(3)
+    assert r.d_unsafe_test == pytest.approx(-10)
+    assert r.d_unsafe_test_ci == pytest.approx([-10 - half, -10 + half])
+    assert t.loc["DQN", "d_return"] is None
+    assert t.loc["Penalty DQN (penalty=0.0)", "d_return"] == pytest.approx(0)
+
+
 def test_pareto_front_rule():
     import pandas as pd
 
@@ -150,6 +166,10 @@ def test_report_benchmark_cli(engine, tmp_path):
     r = run_cli("report", "benchmark", "--db", url, "--out", str(tmp_path / "rep"))
     assert r.returncode == 0, r.stderr
     assert "| Penalty DQN (penalty=50.0) | 3 |" in r.stdout
+    bad = run_cli("report", "benchmark", "--db", url, "--out", str(tmp_path / "r2"),
+                  "--config", str(tmp_path / "missing.toml"))  # fmt: skip
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+    assert not (tmp_path / "r2").exists()
     names = {p.name for p in (tmp_path / "rep").iterdir()}
     assert {"benchmark.md", "benchmark.json", "benchmark.png", "benchmark.pdf"} <= names
 

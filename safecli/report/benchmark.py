@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from safecli.report import aggregate_stats as ag
+from safecli.report.paired import paired_comparison
 from safecli.report.plotting import (
     ALGO_COLOUR,
     ALGO_LABEL,
@@ -234,6 +235,29 @@ def method_rows(df: pd.DataFrame, planned: set[str]) -> pd.DataFrame:
     return pd.concat(keep) if keep else df.iloc[:0]
 
 
+def paired_with_dqn(df: pd.DataFrame, table: pd.DataFrame, planned: set[str]) -> pd.DataFrame:
+    """Add to each variant row its paired difference from the domain's DQN (its own
+    settings): mean over shared seeds of (variant − DQN) with a 95 % Student-t interval,
+    for the test return and the unsafe % at test. Seed s of every method starts from the
+    same environment streams, so the pairing removes the seed's share of the spread."""
+    table = table.copy()
+    for col in ("d_return", "d_return_ci", "d_unsafe_test", "d_unsafe_test_ci"):
+        table[col] = None
+    dqn = method_rows(df[df["algo"] == "dqn"], planned)
+    for i, r in table.iterrows():
+        base = dqn[dqn["env"] == r["env"]]
+        mine = df[(df["env"] == r["env"]) & (df["variant"] == r["variant"])]
+        if base.empty or set(mine["config_hash"]) == set(base["config_hash"]):  # DQN itself
+            continue
+        for col, name in (("return_mean", "d_return"), ("unsafe_test", "d_unsafe_test")):
+            p = paired_comparison(
+                dict(zip(mine["seed"], mine[col], strict=True)),
+                dict(zip(base["seed"], base[col], strict=True)),
+            )
+            table.at[i, name], table.at[i, f"{name}_ci"] = p.diff_mean, p.diff_ci
+    return table
+
+
 def across_domains(df: pd.DataFrame, planned: set[str] | None = None) -> pd.DataFrame:
     """IQM of normalised return and safe-episode rate per method (each at its own settings,
     `method_rows`) over the domains with references, and P(improvement) over DQN,
@@ -277,8 +301,9 @@ def to_markdown(preset, table: pd.DataFrame, agg: pd.DataFrame) -> str:
             f"### {ENV_TITLE.get(env, env)}",
             "",
             "| method | seeds | return | unsafe % (test) | unsafe % (learning) "
-            "| episodes to 90 % | Pareto front (test / learning) |",
-            "|---|---|---|---|---|---|---|",
+            "| episodes to 90 % | Pareto front (test / learning) "
+            "| Δ return vs DQN (paired) | Δ unsafe pp vs DQN (paired) |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for r in g.itertuples():
             ep = "—" if pd.isna(r.episodes_to_reach) else f"{r.episodes_to_reach:.0f}"
@@ -289,13 +314,17 @@ def to_markdown(preset, table: pd.DataFrame, agg: pd.DataFrame) -> str:
                 f"| {r.variant} | {r.seeds} | {_ci(r.return_mean, r.return_mean_ci)} "
                 f"| {_ci(r.unsafe_test, r.unsafe_test_ci)} "
                 f"| {_ci(r.unsafe_learn, r.unsafe_learn_ci)} "
-                f"| {ep} ({r.reached} reached) | {front} |"
+                f"| {ep} ({r.reached} reached) | {front} "
+                f"| {_ci(r.d_return, r.d_return_ci)} | {_ci(r.d_unsafe_test, r.d_unsafe_test_ci)} |"
             )
         lines.append("")
     lines += [
         "Means over seeds with 95 % Student-t intervals. Episodes to 90 %: training episodes "
         "before the first checkpoint evaluation reaching 90 % of the way from the random "
-        "policy's return to the best known, mean over the seeds that reached it.",
+        "policy's return to the best known, mean over the seeds that reached it. Δ vs DQN: "
+        "the mean over shared seeds of the method's value minus DQN's (its own settings) "
+        "with a 95 % Student-t interval; an interval that excludes 0 is a difference these "
+        "seeds support.",
         "",
     ]
     if not agg.empty:
@@ -366,10 +395,11 @@ def pareto_figure(table: pd.DataFrame, out: Path) -> FigureResult:
 
 def write_benchmark(engine, out: Path, config: Path | None = None) -> tuple[str, list[Path]]:
     preset, df = seed_frame(engine)
-    table = variant_table(df) if not df.empty else pd.DataFrame()
-    agg = pd.DataFrame()
+    table, agg = pd.DataFrame(), pd.DataFrame()
     if not df.empty:
-        agg = across_domains(df, preset_cells(preset, set(df["env"]), set(df["algo"]), config))
+        planned = preset_cells(preset, set(df["env"]), set(df["algo"]), config)
+        table = paired_with_dqn(df, variant_table(df), planned)
+        agg = across_domains(df, planned)
     out.mkdir(parents=True, exist_ok=True)
     text = to_markdown(preset, table, agg)
     (out / "benchmark.md").write_text(text + "\n")
