@@ -19,11 +19,11 @@ from safecli.runner.evaluation import evaluate
 STEPS = 300
 
 
-def _settings(tiny_config, algo, env="continuum", **knobs):
+def _settings(tiny_config, algo, env="continuum", steps=STEPS, **knobs):
     exp = load_experiments(tiny_config)
     train = dataclasses.replace(
         exp.train_settings(env, "tiny"),
-        train_steps=STEPS,
+        train_steps=steps,
         checkpoint_every=100,
         learning_starts=50,
         target_update=50,
@@ -32,9 +32,9 @@ def _settings(tiny_config, algo, env="continuum", **knobs):
     return train, algo_s
 
 
-def _train(algo, seeds, tiny_config, theta=None, env="continuum", **knobs):
+def _train(algo, seeds, tiny_config, theta=None, env="continuum", steps=STEPS, **knobs):
     torch.set_num_threads(1)
-    train, algo_s = _settings(tiny_config, algo, env, **knobs)
+    train, algo_s = _settings(tiny_config, algo, env, steps, **knobs)
     trainer = TRAINERS[algo](get_domain(env), train, algo_s, theta, seeds)
     log = []
     trainer.train(lambda ck: log.append(ck.rollout))
@@ -69,6 +69,21 @@ def test_a_penalty_changes_exactly_the_unsafe_rewards(tiny_config):
     # The same first transitions until the first penalised one changes what is learned.
     first = int(torch.nonzero(cost)[0])
     assert torch.equal(r_d[: first + 1] - 7.0 * cost[: first + 1], r_p[: first + 1])
+
+
+def test_a_terminal_penalty_is_inert_under_huber_on_continuum(tiny_config):
+    """Why the benchmark's Continuum Penalty DQN equals DQN bit for bit
+    (reports/benchmark/BENCHMARK.md): the unsafe discs are terminal (target = r), the
+    Q-value of the action entering one is more than 1 above r, so the Huber gradient is
+    clamped to the same value with or without the penalty. The stored rewards differ;
+    the learned weights do not."""
+    dqn, _ = _train("dqn", [4], tiny_config, steps=1500)
+    pen, _ = _train("penalty-dqn", [4], tiny_config, steps=1500, penalty=7.0)
+    n = pen.replay.size
+    cost = (pen.replay.field("terminals") - pen.replay.field("safe_rewards"))[0, :n]
+    assert cost.sum() > 0  # penalised transitions were stored ...
+    assert not torch.equal(dqn.replay.field("rewards"), pen.replay.field("rewards"))
+    assert torch.equal(pen.q.online.flat, dqn.q.online.flat)  # ... and changed nothing
 
 
 def test_budget_one_is_dqn_and_lambda_stays_zero(tiny_config):
