@@ -98,7 +98,7 @@ def train(
     from safecli.domains.registry import available_domains, get_domain
     from safecli.groundtruth import has_ground_truth
     from safecli.runner.executor import plan_jobs, run_local
-    from safecli.runner.scheduling import seeds_for, stage1_waves
+    from safecli.runner.scheduling import seeds_for
     from safecli.store.engine import make_engine
     from safecli.store.paths import results_dir_of_url
 
@@ -128,9 +128,7 @@ def train(
     planned = []
     for spec in specs:
         planned.extend(plan_jobs([spec], seeds_for(spec, n_seeds, explicit), url, where))
-    outcomes = []
-    for wave in stage1_waves(planned):
-        outcomes += run_local(wave, workers=jobs, engine=engine, show_progress=progress)
+    outcomes = run_local(planned, workers=jobs, engine=engine, show_progress=progress)
     trained = {(o.label, s) for o in outcomes for s in o.trained_seeds}
     try:
         return _run_infos(engine, planned, trained)

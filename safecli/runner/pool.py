@@ -25,8 +25,10 @@ from multiprocessing.connection import wait
 from sqlalchemy import Engine
 
 from safecli.runner.job import Job, JobOutcome, run_job
+from safecli.runner.job_queue import JobQueue
 
 STOP_GRACE_S = 5.0
+WAITING_POLL_S = 2.0  # how often a pool with waiting jobs looks for their stage 1
 
 
 def die_with_parent() -> None:
@@ -73,28 +75,34 @@ def _death(exitcode: int | None) -> str:
 
 
 def run_pool(jobs: list[Job], workers: int, engine: Engine) -> list[JobOutcome]:
-    """Run ``jobs`` with at most ``workers`` processes at a time; outcomes in finish order."""
+    """Run ``jobs`` with at most ``workers`` processes at a time; outcomes in finish order.
+
+    A job that reuses another's stage 1 starts once that stage 1 is saved (`JobQueue`);
+    until then a free worker takes the next job that is ready."""
     ctx = multiprocessing.get_context("spawn")
-    queue = list(jobs)
-    running: dict[int, tuple[Job, object, object]] = {}  # sentinel → (job, process, conn)
+    queue = JobQueue(jobs)
+    # sentinel → (index in the plan, job, process, conn)
+    running: dict[int, tuple[int, Job, object, object]] = {}
     out: list[JobOutcome] = []
     try:
         while queue or running:
-            while queue and len(running) < workers:
-                job = queue.pop(0)
+            while len(running) < workers and (item := queue.pop_ready()) is not None:
+                index, job = item
                 recv, send = ctx.Pipe(duplex=False)
                 proc = ctx.Process(target=_worker, args=(job, send), daemon=True)
                 proc.start()
                 send.close()
-                running[proc.sentinel] = (job, proc, recv)
-            for sentinel in wait(list(running)):
-                job, proc, recv = running.pop(sentinel)
+                running[proc.sentinel] = (index, job, proc, recv)
+            # Wake now and then while jobs wait on a stage 1 that is still training.
+            for sentinel in wait(list(running), timeout=WAITING_POLL_S if queue else None):
+                index, job, proc, recv = running.pop(sentinel)
                 proc.join()
                 outcome = _receive(recv)
                 recv.close()
+                queue.ended(index)
                 out.append(outcome or JobOutcome(job.label, [], [], _death(proc.exitcode)))
     except KeyboardInterrupt:
-        _stop([proc for _, proc, _ in running.values()], engine)
+        _stop([proc for _, _, proc, _ in running.values()], engine)
         raise
     return out
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import socket
+import time
 from typing import Any
 
 from rich.console import Console
@@ -36,6 +37,8 @@ from sqlalchemy import Engine
 from safecli.config import ConfigError
 from safecli.runner.executor import _with_progress
 from safecli.runner.job import Job, JobOutcome, run_job
+from safecli.runner.job_queue import JobQueue
+from safecli.runner.pool import WAITING_POLL_S
 from safecli.runner.shared_results import check_shared_results
 
 # Retries of a task whose worker process died; application errors are not retried
@@ -136,12 +139,20 @@ def run_ray(
 
     def body() -> list[JobOutcome]:
         task = _remote_run_job(ray)
-        pending = {task.remote(job): job for job in jobs}
+        queue = JobQueue(jobs)  # a job reusing another's stage 1 is sent once it is saved
+        pending: dict[Any, tuple[int, Job]] = {}
         out: list[JobOutcome] = []
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
+        while queue or pending:
+            while (item := queue.pop_ready()) is not None:
+                pending[task.remote(item[1])] = item
+            if not pending:  # only waiting jobs left, and nothing running to wait on
+                time.sleep(WAITING_POLL_S)
+                continue
+            timeout = WAITING_POLL_S if queue else None
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=timeout)
             for ref in ready:
-                job = pending.pop(ref)
+                index, job = pending.pop(ref)
+                queue.ended(index)
                 try:
                     out.append(ray.get(ref))
                 except Exception as e:  # the task died for good, or Ray itself failed

@@ -7,10 +7,9 @@ from pathlib import Path
 
 from rich.console import Console
 
-from safecli.algorithms import staged_algorithms
 from safecli.config import RunSpec
 from safecli.runner.executor import plan_jobs, progress_columns, run_local
-from safecli.runner.job import Job, stage1_key
+from safecli.runner.job import Job
 from safecli.store.engine import make_engine, mask_url, resolve_url
 
 
@@ -18,24 +17,6 @@ def seeds_for(spec: RunSpec, n_seeds: int | None, explicit: list[int] | None) ->
     if explicit:
         return sorted(set(explicit))
     return list(range(n_seeds if n_seeds is not None else spec.train.seeds))
-
-
-def stage1_waves(jobs: list[Job]) -> list[list[Job]]:
-    """Order jobs so each Two-DQN stage 1 is trained once and reused for every θ.
-
-    The first Two-DQN job of each stage-1 key goes in the first wave with everything else;
-    the other θs of that key wait for the second wave, when the stage-1 state is on disk.
-    """
-    first, later, seen = [], [], set()
-    for job in jobs:
-        if job.spec.algo in staged_algorithms():  # Two-DQN and the deploy shield share it
-            key = stage1_key(job.spec, list(job.seeds))
-            if key in seen:
-                later.append(job)
-                continue
-            seen.add(key)
-        first.append(job)
-    return [w for w in (first, later) if w]
 
 
 def plan_engine(url: str):
@@ -168,18 +149,16 @@ def run_specs(
     if not quiet:
         console.print(f"[bold]safecli[/]: {len(planned)} job(s) → {mask_url(url)}")
     solve_masks_first(planned, engine, console, show=not quiet)
-    outcomes = []
-    for wave in stage1_waves(planned):
-        if executor == "ray":
-            from safecli.runner.ray_executor import run_ray
+    if executor == "ray":
+        from safecli.runner.ray_executor import run_ray
 
-            outcomes += run_ray(
-                wave, address=address, engine=engine, console=console, show_progress=not quiet
-            )
-        else:
-            outcomes += run_local(
-                wave, workers=jobs, engine=engine, console=console, show_progress=not quiet
-            )
+        outcomes = run_ray(
+            planned, address=address, engine=engine, console=console, show_progress=not quiet
+        )
+    else:
+        outcomes = run_local(
+            planned, workers=jobs, engine=engine, console=console, show_progress=not quiet
+        )
     failed = [o for o in outcomes if o.error]
     trained = sum(len(o.trained_seeds) for o in outcomes if not o.error)
     skipped = sum(len(o.skipped_seeds) for o in outcomes)
