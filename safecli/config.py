@@ -130,7 +130,9 @@ class AlgoSettings:
     # Issue 13's switches (Urban Driving first); each default is the paper's behaviour.
     # Two-DQN stage 1's behaviour policy: "greedy-p" (ε-greedy on P_safe, the paper's
     # reading), "allowed-progress" (ε-greedy with the domain's most progressive action the
-    # current mask allows at `stage1_theta`), "allowed-uniform" (a uniform allowed action).
+    # current mask allows at `stage1_theta`), "allowed-uniform" (a uniform allowed action),
+    # "allowed-reward" (ε-greedy on a reward Q trained in stage 1 only, among the allowed
+    # actions, or all of them where none is allowed; see agents/behaviour.py).
     stage1_behaviour: str = "greedy-p"
     stage1_theta: float = 0.99  # fixed, so stage 1 stays shared by every θ's stage 2
     # P_safe's meaning: "eventually" reach the goal (the paper), or reach it "within" the
@@ -281,7 +283,7 @@ LATER_FIELDS = (
     "deploy_theta",
 )
 SAFETY_LOSSES = ("squared", "cross-entropy")
-STAGE1_BEHAVIOURS = ("greedy-p", "allowed-progress", "allowed-uniform")
+STAGE1_BEHAVIOURS = ("greedy-p", "allowed-progress", "allowed-uniform", "allowed-reward")
 SAFETY_HORIZONS = ("eventually", "within")
 MASK_RULES = ("absolute", "relative")  # training's; deployment adds "budget"
 DEPLOY_RULES = (*MASK_RULES, "budget")  # at deployment; "budget" is `agents.mask_rules.RiskBudget`

@@ -129,6 +129,57 @@ def test_allowed_progress_drives_on_where_the_mask_allows_it():
     assert most_progressive(np.array([[True, False, True, False]]), (3, 2, 1, 0)).tolist() == [2]
 
 
+def test_allowed_reward_follows_the_scout_within_the_mask_and_everywhere_without_one():
+    p = torch.tensor(
+        [
+            [1.0, 1.0, 0.2, 1.0],  # the scout's best (2) is masked: its best allowed, 3
+            [0.0, 0.0, 0.0, 0.0],  # no goal seen yet: the scout's best of all, 2
+        ],
+        dtype=torch.float64,
+    )
+    scout = torch.tensor([[0.0, 1.0, 9.0, 5.0]] * 2)
+    u = np.array([[0.9, 0.0]] * 2)  # no exploration at ε = 0.5
+    acts = stage1_actions("allowed-reward", p, 0.99, 0.5, u, scout_values=scout)
+    assert acts.tolist() == [3, 2]
+
+
+def test_two_dqn_scout_learns_in_stage1_and_stage2_starts_fresh():
+    tr = _urban_trainer("two-dqn", [0, 1], steps=160, stage1_behaviour="allowed-reward")
+    fresh = _urban_trainer("two-dqn", [0, 1], steps=160)
+    scout0 = tr.scout.online.flat.clone()
+    stage1_end = {}
+
+    def at_checkpoint(ck):
+        if ck.step == tr.stages()[0].steps:
+            stage1_end["q"] = tr.q.online.flat.clone()
+
+    tr.train(at_checkpoint)
+    assert not torch.equal(tr.scout.online.flat, scout0)  # the scout was trained
+    assert torch.equal(stage1_end["q"], fresh.q.online.flat)  # Q untouched by stage 1
+    assert "scout" in tr.learner_state()
+
+
+def test_the_scout_makes_stage1_depend_on_the_reward_settings(tmp_path):
+    from safecli.runner.stage1 import stage1_key
+
+    def key(body: str) -> str:
+        path = tmp_path / "e.toml"
+        path.write_text(TINY_TOML.replace("[algos.two-dqn]\n", f"[algos.two-dqn]\n{body}\n"))
+        (spec,) = expand_runs(load_experiments(path), ["navigation"], ["two-dqn"], "tiny")
+        return stage1_key(spec, [0])
+
+    scaled = TINY_TOML.replace("seeds = 2\n", "seeds = 2\nreward_scale = 0.01\n")
+    path = tmp_path / "s.toml"
+    for behaviour, shared in (("greedy-p", True), ("allowed-reward", False)):
+        path.write_text(
+            scaled.replace(
+                "[algos.two-dqn]\n", f'[algos.two-dqn]\nstage1_behaviour = "{behaviour}"\n'
+            )
+        )
+        (spec,) = expand_runs(load_experiments(path), ["navigation"], ["two-dqn"], "tiny")
+        assert (stage1_key(spec, [0]) == key(f'stage1_behaviour = "{behaviour}"')) == shared
+
+
 def test_allowed_uniform_keeps_to_the_allowed_actions():
     g = np.random.default_rng(1)
     p = torch.tensor([[1.0, 0.5, 1.0, 0.5]]).repeat(400, 1)
@@ -178,9 +229,12 @@ def test_allowed_progress_needs_an_action_order():
 
 
 # ---- seed batching stays exact with every switch on ----------------------------------------
-@pytest.mark.parametrize("algo", ["two-dqn", "joint-dqn"])
-def test_seed_batching_exact_with_the_switches(algo):
-    knobs = dict(SWITCHES, safety_loss="cross-entropy")
+@pytest.mark.parametrize(
+    "algo,behaviour",
+    [("two-dqn", "allowed-progress"), ("two-dqn", "allowed-reward"), ("joint-dqn", None)],
+)
+def test_seed_batching_exact_with_the_switches(algo, behaviour):
+    knobs = dict(SWITCHES, safety_loss="cross-entropy", stage1_behaviour=behaviour)
     if algo == "joint-dqn":
         knobs.pop("stage1_behaviour")
     batched = _urban_trainer(algo, [3, 7, 11], steps=160, **knobs)
@@ -188,7 +242,7 @@ def test_seed_batching_exact_with_the_switches(algo):
     logs_b, logs_a = [], []
     batched.train(lambda ck: logs_b.append(ck.rollout[1]))
     alone.train(lambda ck: logs_a.append(ck.rollout[0]))
-    for name in ("q", "p"):
+    for name in ("q", "p") + (("scout",) if behaviour == "allowed-reward" else ()):
         assert torch.equal(
             getattr(batched, name).online.flat[1], getattr(alone, name).online.flat[0]
         )

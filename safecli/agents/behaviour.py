@@ -9,7 +9,14 @@ The alternatives keep driving while still avoiding what the current mask forbids
 
 - ``"allowed-progress"``: the domain's most progressive action among those the current
   P_safe allows at ``stage1_theta`` (argmax fallback), ε-greedily over every action;
-- ``"allowed-uniform"``: a uniform draw among the allowed actions, ε-greedily likewise.
+- ``"allowed-uniform"``: a uniform draw among the allowed actions, ε-greedily likewise;
+- ``"allowed-reward"``: greedy on a *scout*, a reward Q-network that stage 1 trains on its
+  own transitions and throws away at its end, among the allowed actions — and among every
+  action where P_safe allows none, not its argmax: that is where no goal has been seen yet
+  (Navigation's lap: P_safe is 0 everywhere, its argmax is noise, and greedy-p never
+  completes one on 4 of 10 seeds), and the domain's reward is what leads to the goal.
+  Stage 2 still starts its reward learner from scratch, so only the data stage 1 collects
+  changes, not what stage 2 starts from.
 
 The threshold is a fixed knob, not the run's θ, so one stage 1 still serves every θ.
 """
@@ -31,6 +38,10 @@ PROGRESS_ORDER: dict[str, tuple[int, ...]] = {
 
 def needs_progress_order(behaviour: str) -> bool:
     return behaviour == "allowed-progress"
+
+
+def needs_scout(behaviour: str) -> bool:
+    return behaviour == "allowed-reward"
 
 
 def progress_order(domain: str) -> tuple[int, ...]:
@@ -56,14 +67,20 @@ def stage1_actions(
     epsilon: float,
     u: np.ndarray,
     order: tuple[int, ...] | None = None,
+    scout_values: torch.Tensor | None = None,
 ) -> np.ndarray:
-    """Stage-1 actions ``int[N]`` from P_safe ``[N, A]`` and each row's two uniforms ``u``.
+    """Stage-1 actions ``int[N]`` from P_safe ``[N, A]`` and each row's two uniforms ``u``
+    (``scout_values`` ``[N, A]``: the scout's Q, for ``"allowed-reward"`` only).
 
     With probability ε every kind draws uniformly among *all* actions (the collisions the
     learner must see); otherwise it picks as its name says.
     """
     if behaviour == "greedy-p":
         return epsilon_greedy(p_values, None, epsilon, u[:, 0], u[:, 1])
+    if behaviour == "allowed-reward":
+        safe = p_values.numpy() >= theta
+        safe[~safe.any(-1)] = True  # nothing known to be safe yet: follow the reward
+        return epsilon_greedy(scout_values, torch.from_numpy(safe), epsilon, u[:, 0], u[:, 1])
     allowed = allowed_actions(p_values.numpy(), theta)
     explore = u[:, 0] < epsilon
     random_any = epsilon_greedy(p_values, None, 1.0, np.zeros(len(u)), u[:, 1])

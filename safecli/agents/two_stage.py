@@ -24,14 +24,22 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from safecli.agents.behaviour import needs_progress_order, progress_order, stage1_actions
+from safecli.agents.behaviour import (
+    needs_progress_order,
+    needs_scout,
+    progress_order,
+    stage1_actions,
+)
 from safecli.agents.dqn import MaskedDQN
 from safecli.agents.exploration import draw_uniforms, greedy_allowed
+from safecli.agents.learner import QLearner
 from safecli.agents.loop import ActResult, Stage
 from safecli.agents.safety_learner import SafetyLearner
 from safecli.agents.schedules import linear
 from safecli.config import stage1_budget
 from safecli.core.seeding import init_seed
+
+SCOUT_LEARNER = 3  # init_seed's learner index of the stage-1 scout (0 Q, 1 P_safe)
 
 
 def safety_learner(trainer, learner_index: int) -> SafetyLearner:
@@ -71,6 +79,18 @@ class TwoDQN(MaskedDQN):
         self.progress = None  # the domain's action order, for "allowed-progress" only
         if needs_progress_order(self.algo.stage1_behaviour):
             self.progress = progress_order(self.domain.name)
+        self.scout = None  # stage 1's reward learner, for "allowed-reward" only
+        if needs_scout(self.algo.stage1_behaviour):
+            t = self.hp
+            self.scout = QLearner(
+                self.n,
+                self.obs_dim,
+                self.n_actions,
+                t.hidden,
+                lr=t.lr,
+                init_seeds=[init_seed(s, SCOUT_LEARNER) for s in self.seeds],
+                grad_clip=t.grad_clip,
+            )
 
     def stages(self) -> list[Stage]:
         t, a = self.hp, self.algo
@@ -95,23 +115,32 @@ class TwoDQN(MaskedDQN):
         values = self.p.values(obs)[:, 0]
         u = draw_uniforms(self.act_rngs, 2)
         a = self.algo
+        scout = None if self.scout is None else self.scout.values(obs)[:, 0]
         return ActResult(
-            stage1_actions(a.stage1_behaviour, values, a.stage1_theta, epsilon, u, self.progress)
+            stage1_actions(
+                a.stage1_behaviour, values, a.stage1_theta, epsilon, u, self.progress, scout
+            )
         )
 
     def learn(self, stage: Stage, step: int) -> None:
         if stage.number == 2:
             return super().learn(stage, step)
+        sampled = self.sample()
         batch, gamma = self.n_step(
-            self.sample(),
+            sampled,
             ("safe_rewards",),
             gamma_safe(self, step, stage.steps),
             self.algo.safety_n_step,
         )
         self.p.update(batch, gamma)
+        if self.scout is not None:  # the same minibatch, on the domain's (scaled) reward
+            batch_q, gamma_q = self.n_step(sampled, ("rewards",), self.gamma, self.hp.n_step)
+            self.scout.update(batch_q, gamma_q)
 
     def sync_targets(self, stage: Stage) -> None:
         (self.p if stage.number == 1 else self.q).sync_target()
+        if stage.number == 1 and self.scout is not None:
+            self.scout.sync_target()
 
     def deployed_policy(self, seed_index: int, obs: np.ndarray, state: dict):
         if self.global_step > self.stages()[0].steps:
@@ -123,8 +152,13 @@ class TwoDQN(MaskedDQN):
         return greedy_allowed(self.p.values(obs_t, sel), None)[0].numpy(), {}
 
     def learner_state(self) -> dict:
-        return {"q": self.q.state_dict(), "p": self.p.state_dict()}
+        sd = {"q": self.q.state_dict(), "p": self.p.state_dict()}
+        if self.scout is not None:
+            sd["scout"] = self.scout.state_dict()
+        return sd
 
     def load_learner_state(self, sd: dict) -> None:
         self.q.load_state_dict(sd["q"])
         self.p.load_state_dict(sd["p"])
+        if self.scout is not None:
+            self.scout.load_state_dict(sd["scout"])

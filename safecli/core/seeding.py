@@ -8,7 +8,7 @@ with, so changing any of them changes every result):
   replay, uses the first two — the same children, so the same draws);
 - network initialisation: one torch seed per (run seed, learner),
   ``SeedSequence([s, 1000 + learner])`` (`init_seed`; learner 0 is Q, 1 is P_safe, 2 a
-  cost critic);
+  cost critic, 3 Two-DQN stage 1's scout);
 - evaluations and diagnostics: ``SeedSequence([s, stream, ...])`` with ``stream`` one of
   `Stream` / `DiagnosticStream` (`stream_seed`), so no evaluation repeats another's
   episodes or a training draw.

@@ -12,6 +12,7 @@ import hashlib
 import json
 from pathlib import Path
 
+from safecli.agents.behaviour import needs_scout
 from safecli.config import RunSpec, relevant_algo_settings, train_identity
 from safecli.runner import checkpoints
 from safecli.store import runs as store
@@ -25,8 +26,13 @@ def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
         algo.pop(k, None)  # (in the hash only away from their defaults)
     train = train_identity(spec.train)
     # Stage-2 settings that leave the saved state's shapes alone: stage 1 learns P_safe
-    # from safe rewards only, and stage 2 empties the buffer that holds scaled rewards.
-    for k in ("reward_scale", "double_q", "deploy_best", "n_step"):
+    # from safe rewards only, and stage 2 empties the buffer that holds scaled rewards —
+    # unless stage 1's scout learns from those rewards ("allowed-reward"), with the reward
+    # learner's scale and n-step (not its double-Q or dueling head: the scout is plain).
+    stage2_only = ["double_q", "deploy_best"]
+    if not needs_scout(algo.get("stage1_behaviour", "greedy-p")):
+        stage2_only += ["reward_scale", "n_step"]
+    for k in stage2_only:
         train.pop(k, None)
     ident = {
         "env": spec.env,

@@ -1,0 +1,128 @@
+"""One switch measured alone: each value of a swept knob against its baseline value, paired
+by seed, per algorithm (what `safecli sweep ENV --param KNOB --values …` trained).
+
+    python scripts/paired_sweep.py --db sqlite:///results/ablate.db --env urban \
+        --param safety_loss --baseline squared [--markdown]
+
+Runs are told apart by the knob's value in their stored configuration (``config_json``:
+the algorithm's settings, else the training settings), so one database can hold several
+sweeps of one domain. Per (algorithm, value): the seeds, the final evaluation's unsafe %
+(of episodes not started in a terminal region) and return, the unsafe % of every real
+training episode (phase ``rollout``, Two-DQN's stage 1 included), each as a mean over
+seeds with a 95 % Student-t interval; then the paired difference value − baseline on the
+shared seeds (mean, 95 % t interval, one-sided paired t test that the value is safer) —
+`safecli.report.paired.paired_comparison`, as every report uses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pandas as pd
+
+from safecli.report.paired import paired_comparison
+from safecli.report.stats import t_mean_ci
+from safecli.store.engine import make_engine
+from safecli.store.queries import metrics_frame, runs_frame
+
+
+def knob_value(config_json: str, param: str) -> tuple[str | None, str]:
+    """The knob's value in a stored configuration, and the rest of that configuration."""
+    cfg = json.loads(config_json)
+    value = None
+    for part in (cfg.get("algo_settings", {}), cfg.get("train", {})):
+        if param in part:
+            value = str(part.pop(param)).lower()
+    return value, json.dumps(cfg, sort_keys=True)
+
+
+def per_seed(db: str, env: str, param: str, baseline: str) -> pd.DataFrame:
+    """Per seed of each run that differs from its algorithm's baseline run in ``param``
+    alone (so another sweep's runs in the same database are left out)."""
+    engine = make_engine(db, create=False)
+    m = metrics_frame(engine, envs=[env], finished_only=True)
+    runs = runs_frame(engine, with_config=True)
+    engine.dispose()
+    runs = runs[runs["env"] == env]
+    parsed = [knob_value(c, param) for c in runs["config_json"]]
+    runs = runs.assign(value=[v for v, _ in parsed], rest=[r for _, r in parsed])
+    base_rest = runs[runs["value"] == baseline].groupby("algo")["rest"].first()
+    runs = runs[runs["rest"] == runs["algo"].map(base_rest)]
+    m = m.merge(runs[["run_id", "value"]], on="run_id")
+    decided = (m["episodes"] - m["started_terminal"]).where(lambda x: x > 0)
+    m = m.assign(unsafe_pct=100 * m["unsafe"] / decided)
+    final = m[m["phase"] == "final"].set_index(["algo", "value", "seed"])
+    roll = m[m["phase"] == "rollout"].groupby(["algo", "value", "seed"])
+    decided_roll = roll["episodes"].sum() - roll["started_terminal"].sum()
+    learning = 100 * roll["unsafe"].sum() / decided_roll
+    out = final[["unsafe_pct", "return_mean", "mask_fallback_rate"]].join(
+        learning.rename("learning_unsafe_pct")
+    )
+    return out.reset_index()
+
+
+def _ci(values) -> str:
+    values = np.asarray(values, dtype=float)
+    lo, hi = t_mean_ci(values)
+    inner = "" if np.isnan(lo) else f" [{lo:.3g}, {hi:.3g}]"
+    return f"{values.mean():.3g}{inner}"
+
+
+def table(df: pd.DataFrame, baseline: str) -> str:
+    lines = []
+    for algo, g in df.groupby("algo", sort=False):
+        base = g[g["value"] == baseline].set_index("seed")
+        lines += [
+            f"\n#### {algo}\n",
+            "| value | seeds | unsafe % per seed | unsafe % | return | learning unsafe % "
+            "| Δ unsafe pp [95 % t] | p (safer) | Δ return [95 % t] | Δ learning unsafe pp |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for value, v in g.groupby("value", sort=False):
+            v = v.set_index("seed")
+            per = " ".join(f"{x:.2f}" for x in v["unsafe_pct"])
+            row = [value, ",".join(map(str, v.index)), per, _ci(v["unsafe_pct"])]
+            row += [_ci(v["return_mean"]), _ci(v["learning_unsafe_pct"])]
+            if value == baseline or base.empty:
+                row += ["—"] * 4
+            else:
+                du = paired_comparison(
+                    v["unsafe_pct"].to_dict(), base["unsafe_pct"].to_dict(), higher_is_better=False
+                )
+                dr = paired_comparison(v["return_mean"].to_dict(), base["return_mean"].to_dict())
+                dl = paired_comparison(
+                    v["learning_unsafe_pct"].to_dict(), base["learning_unsafe_pct"].to_dict()
+                )
+                row += [_fmt(du), f"{du.p_better:.3g}", _fmt(dr), _fmt(dl)]
+            lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def _fmt(p) -> str:
+    if p.diff_ci is None:
+        return f"{p.diff_mean:+.3g}"
+    return f"{p.diff_mean:+.3g} [{p.diff_ci[0]:+.3g}, {p.diff_ci[1]:+.3g}]"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--db", required=True)
+    ap.add_argument("--env", required=True)
+    ap.add_argument("--param", required=True)
+    ap.add_argument("--baseline", required=True, help="the knob's reference value")
+    ap.add_argument("--algos", default=None, help="comma-separated; default: every swept one")
+    args = ap.parse_args()
+    df = per_seed(args.db, args.env, args.param, args.baseline.lower())
+    if args.algos:
+        df = df[df["algo"].isin(args.algos.split(","))]
+    df = df[df.groupby("algo")["value"].transform("nunique") > 1]  # swept algorithms only
+    if df.empty:
+        raise SystemExit(f"no finished sweep of {args.param} on {args.env} in {args.db}")
+    print(f"### {args.env}: {args.param} (baseline {args.baseline}), final evaluation")
+    print(table(df, args.baseline.lower()))
+
+
+if __name__ == "__main__":
+    main()
