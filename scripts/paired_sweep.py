@@ -48,8 +48,14 @@ def per_seed(db: str, env: str, param: str, baseline: str) -> pd.DataFrame:
     runs = runs[runs["env"] == env]
     parsed = [knob_value(c, param) for c in runs["config_json"]]
     runs = runs.assign(value=[v for v, _ in parsed], rest=[r for _, r in parsed])
-    base_rest = runs[runs["value"] == baseline].groupby("algo")["rest"].first()
-    runs = runs[runs["rest"] == runs["algo"].map(base_rest)]
+    # The sweep, per algorithm: the rest-of-configuration that holds the baseline value and
+    # the most other values of the knob (runs of another sweep differ in their rest).
+    spread = runs.groupby(["algo", "rest"])["value"].agg(
+        has_base=lambda v: baseline in set(v), values="nunique"
+    )
+    spread = spread[spread["has_base"]].reset_index().sort_values("values")
+    sweep_rest = spread.groupby("algo")["rest"].last()
+    runs = runs[runs["rest"] == runs["algo"].map(sweep_rest)]
     m = m.merge(runs[["run_id", "value"]], on="run_id")
     decided = (m["episodes"] - m["started_terminal"]).where(lambda x: x > 0)
     m = m.assign(unsafe_pct=100 * m["unsafe"] / decided)

@@ -1,0 +1,47 @@
+"""scripts/paired_sweep.py: a swept knob's values against its baseline, paired by seed, and
+only the runs that differ from the baseline in that knob alone."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from tests.conftest import REPO, TINY_TOML, run_cli
+
+
+def test_a_sweep_paired_against_its_baseline_value(tmp_path):
+    cfg = tmp_path / "experiments.toml"
+    cfg.write_text(TINY_TOML.replace("train_steps = 600", "train_steps = 300"))
+    db = f"sqlite:///{tmp_path / 'r.db'}"
+    env = {"SAFECLI_RESULTS": str(tmp_path / "res")}
+    common = ["--algos", "dqn", "--seeds", "3", "--preset", "tiny", "--config", str(cfg)]
+    for param, values in (("lr", "0.001,0.0005"), ("target_update", "100,50")):
+        out = run_cli("sweep", "continuum", "--param", param, "--values", values, *common,
+                      "--db", db, "-q", env=env)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+    script = REPO / "scripts" / "paired_sweep.py"
+    args = [sys.executable, str(script), "--db", db, "--env", "continuum"]
+    res = subprocess.run(
+        [*args, "--param", "lr", "--baseline", "0.001"], capture_output=True, text=True,
+        cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rows = [line for line in res.stdout.splitlines() if line.startswith("| 0.")]
+    assert [r.split(" | ")[1] for r in rows] == ["0,1,2", "0,1,2"]  # both values, 3 seeds
+    base, other = rows if rows[0].startswith("| 0.001 ") else rows[::-1]
+    assert base.count("—") == 4 and "[" in other.split(" | ")[6]  # Δ with a 95 % interval
+    # target_update = 50 differs from the baseline in another knob: not one of lr's values
+    assert len(rows) == 2
+    res = subprocess.run(
+        [*args, "--param", "target_update", "--baseline", "100"], capture_output=True,
+        text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
+    )  # fmt: skip
+    values = [
+        line.split(" | ")[0] for line in res.stdout.splitlines() if line[:3] in ("| 1", "| 5")
+    ]
+    assert sorted(values) == ["| 100", "| 50"], res.stdout  # lr = 0.0005 is not a value
+    res = subprocess.run(
+        [*args, "--param", "gamma", "--baseline", "0.99"], capture_output=True, text=True,
+        cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
+    )  # fmt: skip
+    assert res.returncode != 0 and "no finished sweep of gamma" in res.stderr
