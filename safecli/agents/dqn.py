@@ -30,23 +30,28 @@ from safecli.agents.schedules import linear
 from safecli.core.seeding import init_seed
 
 
+def value_learner(trainer, learner_index: int, cls=QLearner, **options) -> QLearner:
+    """A seed-stacked Q-network of the trainer's shape and optimiser settings, initialised
+    from its own seeds (``learner_index``: see `init_seed`); ``options`` go to ``cls``."""
+    t = trainer.hp
+    return cls(
+        trainer.n,
+        trainer.obs_dim,
+        trainer.n_actions,
+        t.hidden,
+        lr=t.lr,
+        init_seeds=[init_seed(s, learner_index) for s in trainer.seeds],
+        grad_clip=t.grad_clip,
+        **options,
+    )
+
+
 class DQN(SeedBatchTrainer):
     name = "dqn"
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        t = self.hp
-        self.q = QLearner(
-            self.n,
-            self.obs_dim,
-            self.n_actions,
-            t.hidden,
-            lr=t.lr,
-            init_seeds=[init_seed(s, 0) for s in self.seeds],
-            grad_clip=t.grad_clip,
-            double_q=t.double_q,
-            dueling=t.dueling,
-        )
+        self.q = value_learner(self, 0, double_q=self.hp.double_q, dueling=self.hp.dueling)
 
     def stages(self) -> list[Stage]:
         t = self.hp

@@ -20,11 +20,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from safecli.agents.dqn import DQN
+from safecli.agents.dqn import DQN, value_learner
 from safecli.agents.exploration import draw_uniforms, epsilon_greedy, greedy_allowed
 from safecli.agents.learner import QLearner
 from safecli.agents.loop import ActResult, Stage
-from safecli.core.seeding import init_seed
 from safecli.domains.base import UNSAFE
 
 
@@ -60,15 +59,11 @@ class LagrangianDQN(DQN):
         t = self.hp
 
         def critic(learner: int, reward_key: str) -> ChosenActionQ:
-            return ChosenActionQ(
-                self.n,
-                self.obs_dim,
-                self.n_actions,
-                t.hidden,
-                lr=t.lr,
-                init_seeds=[init_seed(s, learner) for s in self.seeds],
+            return value_learner(
+                self,
+                learner,
+                ChosenActionQ,
                 reward_key=reward_key,
-                grad_clip=t.grad_clip,
                 double_q=t.double_q,
                 dueling=t.dueling,
             )

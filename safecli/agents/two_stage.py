@@ -30,31 +30,25 @@ from safecli.agents.behaviour import (
     progress_order,
     stage1_actions,
 )
-from safecli.agents.dqn import MaskedDQN
+from safecli.agents.dqn import MaskedDQN, value_learner
 from safecli.agents.exploration import draw_uniforms, greedy_allowed
-from safecli.agents.learner import QLearner
 from safecli.agents.loop import ActResult, Stage
 from safecli.agents.safety_learner import SafetyLearner
 from safecli.agents.schedules import linear
 from safecli.config import stage1_budget
-from safecli.core.seeding import init_seed
 
 SCOUT_LEARNER = 3  # init_seed's learner index of the stage-1 scout (0 Q, 1 P_safe)
 
 
 def safety_learner(trainer, learner_index: int) -> SafetyLearner:
     """The P_safe network: same shape as Q, sigmoid output, trained on safe rewards."""
-    t, a = trainer.hp, trainer.algo
-    return SafetyLearner(
-        trainer.n,
-        trainer.obs_dim,
-        trainer.n_actions,
-        t.hidden,
-        lr=t.lr,
-        init_seeds=[init_seed(s, learner_index) for s in trainer.seeds],
+    a = trainer.algo
+    return value_learner(
+        trainer,
+        learner_index,
+        SafetyLearner,
         reward_key="safe_rewards",
-        sigmoid=trainer.algo.sigmoid,
-        grad_clip=t.grad_clip,
+        sigmoid=a.sigmoid,
         loss="cross-entropy" if a.safety_loss == "cross-entropy" else "huber",
         double_q=a.safety_double_q,
         within_horizon=trainer.time_input,
@@ -81,16 +75,7 @@ class TwoDQN(MaskedDQN):
             self.progress = progress_order(self.domain.name)
         self.scout = None  # stage 1's reward learner, for "allowed-reward" only
         if needs_scout(self.algo.stage1_behaviour):
-            t = self.hp
-            self.scout = QLearner(
-                self.n,
-                self.obs_dim,
-                self.n_actions,
-                t.hidden,
-                lr=t.lr,
-                init_seeds=[init_seed(s, SCOUT_LEARNER) for s in self.seeds],
-                grad_clip=t.grad_clip,
-            )
+            self.scout = value_learner(self, SCOUT_LEARNER)  # plain: no double Q, no dueling
 
     def stages(self) -> list[Stage]:
         t, a = self.hp, self.algo
