@@ -17,15 +17,26 @@ shared seeds (mean, 95 % t interval, one-sided paired t test that the value is s
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 
 import numpy as np
 import pandas as pd
 
+from safecli.config import AlgoSettings, TrainSettings
 from safecli.report.paired import paired_comparison
 from safecli.report.stats import t_mean_ci
 from safecli.store.engine import make_engine
 from safecli.store.queries import metrics_frame, runs_frame
+
+
+def knob_default(param: str) -> str | None:
+    """The knob's default: a stored configuration leaves out algorithm knobs at theirs."""
+    for cls in (AlgoSettings, TrainSettings):
+        for f in dataclasses.fields(cls):
+            if f.name == param and f.default is not dataclasses.MISSING:
+                return str(f.default).lower()
+    return None
 
 
 def knob_value(config_json: str, param: str) -> tuple[str | None, str]:
@@ -35,6 +46,8 @@ def knob_value(config_json: str, param: str) -> tuple[str | None, str]:
     for part in (cfg.get("algo_settings", {}), cfg.get("train", {})):
         if param in part:
             value = str(part.pop(param)).lower()
+    if value is None and cfg.get("algo_settings"):
+        value = knob_default(param)
     return value, json.dumps(cfg, sort_keys=True)
 
 
