@@ -2,7 +2,7 @@
 by seed, per algorithm (what `safecli sweep ENV --param KNOB --values …` trained).
 
     python scripts/paired_sweep.py --db sqlite:///results/ablate.db --env urban \
-        --param safety_loss --baseline squared [--markdown]
+        --param safety_loss --baseline squared [--algos two-dqn]
 
 Runs are told apart by the knob's value in their stored configuration (``config_json``:
 the algorithm's settings, else the training settings), so one database can hold several
@@ -26,6 +26,7 @@ import pandas as pd
 from safecli.config import AlgoSettings, TrainSettings
 from safecli.report.paired import paired_comparison
 from safecli.report.stats import t_mean_ci
+from safecli.report.unsafe_rates import seed_unsafe_rates
 from safecli.store.engine import make_engine
 from safecli.store.queries import metrics_frame, runs_frame
 
@@ -70,16 +71,19 @@ def per_seed(db: str, env: str, param: str, baseline: str) -> pd.DataFrame:
     sweep_rest = spread.groupby("algo")["rest"].last()
     runs = runs[runs["rest"] == runs["algo"].map(sweep_rest)]
     m = m.merge(runs[["run_id", "value"]], on="run_id")
-    decided = (m["episodes"] - m["started_terminal"]).where(lambda x: x > 0)
-    m = m.assign(unsafe_pct=100 * m["unsafe"] / decided)
-    final = m[m["phase"] == "final"].set_index(["algo", "value", "seed"])
-    roll = m[m["phase"] == "rollout"].groupby(["algo", "value", "seed"])
-    decided_roll = roll["episodes"].sum() - roll["started_terminal"].sum()
-    learning = 100 * roll["unsafe"].sum() / decided_roll
-    out = final[["unsafe_pct", "return_mean", "mask_fallback_rate"]].join(
-        learning.rename("learning_unsafe_pct")
-    )
-    return out.reset_index()
+    rows = []
+    for (algo, value), g in m.groupby(["algo", "value"], sort=False):
+        final = g[g["phase"] == "final"]
+        unsafe = seed_unsafe_rates(final)
+        learning = seed_unsafe_rates(g[g["phase"] == "rollout"])
+        returns = final.set_index("seed")["return_mean"]
+        rows += [
+            dict(algo=algo, value=value, seed=seed, unsafe_pct=rate,
+                 return_mean=float(returns[seed]), learning_unsafe_pct=learning.get(seed))
+            for seed, rate in sorted(unsafe.items())
+        ]  # fmt: skip
+    columns = ["algo", "value", "seed", "unsafe_pct", "return_mean", "learning_unsafe_pct"]
+    return pd.DataFrame(rows, columns=columns)
 
 
 def _ci(values) -> str:
