@@ -30,7 +30,7 @@ def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
     # unless stage 1's scout learns from those rewards ("allowed-reward"), with the reward
     # learner's scale and n-step (not its double-Q or dueling head: the scout is plain).
     stage2_only = ["double_q", "deploy_best"]
-    if not needs_scout(algo.get("stage1_behaviour", "greedy-p")):
+    if not needs_scout(spec.algo_settings.stage1_behaviour):
         stage2_only += ["reward_scale", "n_step"]
     for k in stage2_only:
         train.pop(k, None)
