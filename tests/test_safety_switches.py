@@ -143,6 +143,16 @@ def test_allowed_reward_follows_the_scout_within_the_mask_and_everywhere_without
     assert acts.tolist() == [3, 2]
 
 
+def test_allowed_reward_explores_among_every_action_not_only_the_allowed():
+    g = np.random.default_rng(2)
+    p = torch.tensor([[1.0, 0.2, 0.2, 0.2]]).repeat(400, 1)  # only action 0 allowed
+    scout = torch.tensor([[0.0, 1.0, 9.0, 5.0]]).repeat(400, 1)
+    acts = stage1_actions("allowed-reward", p, 0.99, 1.0, g.random((400, 2)), scout_values=scout)
+    assert set(acts.tolist()) == {0, 1, 2, 3}  # the ε draw reaches the masked actions too
+    greedy = stage1_actions("allowed-reward", p, 0.99, 0.0, g.random((400, 2)), scout_values=scout)
+    assert set(greedy.tolist()) == {0}
+
+
 def test_two_dqn_scout_learns_in_stage1_and_stage2_starts_fresh():
     tr = _urban_trainer("two-dqn", [0, 1], steps=160, stage1_behaviour="allowed-reward")
     fresh = _urban_trainer("two-dqn", [0, 1], steps=160)

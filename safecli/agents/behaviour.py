@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from safecli.agents.exploration import epsilon_greedy
+from safecli.agents.exploration import epsilon_greedy, greedy_allowed
 from safecli.agents.masking import allowed_actions
 
 # Actions in order of how far they take the agent towards its goal, per domain. Urban's
@@ -77,13 +77,16 @@ def stage1_actions(
     """
     if behaviour == "greedy-p":
         return epsilon_greedy(p_values, None, epsilon, u[:, 0], u[:, 1])
+    explore = u[:, 0] < epsilon
+    random_any = epsilon_greedy(p_values, None, 1.0, np.zeros(len(u)), u[:, 1])
     if behaviour == "allowed-reward":
         safe = p_values.numpy() >= theta
         safe[~safe.any(-1)] = True  # nothing known to be safe yet: follow the reward
-        return epsilon_greedy(scout_values, torch.from_numpy(safe), epsilon, u[:, 0], u[:, 1])
+        # Exploring among every action, not only the allowed ones: the mask must also see
+        # what it forbids, or its verdict on those actions is never corrected.
+        chosen = greedy_allowed(scout_values, torch.from_numpy(safe)).numpy()
+        return np.where(explore, random_any, chosen).astype(np.int64)
     allowed = allowed_actions(p_values.numpy(), theta)
-    explore = u[:, 0] < epsilon
-    random_any = epsilon_greedy(p_values, None, 1.0, np.zeros(len(u)), u[:, 1])
     if behaviour == "allowed-uniform":
         chosen = epsilon_greedy(p_values, torch.from_numpy(allowed), 1.0, np.zeros(len(u)), u[:, 1])
     elif behaviour == "allowed-progress":
