@@ -590,7 +590,8 @@ def sweep(
     algos_: Annotated[
         list[str] | None, typer.Option("--algos", help="Algorithms (default: all that run on ENV).")
     ] = None,
-    seeds: Annotated[int | None, typer.Option("--seeds")] = None,
+    seeds: SeedsOption = None,
+    seed: SeedOption = None,
     preset: Annotated[str, typer.Option("--preset")] = "paper",
     jobs: Annotated[int, typer.Option("--jobs", "-j")] = 1,
     dry_run: Annotated[
@@ -601,12 +602,13 @@ def sweep(
     config: ConfigOption = None,
 ) -> None:
     """A one-knob sweep (safecli.sweep): every value for each algorithm that reads the knob,
-    once for those that do not (the reference); finished runs are skipped."""
+    once for those that do not (the reference); finished runs are skipped. `--seed` picks
+    exact seeds, as for held-out checks of a setting chosen on others."""
     from safecli.runner.scheduling import run_specs
     from safecli.sweep import parse_values, reads, sweep_specs, value_of
 
     given = validation.check_training_inputs(
-        envs=[env], algos=algos_, thetas_=None, seeds=seeds, seed_list=None, jobs=jobs, db=db,
+        envs=[env], algos=algos_, thetas_=None, seeds=seeds, seed_list=seed, jobs=jobs, db=db,
         env_option="ENV", algo_option="--algos",
     )  # fmt: skip
     parsed = parse_values(param, values)
@@ -620,7 +622,7 @@ def sweep(
         typer.echo(f"sweep: {s.env}/{s.algo} {value} ({s.config_hash})", err=True)
     results_dir = validation.writable_dir(_results_dir(db), "results folder")
     result = run_specs(
-        specs, seeds_override=None, n_seeds=given.seeds, db=given.db_url,
+        specs, seeds_override=given.seed_values, n_seeds=given.seeds, db=given.db_url,
         results_dir=results_dir, jobs=jobs, executor="local", address=None,
         dry_run=dry_run, quiet=quiet,
     )  # fmt: skip

@@ -184,6 +184,18 @@ def test_sweep_lists_one_cell_per_value_and_the_reference(tmp_path, tiny_config)
     assert "penalty=5.0" in r.stderr  # each swept cell named with its value
 
 
+def test_sweep_takes_exact_seeds_for_a_held_out_check(tmp_path, tiny_config):
+    db = f"sqlite:///{tmp_path / 's.db'}"
+    base = ("sweep", "continuum", "--preset", "tiny", "--config", str(tiny_config), "--db", db)
+    r = run_cli(*base, "--param", "penalty", "--values", "0,5", "--seed", "5", "--seed", "7",
+                "--dry-run")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    lines = [x for x in r.stdout.splitlines() if x.startswith("continuum/")]
+    assert len(lines) == 3 and all("seeds [5, 7]:" in x for x in lines), lines
+    bad = run_cli(*base, "--param", "penalty", "--values", "0", "--seed", "-1")
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+
+
 @pytest.mark.parametrize(
     "args,msg",
     [
