@@ -2,12 +2,12 @@
 by seed, per algorithm (what `safecli sweep ENV --param KNOB --values …` trained).
 
     python scripts/paired_sweep.py --db sqlite:///results/ablate.db --env urban \
-        --param safety_loss --baseline squared [--algos two-dqn]
+        --param safety_loss --baseline squared [--algos two-dqn] [--phase final_rule]
 
 Runs are told apart by the knob's value in their stored configuration (``config_json``:
 the algorithm's settings, else the training settings), so one database can hold several
 sweeps of one domain. Per (algorithm, value): the seeds, the final evaluation's unsafe %
-(of episodes not started in a terminal region) and return, the unsafe % of every real
+(``--phase``; of episodes not started in a terminal region) and return, the unsafe % of every real
 training episode (phase ``rollout``, Two-DQN's stage 1 included), each as a mean over
 seeds with a 95 % Student-t interval; then the paired difference value − baseline on the
 shared seeds (mean, 95 % t interval, one-sided paired t test that the value is safer) —
@@ -52,7 +52,12 @@ def knob_value(config_json: str, param: str) -> tuple[str | None, str]:
     return value, json.dumps(cfg, sort_keys=True)
 
 
-def per_seed(db: str, env: str, param: str, baseline: str) -> pd.DataFrame:
+# The final evaluations a run may hold: its last iterate, that iterate under the preset's
+# deploy rule, and its best checkpoint (`safecli report table1 --deploy last|rule|best`).
+FINAL_PHASES = ("final", "final_rule", "final_best")
+
+
+def per_seed(db: str, env: str, param: str, baseline: str, phase: str = "final") -> pd.DataFrame:
     """Per seed of each run that differs from its algorithm's baseline run in ``param``
     alone (so another sweep's runs in the same database are left out)."""
     engine = make_engine(db, create=False)
@@ -73,7 +78,9 @@ def per_seed(db: str, env: str, param: str, baseline: str) -> pd.DataFrame:
     m = m.merge(runs[["run_id", "value"]], on="run_id")
     rows = []
     for (algo, value), g in m.groupby(["algo", "value"], sort=False):
-        final = g[g["phase"] == "final"]
+        final = g[g["phase"] == phase]
+        if final.empty:
+            continue
         unsafe = seed_unsafe_rates(final)
         learning = seed_unsafe_rates(g[g["phase"] == "rollout"])
         returns = final.set_index("seed")["return_mean"]
@@ -136,14 +143,18 @@ def main() -> None:
     ap.add_argument("--param", required=True)
     ap.add_argument("--baseline", required=True, help="the knob's reference value")
     ap.add_argument("--algos", default=None, help="comma-separated; default: every swept one")
+    ap.add_argument("--phase", default="final", choices=FINAL_PHASES,
+                    help="which final evaluation (default: final, the last iterate)")  # fmt: skip
     args = ap.parse_args()
-    df = per_seed(args.db, args.env, args.param, args.baseline.lower())
+    df = per_seed(args.db, args.env, args.param, args.baseline.lower(), args.phase)
     if args.algos:
         df = df[df["algo"].isin(args.algos.split(","))]
     df = df[df.groupby("algo")["value"].transform("nunique") > 1]  # swept algorithms only
     if df.empty:
-        raise SystemExit(f"no finished sweep of {args.param} on {args.env} in {args.db}")
-    print(f"### {args.env}: {args.param} (baseline {args.baseline}), final evaluation")
+        raise SystemExit(
+            f"no finished sweep of {args.param} on {args.env} with phase {args.phase} in {args.db}"
+        )
+    print(f"### {args.env}: {args.param} (baseline {args.baseline}), phase {args.phase}")
     print(table(df, args.baseline.lower()))
 
 

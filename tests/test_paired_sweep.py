@@ -45,3 +45,8 @@ def test_a_sweep_paired_against_its_baseline_value(tmp_path):
         cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
     )  # fmt: skip
     assert res.returncode != 0 and "no finished sweep of gamma" in res.stderr
+    res = subprocess.run(
+        [*args, "--param", "lr", "--baseline", "0.001", "--phase", "final_rule"],
+        capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
+    )  # fmt: skip
+    assert res.returncode != 0 and "with phase final_rule" in res.stderr  # DQN has no rule
