@@ -102,6 +102,7 @@ def main() -> None:
     ap.add_argument("--env", required=True)
     ap.add_argument("--algo", default="two-dqn,joint-dqn")
     ap.add_argument("--preset")
+    ap.add_argument("--config-hash", help="only this cell's runs (a database with several)")
     ap.add_argument("--seeds", help="only these seeds, e.g. 0-4 or 5,6,7 (selection vs held-out)")
     ap.add_argument("--rules", default="absolute,relative,budget")
     ap.add_argument("--thetas", default="0.99,0.999")
@@ -112,11 +113,15 @@ def main() -> None:
     a = ap.parse_args()
     engine = make_engine(a.db)
     with engine.connect() as c:
-        runs = pd.read_sql(text("SELECT id, env, algo, preset, seed, status FROM runs"), c)
+        runs = pd.read_sql(
+            text("SELECT id, env, algo, preset, seed, status, config_hash FROM runs"), c
+        )
     runs = runs[(runs["env"] == a.env) & runs["algo"].isin(a.algo.split(","))]
     runs = runs[runs["status"] == "finished"]
     if a.preset:
         runs = runs[runs["preset"] == a.preset]
+    if a.config_hash:
+        runs = runs[runs["config_hash"] == a.config_hash]
     if a.seeds:
         runs = runs[runs["seed"].isin(_seed_list(a.seeds))]
     thetas = [float(t) for t in a.thetas.split(",")]
