@@ -7,10 +7,13 @@ Prints one JSON object per measurement and, last, a summary with ``sb3_steps_per
 ``ours_{1seed,8seeds,32seeds}...``, the JAX peer's rates, ``ratio_*`` (ours over SB3 run
 N times in sequence, whose aggregate equals one run's) and ``ratio_jax_*``, plus the
 arithmetic limit: the FLOPs of one seed-step over the measured batched-GEMM rate. Every
-side uses one thread. Rates per CPU second are printed beside wall-clock ones: on a
-loaded machine they are the fairer figure for one-thread code. Never asserts.
+side uses one thread (``--threads N`` gives ours and SB3 N torch threads, to measure
+whether one job gains from a second core; the JAX peer keeps one). Rates per CPU second
+are printed beside wall-clock ones: on a loaded machine they are the fairer figure for
+one-thread code. Never asserts.
 
     python benchmarks/train_throughput.py [--env continuum] [--steps 20000] [--seeds 1,8,32]
+        [--threads 1] [--no-jax]
 """
 
 from __future__ import annotations
@@ -147,10 +150,11 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20_000)
     ap.add_argument("--seeds", default="1,8,32", help="comma list of seed counts for ours/JAX")
     ap.add_argument("--no-jax", action="store_true", help="skip the JAX peer")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads for ours and SB3")
     args = ap.parse_args()
     seed_counts = [int(x) for x in args.seeds.split(",")]
-    torch.set_num_threads(1)
-    summary: dict = {"env": args.env, "steps": args.steps}
+    torch.set_num_threads(args.threads)
+    summary: dict = {"env": args.env, "steps": args.steps, "torch_threads": args.threads}
     base = sb3(args.env, args.steps)
     print(json.dumps(base), flush=True)
     summary["sb3_steps_per_s"] = round(base["aggregate_steps_per_s"], 1)
