@@ -2,7 +2,8 @@
 by seed, per algorithm (what `safecli sweep ENV --param KNOB --values …` trained).
 
     python scripts/paired_sweep.py --db sqlite:///results/ablate.db --env urban \
-        --param safety_loss --baseline squared [--algos two-dqn] [--phase final_rule]
+        --param safety_loss --baseline squared [--algos two-dqn] [--phase final_rule] \
+        [--where stage1_behaviour=allowed-reward]
 
 Runs are told apart by the knob's value in their stored configuration (``config_json``:
 the algorithm's settings, else the training settings), so one database can hold several
@@ -57,14 +58,21 @@ def knob_value(config_json: str, param: str) -> tuple[str | None, str]:
 FINAL_PHASES = ("final", "final_rule", "final_best")
 
 
-def per_seed(db: str, env: str, param: str, baseline: str, phase: str = "final") -> pd.DataFrame:
+def per_seed(
+    db: str, env: str, param: str, baseline: str, phase: str = "final", where: dict | None = None
+) -> pd.DataFrame:
     """Per seed of each run that differs from its algorithm's baseline run in ``param``
-    alone (so another sweep's runs in the same database are left out)."""
+    alone (so another sweep's runs in the same database are left out). ``where`` (knob →
+    value) keeps to runs with those values: which sweep, where two sweep the same knob
+    from different settings."""
     engine = make_engine(db, create=False)
     m = metrics_frame(engine, envs=[env], finished_only=True)
     runs = runs_frame(engine, with_config=True)
     engine.dispose()
     runs = runs[runs["env"] == env]
+    for knob, wanted in (where or {}).items():
+        values = [knob_value(c, knob)[0] for c in runs["config_json"]]
+        runs = runs[[v == str(wanted).lower() for v in values]]
     parsed = [knob_value(c, param) for c in runs["config_json"]]
     runs = runs.assign(value=[v for v, _ in parsed], rest=[r for _, r in parsed])
     # The sweep, per algorithm: the rest-of-configuration that holds the baseline value and
@@ -143,10 +151,18 @@ def main() -> None:
     ap.add_argument("--param", required=True)
     ap.add_argument("--baseline", required=True, help="the knob's reference value")
     ap.add_argument("--algos", default=None, help="comma-separated; default: every swept one")
+    ap.add_argument("--where", action="append", default=[], metavar="KNOB=VALUE",
+                    help="only runs with this knob value (repeatable)")  # fmt: skip
     ap.add_argument("--phase", default="final", choices=FINAL_PHASES,
                     help="which final evaluation (default: final, the last iterate)")  # fmt: skip
     args = ap.parse_args()
-    df = per_seed(args.db, args.env, args.param, args.baseline.lower(), args.phase)
+    where = {}
+    for item in args.where:
+        knob, eq, value = item.partition("=")
+        if not eq:
+            ap.error(f"--where {item!r}: expected KNOB=VALUE")
+        where[knob] = value
+    df = per_seed(args.db, args.env, args.param, args.baseline.lower(), args.phase, where)
     if args.algos:
         df = df[df["algo"].isin(args.algos.split(","))]
     df = df[df.groupby("algo")["value"].transform("nunique") > 1]  # swept algorithms only

@@ -50,3 +50,17 @@ def test_a_sweep_paired_against_its_baseline_value(tmp_path):
         capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
     )  # fmt: skip
     assert res.returncode != 0 and "with phase final_rule" in res.stderr  # DQN has no rule
+    # --where picks the sweep: lr's runs with target_update = 50 hold one lr value only
+    res = subprocess.run(
+        [*args, "--param", "lr", "--baseline", "0.0005", "--where", "target_update=50"],
+        capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
+    )  # fmt: skip
+    assert res.returncode != 0 and "no finished sweep of lr" in res.stderr
+    res = subprocess.run(
+        [*args, "--param", "target_update", "--baseline", "100", "--where", "lr=0.001"],
+        capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
+    )  # fmt: skip
+    values = [
+        line.split(" | ")[0] for line in res.stdout.splitlines() if line[:3] in ("| 1", "| 5")
+    ]
+    assert res.returncode == 0 and sorted(values) == ["| 100", "| 50"], res.stdout
