@@ -77,20 +77,18 @@ def stage1_actions(
     """
     if behaviour == "greedy-p":
         return epsilon_greedy(p_values, None, epsilon, u[:, 0], u[:, 1])
-    explore = u[:, 0] < epsilon
-    random_any = epsilon_greedy(p_values, None, 1.0, np.zeros(len(u)), u[:, 1])
     if behaviour == "allowed-reward":
         safe = p_values.numpy() >= theta
         safe[~safe.any(-1)] = True  # nothing known to be safe yet: follow the reward
-        # Exploring among every action, not only the allowed ones: the mask must also see
-        # what it forbids, or its verdict on those actions is never corrected.
         chosen = greedy_allowed(scout_values, torch.from_numpy(safe)).numpy()
-        return np.where(explore, random_any, chosen).astype(np.int64)
-    allowed = allowed_actions(p_values.numpy(), theta)
-    if behaviour == "allowed-uniform":
-        chosen = epsilon_greedy(p_values, torch.from_numpy(allowed), 1.0, np.zeros(len(u)), u[:, 1])
+    elif behaviour == "allowed-uniform":
+        allowed = torch.from_numpy(allowed_actions(p_values.numpy(), theta))
+        chosen = epsilon_greedy(p_values, allowed, 1.0, np.zeros(len(u)), u[:, 1])
     elif behaviour == "allowed-progress":
-        chosen = most_progressive(allowed, order)
+        chosen = most_progressive(allowed_actions(p_values.numpy(), theta), order)
     else:
         raise ValueError(f"unknown stage-1 behaviour {behaviour!r}")
-    return np.where(explore, random_any, chosen).astype(np.int64)
+    # Exploring among every action, not only the allowed ones: the mask must also see what
+    # it forbids, or its verdict on those actions is never corrected.
+    random_any = epsilon_greedy(p_values, None, 1.0, np.zeros(len(u)), u[:, 1])
+    return np.where(u[:, 0] < epsilon, random_any, chosen).astype(np.int64)
