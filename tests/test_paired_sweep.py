@@ -20,11 +20,19 @@ def test_a_sweep_paired_against_its_baseline_value(tmp_path):
                       "--db", db, "-q", env=env)  # fmt: skip
         assert out.returncode == 0, out.stderr
     script = REPO / "scripts" / "paired_sweep.py"
-    args = [sys.executable, str(script), "--db", db, "--env", "continuum"]
-    res = subprocess.run(
-        [*args, "--param", "lr", "--baseline", "0.001"], capture_output=True, text=True,
-        cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
-    )  # fmt: skip
+
+    def paired(*extra: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, str(script), "--db", db, "--env", "continuum", *extra],
+            capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
+        )  # fmt: skip
+
+    def target_update_values(stdout: str) -> list[str]:
+        return sorted(
+            line.split(" | ")[0] for line in stdout.splitlines() if line[:3] in ("| 1", "| 5")
+        )
+
+    res = paired("--param", "lr", "--baseline", "0.001")
     assert res.returncode == 0, res.stderr
     rows = [line for line in res.stdout.splitlines() if line.startswith("| 0.")]
     assert [r.split(" | ")[1] for r in rows] == ["0,1,2", "0,1,2"]  # both values, 3 seeds
@@ -32,35 +40,14 @@ def test_a_sweep_paired_against_its_baseline_value(tmp_path):
     assert base.count("—") == 4 and "[" in other.split(" | ")[6]  # Δ with a 95 % interval
     # target_update = 50 differs from the baseline in another knob: not one of lr's values
     assert len(rows) == 2
-    res = subprocess.run(
-        [*args, "--param", "target_update", "--baseline", "100"], capture_output=True,
-        text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
-    )  # fmt: skip
-    values = [
-        line.split(" | ")[0] for line in res.stdout.splitlines() if line[:3] in ("| 1", "| 5")
-    ]
-    assert sorted(values) == ["| 100", "| 50"], res.stdout  # lr = 0.0005 is not a value
-    res = subprocess.run(
-        [*args, "--param", "gamma", "--baseline", "0.99"], capture_output=True, text=True,
-        cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
-    )  # fmt: skip
+    res = paired("--param", "target_update", "--baseline", "100")  # lr = 0.0005 is not a value
+    assert target_update_values(res.stdout) == ["| 100", "| 50"], res.stdout
+    res = paired("--param", "gamma", "--baseline", "0.99")
     assert res.returncode != 0 and "no finished sweep of gamma" in res.stderr
-    res = subprocess.run(
-        [*args, "--param", "lr", "--baseline", "0.001", "--phase", "final_rule"],
-        capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
-    )  # fmt: skip
+    res = paired("--param", "lr", "--baseline", "0.001", "--phase", "final_rule")
     assert res.returncode != 0 and "with phase final_rule" in res.stderr  # DQN has no rule
     # --where picks the sweep: lr's runs with target_update = 50 hold one lr value only
-    res = subprocess.run(
-        [*args, "--param", "lr", "--baseline", "0.0005", "--where", "target_update=50"],
-        capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
-    )  # fmt: skip
+    res = paired("--param", "lr", "--baseline", "0.0005", "--where", "target_update=50")
     assert res.returncode != 0 and "no finished sweep of lr" in res.stderr
-    res = subprocess.run(
-        [*args, "--param", "target_update", "--baseline", "100", "--where", "lr=0.001"],
-        capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
-    )  # fmt: skip
-    values = [
-        line.split(" | ")[0] for line in res.stdout.splitlines() if line[:3] in ("| 1", "| 5")
-    ]
-    assert res.returncode == 0 and sorted(values) == ["| 100", "| 50"], res.stdout
+    res = paired("--param", "target_update", "--baseline", "100", "--where", "lr=0.001")
+    assert res.returncode == 0 and target_update_values(res.stdout) == ["| 100", "| 50"], res.stdout
