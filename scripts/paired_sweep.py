@@ -53,13 +53,35 @@ def knob_value(config_json: str, param: str) -> tuple[str | None, str]:
     return value, json.dumps(cfg, sort_keys=True)
 
 
+class AmbiguousSweep(ValueError):
+    """More than one sweep of the knob fits equally well: the caller must pick one."""
+
+
+def differing_knobs(rests: list[str]) -> list[str]:
+    """The settings (``section.knob``) whose values differ between stored configurations."""
+    parsed = [json.loads(r) for r in rests]
+    names = set()
+    for section in ("algo_settings", "train"):
+        parts = [cfg.get(section, {}) for cfg in parsed]
+        for knob in set().union(*parts):
+            if len({json.dumps(p.get(knob), sort_keys=True) for p in parts}) > 1:
+                names.add(knob)
+    return sorted(names) or ["settings outside algo_settings and train"]
+
+
 # The final evaluations a run may hold: its last iterate, that iterate under the preset's
 # deploy rule, and its best checkpoint (`safecli report table1 --deploy last|rule|best`).
 FINAL_PHASES = ("final", "final_rule", "final_best")
 
 
 def per_seed(
-    db: str, env: str, param: str, baseline: str, phase: str = "final", where: dict | None = None
+    db: str,
+    env: str,
+    param: str,
+    baseline: str,
+    phase: str = "final",
+    where: dict | None = None,
+    algos: list[str] | None = None,
 ) -> pd.DataFrame:
     """Per seed of each run that differs from its algorithm's baseline run in ``param``
     alone (so another sweep's runs in the same database are left out). ``where`` (knob →
@@ -70,6 +92,8 @@ def per_seed(
     runs = runs_frame(engine, with_config=True)
     engine.dispose()
     runs = runs[runs["env"] == env]
+    if algos:
+        runs = runs[runs["algo"].isin(algos)]
     for knob, wanted in (where or {}).items():
         values = [knob_value(c, knob)[0] for c in runs["config_json"]]
         runs = runs[[v == str(wanted).lower() for v in values]]
@@ -81,6 +105,16 @@ def per_seed(
         has_base=lambda v: baseline in set(v), values="nunique"
     )
     spread = spread[spread["has_base"]].reset_index().sort_values("values")
+    for algo, g in spread.groupby("algo"):
+        # two sweeps of this knob from different settings, as large: say what tells them apart
+        most = g["values"].max()
+        tied = g[g["values"] == most]
+        if len(tied) > 1 and most > 1:
+            raise AmbiguousSweep(
+                f"{algo}: {len(tied)} sweeps of {param} on {env} with {most} values "
+                f"each; pick one with --where KNOB=VALUE (they differ in: "
+                f"{', '.join(differing_knobs(list(tied['rest'])))})"
+            )
     sweep_rest = spread.groupby("algo")["rest"].last()
     runs = runs[runs["rest"] == runs["algo"].map(sweep_rest)]
     m = m.merge(runs[["run_id", "value"]], on="run_id")
@@ -162,9 +196,12 @@ def main() -> None:
         if not eq:
             ap.error(f"--where {item!r}: expected KNOB=VALUE")
         where[knob] = value
-    df = per_seed(args.db, args.env, args.param, args.baseline.lower(), args.phase, where)
-    if args.algos:
-        df = df[df["algo"].isin(args.algos.split(","))]
+    algos = args.algos.split(",") if args.algos else None
+    try:
+        baseline = args.baseline.lower()
+        df = per_seed(args.db, args.env, args.param, baseline, args.phase, where, algos)
+    except AmbiguousSweep as err:
+        raise SystemExit(f"paired_sweep: {err}") from None
     df = df[df.groupby("algo")["value"].transform("nunique") > 1]  # swept algorithms only
     if df.empty:
         raise SystemExit(

@@ -51,3 +51,15 @@ def test_a_sweep_paired_against_its_baseline_value(tmp_path):
     assert res.returncode != 0 and "no finished sweep of lr" in res.stderr
     res = paired("--param", "target_update", "--baseline", "100", "--where", "lr=0.001")
     assert res.returncode == 0 and target_update_values(res.stdout) == ["| 100", "| 50"], res.stdout
+    # A second sweep of target_update from lr = 0.0005: as many values as the first, so the
+    # script refuses to guess and names the knob that tells them apart
+    slow = tmp_path / "slow.toml"
+    slow.write_text(cfg.read_text().replace("[defaults]", "[defaults]\nlr = 0.0005"))
+    out = run_cli("sweep", "continuum", "--param", "target_update", "--values", "100,50",
+                  *common[:-2], "--config", str(slow), "--db", db, "-q", env=env)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    res = paired("--param", "target_update", "--baseline", "100")
+    assert res.returncode != 0 and "--where" in res.stderr and "lr" in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+    res = paired("--param", "target_update", "--baseline", "100", "--where", "lr=0.0005")
+    assert res.returncode == 0 and target_update_values(res.stdout) == ["| 100", "| 50"], res.stdout
