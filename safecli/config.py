@@ -149,7 +149,10 @@ class AlgoSettings:
     # λ's dual ascent per finished episode (λ in the domain's reward units, like penalty).
     budget: float = 0.05
     lagrange_lr: float = 0.05
-    safety_n_step: int = 1  # the P_safe learner's n-step returns (1: the paper's)
+    # The P_safe learner's n-step returns (1: the paper's). Uncorrected off-policy n-step
+    # targets value the behaviour's next n - 1 actions, so P_safe errs low: a more cautious
+    # mask (agents/nstep.py).
+    safety_n_step: int = 1
     # A second final evaluation of the last iterate under another mask rule (phase
     # "final_rule", on the same episodes as "final"; Table 1 with `--deploy rule`). Training
     # never reads them. "" = none; else one of DEPLOY_RULES, such as

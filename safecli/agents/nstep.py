@@ -9,6 +9,14 @@ exactly as the one-step target does (not at a terminal, yes at a time-limit cut)
 Computed when sampling, not when storing, so γ may change during training (Two-DQN's
 γ_safe rises to 1) and each learner may use its own n. Each seed reads only its own
 buffer row, so seed batching stays exact. ``n = 1`` returns the batch untouched.
+
+Uncorrected, as in Rainbow (no importance weights): off-policy, the target values the
+behaviour's own next ``m - 1`` actions, not the greedy ones. For P_safe (``safety_n_step``)
+that errs low, since no behaviour reaches the goal more safely than the safest policy: a
+pessimistic mask, the direction in which the VI mask's noisier model errs too. The learned
+P_safe is then no longer Theorem 1's fixed point but that of "behave for m − 1 steps, then
+act greedily on P_safe" (issue 13, session 9: it is what brought Urban's Joint-DQN and
+Navigation's Two-DQN below DQN; docs/issue13/README.md).
 """
 
 from __future__ import annotations
