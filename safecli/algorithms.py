@@ -23,6 +23,7 @@ _P_SAFE = (
     "safety_double_q",
     "mask_rule",
     "safety_n_step",
+    "safety_n_step_after_goals",
 )
 
 
@@ -43,6 +44,7 @@ _STAGE1 = (
     "safety_double_q",
     "mask_rule",
     "safety_n_step",
+    "safety_n_step_after_goals",
 )
 
 

@@ -153,6 +153,11 @@ class AlgoSettings:
     # targets value the behaviour's next n - 1 actions, so P_safe errs low: a more cautious
     # mask (agents/nstep.py).
     safety_n_step: int = 1
+    # Per seed, P_safe keeps one-step targets until that seed's training has reached the
+    # goal this many times, then takes `safety_n_step` (0: n-step from the first update).
+    # Why: n-step targets pull P_safe down before any goal is seen, and a mask that is
+    # closed everywhere may never let the behaviour find the goal (issue 13, Navigation).
+    safety_n_step_after_goals: int = 0
     # A second final evaluation of the last iterate under another mask rule (phase
     # "final_rule", on the same episodes as "final"; Table 1 with `--deploy rule`). Training
     # never reads them. "" = none; else one of DEPLOY_RULES, such as
@@ -191,6 +196,8 @@ class AlgoSettings:
             check_theta(self.deploy_theta, f"{where}.deploy_theta")
         if self.safety_n_step < 1:
             raise ConfigError(f"{where}.safety_n_step must be >= 1")
+        if self.safety_n_step_after_goals < 0:
+            raise ConfigError(f"{where}.safety_n_step_after_goals must be >= 0")
         if self.penalty < 0 or self.lagrange_lr < 0 or not 0.0 <= self.budget <= 1.0:
             raise ConfigError(f"{where}: penalty, lagrange_lr >= 0 and budget in [0, 1]")
 
@@ -282,6 +289,7 @@ LATER_FIELDS = (
     "safety_double_q",
     "mask_rule",
     "safety_n_step",
+    "safety_n_step_after_goals",
     "deploy_rule",
     "deploy_theta",
 )

@@ -87,6 +87,8 @@ def test_a_later_knob_at_its_default_leaves_hashes_alone(tmp_path):
     [
         ('safety_loss = "log"', "safety_loss must be one of"),
         ('safety_loss = "cross-entropy"\nsigmoid = false', "needs sigmoid"),
+        ("safety_n_step = 0", "safety_n_step must be >= 1"),
+        ("safety_n_step_after_goals = -1", "safety_n_step_after_goals must be >= 0"),
     ],
 )
 def test_bad_safety_loss_rejected(tmp_path, body, match):

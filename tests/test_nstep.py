@@ -108,3 +108,66 @@ def test_n_step_changes_learning_and_one_keeps_it(tiny_config):
     assert base.replay.dones is None  # n = 1 stores nothing new
     assert torch.equal(base.q.online.flat, one.q.online.flat)
     assert not torch.equal(base.q.online.flat, three.q.online.flat)
+
+
+def test_per_seed_n_gives_each_seed_its_own_view():
+    rep, _ = _filled(12)
+    idx = torch.tensor([[0, 3, 5, 6], [6, 1, 2, 4]])
+    batch = rep.gather(idx)
+    mixed, disc = n_step_view(rep, batch, ("rewards", "costs"), 0.9, np.array([1, 3]))
+    three, disc3 = n_step_view(rep, batch, ("rewards", "costs"), 0.9, 3)
+    for key in ("rewards", "terminals", "next_obs", "next_allowed"):
+        assert torch.equal(mixed[key][0], batch[key][0]), key  # seed 0: one step
+        assert torch.equal(mixed[key][1], three[key][1]), key  # seed 1: three steps
+    assert torch.equal(disc[0], torch.full((4,), 0.9)) and torch.equal(disc[1], disc3[1])
+    same, gamma = n_step_view(rep, batch, ("rewards",), 0.9, np.array([1, 1]))
+    assert same is batch and gamma == 0.9  # one n for every seed: the scalar path
+
+
+def _gated(algo, seeds, tiny_config, after):
+    torch.set_num_threads(1)
+    exp = load_experiments(tiny_config)
+    train = dataclasses.replace(
+        exp.train_settings("subhunt", "tiny"),
+        train_steps=250,
+        checkpoint_every=125,
+        learning_starts=50,
+    )
+    algo_s = dataclasses.replace(
+        exp.algo_settings("subhunt", algo, "tiny"),
+        stage1_steps=150,
+        safety_n_step=3 if after is not None else 1,
+        safety_n_step_after_goals=after or 0,
+    )
+    trainer = TRAINERS[algo](get_domain("subhunt"), train, algo_s, 0.9, seeds)
+    trainer.train(lambda ck: None)
+    return trainer
+
+
+@pytest.mark.parametrize("algo", ["joint-dqn", "two-dqn"])
+def test_n_step_after_goals_is_per_seed_and_exact(algo, tiny_config):
+    """Seeds 3, 7, 11 reach Sub Hunt's goal a different number of times in this budget, so
+    the gate opens for some and not others: each seed still learns exactly as alone, and
+    a seed that never reached the goal learns exactly as with one-step targets."""
+    batched = _gated(algo, [3, 7, 11], tiny_config, after=1)
+    goals = batched.goals_reached
+    assert (goals >= 1).any() and (goals < 1).any()  # the gate is mixed in this batch
+    for i, seed in enumerate([3, 7, 11]):
+        alone = _gated(algo, [seed], tiny_config, after=1)
+        assert alone.goals_reached[0] == goals[i]
+        assert torch.equal(batched.p.online.flat[i], alone.p.online.flat[0])
+    closed = int(np.flatnonzero(goals < 1)[0])
+    one_step = _gated(algo, [[3, 7, 11][closed]], tiny_config, after=None)
+    assert torch.equal(batched.p.online.flat[closed], one_step.p.online.flat[0])
+    opened = int(np.flatnonzero(goals >= 1)[0])  # its n-step targets did change learning
+    opened_one_step = _gated(algo, [[3, 7, 11][opened]], tiny_config, after=None)
+    assert not torch.equal(batched.p.online.flat[opened], opened_one_step.p.online.flat[0])
+
+
+def test_goal_count_survives_a_checkpoint(tiny_config):
+    done = _gated("joint-dqn", [3, 7, 11], tiny_config, after=1)
+    fresh = TRAINERS["joint-dqn"](
+        done.domain, done.hp, done.algo, done.theta, done.seeds
+    )
+    fresh.load_state_dict(done.state_dict())
+    assert np.array_equal(fresh.goals_reached, done.goals_reached)

@@ -64,7 +64,7 @@ class JointDQN(MaskedDQN):
         # prioritised replay both losses carry the importance weights of the shared batch.
         grad_q = self.q.td_gradient(batch, gamma_q, next_allowed, sample_weight=weights)
         gamma_p = gamma_safe(self, step, stage.steps)
-        batch_p, gamma_p = self.n_step(sampled, ("safe_rewards",), gamma_p, self.algo.safety_n_step)
+        batch_p, gamma_p = self.n_step(sampled, ("safe_rewards",), gamma_p, self.safety_n())
         grad_p = self.p.td_gradient(
             batch_p, gamma_p, weight=self.algo.lambda_safe, sample_weight=weights
         )

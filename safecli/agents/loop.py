@@ -177,6 +177,7 @@ class SeedBatchTrainer(ABC):
             store_done=train.n_step > 1 or (self.reads_safety_horizon and algo.safety_n_step > 1),
         )
         self.logs = [EpisodeLog() for _ in range(self.n)]
+        self.goals_reached = np.zeros(self.n, dtype=np.int64)  # per seed, whole run
         self.ep_return = np.zeros(self.n)
         self.ep_discount = np.ones(self.n)
         self.ep_length = np.zeros(self.n, dtype=np.int64)
@@ -245,6 +246,14 @@ class SeedBatchTrainer(ABC):
         unchanged, see `safecli.agents.nstep`)."""
         return n_step_view(self.replay, batch, keys, gamma, n)
 
+    def safety_n(self) -> int | np.ndarray:
+        """The P_safe learner's n: `safety_n_step`, or per seed 1 until that seed has
+        reached the goal `safety_n_step_after_goals` times in training."""
+        after = self.algo.safety_n_step_after_goals
+        if not after or self.algo.safety_n_step == 1:
+            return self.algo.safety_n_step
+        return np.where(self.goals_reached >= after, self.algo.safety_n_step, 1)
+
     def learning_reward(self, result) -> np.ndarray:
         """The reward the learner stores for a step (reports use the true one)."""
         return result.reward * self.hp.reward_scale
@@ -304,6 +313,7 @@ class SeedBatchTrainer(ABC):
                 next_allowed,
                 done=result.done,
             )
+            self.goals_reached += result.outcome == GOAL
             self._log_step(acted, result)
             done = result.done
             if done.any():  # most steps end no episode: skip flatnonzero's Python
@@ -371,6 +381,7 @@ class SeedBatchTrainer(ABC):
                 "discount": torch.from_numpy(self.ep_discount.copy()),
                 "length": torch.from_numpy(self.ep_length.copy()),
                 "logs": [log.state() for log in self.logs],
+                "goals": torch.from_numpy(self.goals_reached.copy()),
             },
             "learners": self.learner_state(),
         }
@@ -392,5 +403,9 @@ class SeedBatchTrainer(ABC):
         self.ep_discount = ep["discount"].numpy().copy()
         self.ep_length = ep["length"].numpy().copy()
         self.logs = [EpisodeLog.from_state(x) for x in ep["logs"]]
+        # Checkpoints made before the counter existed: it only gates safety_n_step_after_goals,
+        # a knob added with it, so their runs never read it.
+        goals = ep.get("goals")
+        self.goals_reached = np.zeros(self.n, np.int64) if goals is None else goals.numpy().copy()
         self.load_learner_state(sd["learners"])
         self._needs_reset = False

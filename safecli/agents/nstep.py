@@ -21,6 +21,7 @@ Navigation's Two-DQN below DQN; docs/issue13/README.md).
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from safecli.agents.replay import StackedReplay
@@ -39,11 +40,19 @@ def n_step_view(
     batch: dict[str, torch.Tensor],
     keys: tuple[str, ...],
     gamma: float,
-    n: int,
+    n: int | np.ndarray,
 ) -> tuple[dict[str, torch.Tensor], float | torch.Tensor]:
     """The batch with each reward field in ``keys`` summed over up to ``n`` steps, the
     next state/terminal/next-state mask of the last of them, and the discount ``γ^m``
-    (``[N, B]``) to pass as the learner's γ."""
+    (``[N, B]``) to pass as the learner's γ. ``n`` is one for all seeds or one per seed
+    (``[N]``: a seed at 1 gets its one-step transition, with γ as a per-sample tensor)."""
+    per_seed = None
+    if isinstance(n, np.ndarray):
+        if (n == n[0]).all():
+            n = int(n[0])
+        else:
+            per_seed = torch.from_numpy(n.astype(np.int64))[:, None]
+            n = int(n.max())
     if n == 1:
         return batch, gamma
     if replay.dones is None:
@@ -59,6 +68,8 @@ def n_step_view(
         rows = (idx + k) % cap
         if k:
             alive = alive & (newer >= k) & ~replay.dones.gather(1, (idx + k - 1) % cap)
+            if per_seed is not None:
+                alive = alive & (per_seed > k)
         for key in keys:
             sums[key] += torch.where(alive, disc * _at(replay, key, rows), 0.0)
         last = torch.where(alive, rows, last)

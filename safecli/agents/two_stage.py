@@ -115,7 +115,7 @@ class TwoDQN(MaskedDQN):
             sampled,
             ("safe_rewards",),
             gamma_safe(self, step, stage.steps),
-            self.algo.safety_n_step,
+            self.safety_n(),
         )
         self.p.update(batch, gamma)
         if self.scout is not None:  # the same minibatch, on the domain's (scaled) reward
