@@ -72,20 +72,22 @@ def test_n_one_is_the_batch_untouched():
     assert view is batch and gamma == 0.9
 
 
-def _train(algo, seeds, tiny_config, theta=None, **train_knobs):
+def _train(algo, seeds, tiny_config, theta=None, env="navigation", algo_knobs=None, **train_knobs):
+    """A tiny run of ``algo`` (P_safe with 3-step targets unless ``algo_knobs`` say else)."""
     torch.set_num_threads(1)
     exp = load_experiments(tiny_config)
     train = dataclasses.replace(
-        exp.train_settings("navigation", "tiny"),
+        exp.train_settings(env, "tiny"),
         train_steps=250,
         checkpoint_every=125,
         learning_starts=50,
         **train_knobs,
     )
     algo_s = dataclasses.replace(
-        exp.algo_settings("navigation", algo, "tiny"), stage1_steps=150, safety_n_step=3
+        exp.algo_settings(env, algo, "tiny"),
+        **{"stage1_steps": 150, "safety_n_step": 3, **(algo_knobs or {})},
     )
-    trainer = TRAINERS[algo](get_domain("navigation"), train, algo_s, theta, seeds)
+    trainer = TRAINERS[algo](get_domain(env), train, algo_s, theta, seeds)
     log = []
     trainer.train(lambda ck: log.append(ck.rollout))
     return trainer, log
@@ -125,23 +127,12 @@ def test_per_seed_n_gives_each_seed_its_own_view():
 
 
 def _gated(algo, seeds, tiny_config, after):
-    torch.set_num_threads(1)
-    exp = load_experiments(tiny_config)
-    train = dataclasses.replace(
-        exp.train_settings("subhunt", "tiny"),
-        train_steps=250,
-        checkpoint_every=125,
-        learning_starts=50,
-    )
-    algo_s = dataclasses.replace(
-        exp.algo_settings("subhunt", algo, "tiny"),
-        stage1_steps=150,
-        safety_n_step=3 if after is not None else 1,
-        safety_n_step_after_goals=after or 0,
-    )
-    trainer = TRAINERS[algo](get_domain("subhunt"), train, algo_s, 0.9, seeds)
-    trainer.train(lambda ck: None)
-    return trainer
+    """Sub Hunt at θ = 0.9: 3-step P_safe from the ``after``-th goal on (None: one-step)."""
+    knobs = {
+        "safety_n_step": 3 if after is not None else 1,
+        "safety_n_step_after_goals": after or 0,
+    }
+    return _train(algo, seeds, tiny_config, 0.9, env="subhunt", algo_knobs=knobs)[0]
 
 
 @pytest.mark.parametrize("algo", ["joint-dqn", "two-dqn"])
