@@ -301,7 +301,8 @@ class SeedBatchTrainer(ABC):
             acted = self.act(stage, step, obs.unsqueeze(1), eps)
             result = self.sim.step(acted.actions, self.env_rng)
             next_obs = self.observe()
-            safe_reward = (result.outcome == GOAL).astype(np.float32)
+            reached = result.outcome == GOAL
+            safe_reward = reached.astype(np.float32)
             next_allowed = self.next_allowed(stage, torch.from_numpy(next_obs).unsqueeze(1))
             self.replay.add(
                 obs,
@@ -313,7 +314,7 @@ class SeedBatchTrainer(ABC):
                 next_allowed,
                 done=result.done,
             )
-            self.goals_reached += result.outcome == GOAL
+            self.goals_reached += reached
             self._log_step(acted, result)
             done = result.done
             if done.any():  # most steps end no episode: skip flatnonzero's Python
