@@ -45,6 +45,7 @@ _STAGE1 = (
     "mask_rule",
     "safety_n_step",
     "safety_n_step_after_goals",
+    "stage1_best_mask",
 )
 
 

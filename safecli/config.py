@@ -158,6 +158,11 @@ class AlgoSettings:
     # Why: n-step targets pull P_safe down before any goal is seen, and a mask that is
     # closed everywhere may never let the behaviour find the goal (issue 13, Navigation).
     safety_n_step_after_goals: int = 0
+    # Two-DQN: freeze, for stage 2, the P_safe of the stage-1 checkpoint whose evaluation
+    # (argmax P_safe on its own episodes) reached the goal most often, a later one winning
+    # ties, instead of stage 1's last iterate. Why: on Navigation the last stage-1 update
+    # can break a mask that was right for 40 k steps (issue 13, session 11).
+    stage1_best_mask: bool = False
     # A second final evaluation of the last iterate under another mask rule (phase
     # "final_rule", on the same episodes as "final"; Table 1 with `--deploy rule`). Training
     # never reads them. "" = none; else one of DEPLOY_RULES, such as
@@ -290,6 +295,7 @@ LATER_FIELDS = (
     "mask_rule",
     "safety_n_step",
     "safety_n_step_after_goals",
+    "stage1_best_mask",
     "deploy_rule",
     "deploy_theta",
 )

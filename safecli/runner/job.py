@@ -223,6 +223,9 @@ def _train_and_record(
     best = best_checkpoint.tracker(trainer, spec.train.deploy_best)
     if resumed and best is not None and "best" in state:
         best.load_state_dict(state["best"])
+    best_mask = best_checkpoint.stage1_mask_tracker(trainer, spec.algo_settings.stage1_best_mask)
+    if resumed and best_mask is not None and "best_mask" in state:
+        best_mask.load_state_dict(state["best_mask"])
     t_start = time.time()
     stage1_steps = trainer.stages()[0].steps if shares_stage1 else None
 
@@ -243,10 +246,20 @@ def _train_and_record(
             rows.append(_row(run_id, ck.step, TRAIN, ck.stage, result, t_start))
             if best is not None:
                 best.observe(i, ck.step, ck.stage, result["return_mean"])
+            if best_mask is not None:
+                best_mask.observe(i, ck.step, ck.stage, result)
+        if best_mask is not None and ck.step == stage1_steps:
+            # Stage 2's mask: each seed's best stage-1 P_safe, in place before the state is
+            # saved; the boundary's checkpoint row (the last iterate's) names the step used.
+            train_rows = [r for r in rows if r["phase"] == TRAIN]
+            for row, mask_step in zip(train_rows, best_mask.restore(ck.step), strict=True):
+                row["extra_json"] = json.dumps({"stage2_mask_from_step": mask_step})
         store.upsert_metrics(engine, rows)
         full_state = {"trainer": ck.state()}
         if best is not None:
             full_state["best"] = best.state_dict()
+        if best_mask is not None:
+            full_state["best_mask"] = best_mask.state_dict()
         checkpoints.save_atomic(ckpt_file, full_state)
         if stage1_steps is not None and ck.step == stage1_steps:
             stage1.save(stage1_file, full_state, engine, ids)
