@@ -382,7 +382,7 @@ def report(
         typer.Option(
             "--deploy",
             help="table1: the last iterate, the best checkpoint, or the last iterate under "
-            "the preset's deploy_rule.",
+            "the preset's deploy_rule. mask: the kept last iterate or best checkpoint.",
         ),
     ] = Deploy.last,
     db: DbOption = None,
@@ -419,10 +419,14 @@ def report(
         from safecli.diagnostics.cells import mask_report
         from safecli.diagnostics.diagnose import Budget
 
+        if deploy == Deploy.rule:
+            raise UsageError("report mask: --deploy is last or best (the kept policies)")
         engine = _engine(db, create=False)
         budget = Budget(episodes=episodes, pairs=pairs, rollouts=rollouts)
         target = out or reports_dir_for(db)
-        text = mask_report(engine, target, _results_dir(db), envs=envs, budget=budget)
+        text = mask_report(
+            engine, target, _results_dir(db), envs=envs, budget=budget, checkpoint=deploy.value
+        )
         if as_json:
             files = sorted(str(p) for p in Path(target).glob("mask*") if p.is_file())
             _echo_json({"report": "mask", "out": str(target), "files": files})

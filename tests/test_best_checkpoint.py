@@ -1,8 +1,10 @@
 """Deploying the best checkpoint: selection on checkpoint evaluations (later wins ties,
 Two-DQN's last stage only), weights swapped in and restored, resumable state, and the
-job's extra ``final_best`` rows leave the last iterate's ``final`` rows unchanged."""
+job's extra ``final_best`` rows leave the last iterate's ``final`` rows unchanged, and the
+best checkpoint is kept as a policy of its own."""
 
 import dataclasses
+import sqlite3
 
 import pandas as pd
 import pytest
@@ -10,10 +12,13 @@ import torch
 
 from safecli.agents.registry import TRAINERS
 from safecli.config import expand_runs, load_experiments
+from safecli.core.seeding import Stream, stream_seed
 from safecli.domains import get_domain
 from safecli.report.table1 import table1_frame
 from safecli.runner.best import FINAL_BEST, BestCheckpoint
+from safecli.runner.evaluation import evaluate
 from safecli.runner.job import Job, run_job
+from safecli.runner.policies import BEST, load_policy, policy_path
 from safecli.store.engine import make_engine
 
 
@@ -85,3 +90,28 @@ def test_job_writes_final_best_beside_an_unchanged_final(algo, tiny_config, tmp_
     engine = make_engine(f"sqlite:///{tmp_path}/plain.db")
     assert table1_frame(engine, "best")["seeds"].tolist() == [0]
     engine.dispose()
+    _assert_kept_best_policies_are_the_deployed_ones(tmp_path, kept)
+
+
+def _assert_kept_best_policies_are_the_deployed_ones(tmp_path, kept):
+    """The best checkpoint is kept beside the last iterate (run-ID-best.pt) and acts as the
+    policy its final_best row measured: same final-evaluation episodes, same numbers."""
+    domain = get_domain("continuum")
+    con = sqlite3.connect(tmp_path / "best.db")
+    seeds = dict(con.execute("SELECT id, seed FROM runs").fetchall())
+    con.close()
+    for row in kept.itertuples():
+        assert not policy_path(tmp_path / "plain", row.run_id, BEST).exists()
+        policy = load_policy(policy_path(tmp_path / "best", row.run_id, BEST))
+        assert policy.meta["steps"] == row.step
+        seed = seeds[row.run_id]
+        result = evaluate(
+            domain,
+            policy,
+            100,
+            stream_seed(seed, Stream.FINAL_EVAL),
+            gamma=policy.meta["gamma"],
+            options=policy.meta["options"],
+        )
+        assert result["unsafe"] == row.unsafe
+        assert result["return_mean"] == pytest.approx(row.return_mean, rel=1e-9)

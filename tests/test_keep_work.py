@@ -183,8 +183,12 @@ def test_failed_run_never_hides_finished_one_then_retry_and_rm(trained, tmp_path
     res = run_cli("runs", "rm", str(failed), "--db", url)
     assert res.returncode == 2 and "--yes" in res.stderr
     assert _rows(db, f"SELECT count(*) FROM runs WHERE id = {failed}") == [(1,)]
+    kept = tmp_path / "k.results" / "policies" / f"run-{failed}.pt"
+    best = kept.with_name(f"run-{failed}-best.pt")  # as a deploy_best run keeps it
+    best.write_bytes(kept.read_bytes())
     res = run_cli("runs", "rm", str(failed), "--yes", "--db", url)
     assert res.returncode == 0, res.stderr
+    assert not best.exists()
     for table_name in ("runs", "metrics", "run_arrays", "evaluations"):
         col = "id" if table_name == "runs" else "run_id"
         assert _rows(db, f"SELECT count(*) FROM {table_name} WHERE {col} = {failed}") == [(0,)]

@@ -262,8 +262,29 @@ def test_vi_comparison_of_a_kept_policy_pools_over_seeds(trained_db):
     assert both["vs_vi"]["false_safe_rate"] == pytest.approx(v["false_safe_rate"])
 
 
+def test_report_mask_of_best_checkpoints_names_the_runs_that_kept_none(trained_db, tmp_path):
+    from tests.conftest import run_cli
+
+    out = tmp_path / "out"
+    args = ("--db", f"sqlite:///{trained_db}", "--out", str(out), "--env", "navigation")
+    res = run_cli("report", "mask", *args, "--deploy", "best", "--episodes", "5")
+    assert res.returncode == 0, res.stderr
+    data = json.loads((out / "mask.json").read_text())
+    assert data["checkpoint"] == "best"
+    (cell,) = data["cells"]  # these runs did not deploy_best: no best checkpoint was kept
+    assert [r["kept"] for r in cell["runs"]] == [False, False]
+    md = (out / "mask.md").read_text()
+    assert "kept best checkpoint" in md and "Seeds without a kept policy" in md
+
+
 @pytest.mark.parametrize(
-    "args", [("--pairs", "0"), ("--env", "nowhere"), ("--env", "continuum", "--rollouts", "-1")]
+    "args",
+    [
+        ("--pairs", "0"),
+        ("--env", "nowhere"),
+        ("--env", "continuum", "--rollouts", "-1"),
+        ("--deploy", "rule"),
+    ],
 )
 def test_report_mask_rejects_bad_input_in_one_line(args, tmp_path):
     from tests.conftest import run_cli

@@ -15,7 +15,7 @@ from safecli.diagnostics.diagnose import Budget, diagnose
 from safecli.diagnostics.policy import PolicyView
 from safecli.domains import get_domain
 from safecli.report.select import one_cell_per_algo
-from safecli.runner.policies import load_policy, policy_path
+from safecli.runner.policies import LAST, load_policy, policy_path
 
 MASKED = ("two-dqn", "joint-dqn", "vi-dqn")
 RATE_KEYS = ("pairs", "vi_unsafe_pairs", "false_safe", "vi_safe_pairs", "false_unsafe")
@@ -98,9 +98,15 @@ def _cells(engine, envs: list[str] | None):
 
 
 def diagnose_cells(
-    engine, results_dir: Path, *, envs: list[str] | None = None, budget: Budget | None = None
+    engine,
+    results_dir: Path,
+    *,
+    envs: list[str] | None = None,
+    budget: Budget | None = None,
+    checkpoint: str = LAST,
 ) -> dict:
-    """Diagnose every masked cell: ``{"budget": vars(budget), "cells": [...]}``."""
+    """Diagnose every masked cell: ``{"budget": vars(budget), "checkpoint": …, "cells": [...]}``
+    from each run's kept last iterate, or (``checkpoint="best"``) its kept best checkpoint."""
     from safecli.groundtruth import has_ground_truth, load_or_solve
 
     budget = budget or Budget()
@@ -110,7 +116,7 @@ def diagnose_cells(
         entry = {"env": env, "algo": algo, "theta": theta, "preset": preset, "runs": []}
         seeds = []
         for r in runs.itertuples():
-            path = policy_path(results_dir, r.run_id)
+            path = policy_path(results_dir, r.run_id, checkpoint)
             if not path.exists():
                 entry["runs"].append({"run_id": int(r.run_id), "seed": int(r.seed), "kept": False})
                 continue
@@ -134,7 +140,7 @@ def diagnose_cells(
             entry["pooled"] = pool_cell(seeds)
             entry["per_seed"] = [{k: v for k, v in d.items() if k != "rollouts"} for d in seeds]
         report.append(entry)
-    return {"budget": vars(budget), "cells": report}
+    return {"budget": vars(budget), "checkpoint": checkpoint, "cells": report}
 
 
 def mask_report(
@@ -144,9 +150,11 @@ def mask_report(
     *,
     envs: list[str] | None = None,
     budget: Budget | None = None,
+    checkpoint: str = LAST,
 ) -> str:
     """Diagnose every masked cell, then have the report write mask.md / mask.json / the
     figure; return the Markdown (what ``safecli report mask`` prints)."""
     from safecli.report.mask_report import write_mask_report
 
-    return write_mask_report(diagnose_cells(engine, results_dir, envs=envs, budget=budget), out)
+    data = diagnose_cells(engine, results_dir, envs=envs, budget=budget, checkpoint=checkpoint)
+    return write_mask_report(data, out)

@@ -35,7 +35,7 @@ def write_mask_report(data: dict, out: Path) -> str:
     report = data["cells"]
     (out / "mask.json").write_text(json.dumps(data, indent=1))
     fig = calibration_figure(report, out)
-    md = to_markdown(report, data["budget"])
+    md = to_markdown(report, data["budget"], data.get("checkpoint", "last"))
     (out / "mask.md").write_text(md)
     return md + f"\nmask: wrote {out / 'mask.md'}, {out / 'mask.json'}, " + ", ".join(map(str, fig))
 
@@ -44,15 +44,18 @@ def _pct(x) -> str:
     return "—" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{100 * x:.1f} %"
 
 
-def to_markdown(report: list[dict], budget: dict) -> str:
-    """``budget``: the diagnostics' budget as a dict (``vars(Budget)``, as mask.json has it)."""
+def to_markdown(report: list[dict], budget: dict, checkpoint: str = "last") -> str:
+    """``budget``: the diagnostics' budget as a dict (``vars(Budget)``, as mask.json has it);
+    ``checkpoint``: which kept policy of each run was diagnosed."""
+    which = "best checkpoint" if checkpoint == "best" else "last iterate"
     lines = [
         "# Safety-mask diagnostics",
         "",
         f"Budget per seed: {budget['episodes']} recorded test episodes, {budget['pairs']} "
         f"sampled (state, action) pairs × {budget['rollouts']} Monte-Carlo rollouts (safest "
         "policy afterwards), k ≤ "
-        f"{budget['k_max']}. Rates are pooled over the seeds of a cell.",
+        f"{budget['k_max']}. Rates are pooled over the seeds of a cell. Policies: each "
+        f"run's kept {which}.",
     ]
     if not report:
         lines += ["", "No finished masked runs in this database."]

@@ -291,6 +291,11 @@ def _train_and_record(
         if best_row is not None:  # the best checkpoint, on the same final episodes
             step, phase = best_row.pop("best_step"), best_checkpoint.FINAL_BEST  # the row's key
             final_rows.append(_row(run_id, step, phase, last_stage, best_row, t_start))
+            with best.deployed(i):  # kept too, so `report mask --deploy best` can read it
+                kept_best = policies.policy_state(trainer, i, spec, run_id, seed, steps=step)
+            if kept_best is not None:
+                path = policies.policy_path(job.results_dir, run_id, policies.BEST)
+                policies.save(path, kept_best)
         for name, array in report_arrays(spec.env, trainer, i).items():
             store.put_array(engine, run_id, name, array)
         kept = policies.policy_state(trainer, i, spec, run_id, seed)

@@ -1,8 +1,9 @@
 """Kept policies: every finished run's deployed policy, small, on disk, loadable anywhere.
 
 One file per run, ``<results>/policies/run-<RUN_ID>.pt``, written atomically when the run
-finishes. It holds plain tensors, numbers and strings only, so it loads with
-``torch.load(weights_only=True)``:
+finishes; a run that deploys its best checkpoint (``deploy_best``) also keeps that one,
+``run-<RUN_ID>-best.pt``, in the same layout. It holds plain tensors, numbers and strings
+only, so it loads with ``torch.load(weights_only=True)``:
 
 - ``q``: the reward Q-network of that seed (its parameters, unpadded, and its layer sizes);
 - ``p_safe``: the learned P_safe network of a masked algorithm that learns one (Two-DQN,
@@ -40,8 +41,16 @@ from safecli.agents.networks import StackedMLP
 FORMAT = 1  # bump when the file's layout changes
 
 
-def policy_path(results_dir: str | Path, run_id: int) -> Path:
-    return Path(results_dir) / "policies" / f"run-{int(run_id)}.pt"
+LAST, BEST = "last", "best"  # which of a run's networks a kept file holds
+CHECKPOINTS = (LAST, BEST)
+
+
+def policy_path(results_dir: str | Path, run_id: int, checkpoint: str = LAST) -> Path:
+    """The kept file of a run's last iterate, or (``best``) of its best checkpoint."""
+    if checkpoint not in CHECKPOINTS:
+        raise ValueError(f"checkpoint must be one of {CHECKPOINTS}, got {checkpoint!r}")
+    suffix = "" if checkpoint == LAST else "-best"
+    return Path(results_dir) / "policies" / f"run-{int(run_id)}{suffix}.pt"
 
 
 def _network(net: StackedMLP, index: int, dueling: bool = False) -> dict[str, Any]:
@@ -57,8 +66,11 @@ def _network(net: StackedMLP, index: int, dueling: bool = False) -> dict[str, An
     }
 
 
-def policy_state(trainer, seed_index: int, spec, run_id: int, seed: int) -> dict | None:
-    """What `save` writes for seed ``seed_index`` of a trained seed-batched trainer."""
+def policy_state(
+    trainer, seed_index: int, spec, run_id: int, seed: int, steps: int | None = None
+) -> dict | None:
+    """What `save` writes for seed ``seed_index`` of a trained seed-batched trainer
+    (``steps``: the training step its networks are from, default the trainer's)."""
     if not hasattr(trainer, "q"):
         return None  # tabular-safety: no network
     p = getattr(trainer, "p", None)
@@ -73,7 +85,7 @@ def policy_state(trainer, seed_index: int, spec, run_id: int, seed: int) -> dict
         "gamma": float(trainer.gamma),
         "options": spec.train.options,
         "config_hash": spec.config_hash,
-        "steps": int(trainer.global_step),
+        "steps": int(trainer.global_step if steps is None else steps),
     }
     state = {
         "format": FORMAT,

@@ -51,7 +51,7 @@ def refuse_live(df: pd.DataFrame, verb: str) -> None:
 
 def remove_runs(engine, df: pd.DataFrame, results_dir: Path) -> list[Path]:
     """Delete the runs of ``df`` with their rows and files; return the files removed."""
-    from safecli.runner.policies import policy_path
+    from safecli.runner.policies import CHECKPOINTS, policy_path
 
     ids = [int(i) for i in df["run_id"]]
     with Session(engine) as s, s.begin():
@@ -60,10 +60,11 @@ def remove_runs(engine, df: pd.DataFrame, results_dir: Path) -> list[Path]:
         s.execute(delete(Run).where(Run.id.in_(ids)))
     removed = []
     for run_id in ids:
-        path = policy_path(results_dir, run_id)
-        if path.exists():
-            path.unlink()
-            removed.append(path)
+        for checkpoint in CHECKPOINTS:  # the last iterate's file and the best checkpoint's
+            path = policy_path(results_dir, run_id, checkpoint)
+            if path.exists():
+                path.unlink()
+                removed.append(path)
     removed += _remove_checkpoints(engine, df, results_dir)
     return removed
 
