@@ -134,3 +134,21 @@ def test_alternatives_that_differ_are_each_named(monkeypatch):
     _patch(monkeypatch, rows, learning)
     v = goals.summary(goals.goals_frame(None))["verdict"].iloc[0]
     assert v == "two-dqn: not met; joint-dqn: not measured"
+
+
+def test_checks_against_dqn_describe_the_shared_seeds_only(monkeypatch):
+    """A cell with more seeds than DQN's: the row's n, mean and DQN's margin are over the
+    seeds both ran, the ones the paired test uses; a level check keeps every seed."""
+    two_unsafe = [0.0, 0.0, 0.0, 0.0, 9.0, 9.0]  # seeds 4 and 5: DQN has no runs there
+    rows = [
+        _row("paper", "urban", "dqn", [1.0, 1.5, 0.5, 1.0], [0.45] * 4),
+        _row("paper", "urban", "two-dqn", two_unsafe, [0.44] * 6),
+        _row("paper", "urban", "joint-dqn", [0.2] * 4, [0.45] * 4),
+    ]
+    _patch(monkeypatch, rows, {})
+    df = goals.goals_frame(None)
+    two = df[(df["algo"] == "two-dqn") & (df["seeds"] == "all")].set_index("goal_check")
+    below = two.loc["two-dqn unsafe % at test < DQN's"]
+    assert below["n"] == 4 and below["mean"] == 0.0 and below["diff_mean"] == -1.0
+    level = two.loc["two-dqn unsafe % at test ≤ 1.0"]
+    assert level["n"] == 6 and level["mean"] == 3.0

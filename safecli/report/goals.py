@@ -7,8 +7,10 @@ test of the goal's direction rejects at α = 0.05, ``does not hold`` when the op
 rejects, ``undecided`` otherwise, with the seeds a test would need):
 
 - a *level* ("Two-DQN ≤ 1.0 % unsafe") tests the per-seed values against the constant;
-- *below DQN* is the paired comparison with DQN on the same seeds;
-- *≥ 95 % of DQN's return* is non-inferiority with a margin of 5 % of DQN's mean return;
+- *below DQN* is the paired comparison with DQN on the same seeds (the row's mean and n
+  are over those seeds only, where the two cells ran different seed sets);
+- *≥ 95 % of DQN's return* is non-inferiority with a margin of 5 % of DQN's mean return
+  on those seeds;
 - *during learning* uses the unsafe share of every training episode (Two-DQN: both stages).
 
 Each check is also shown on the **held-out seeds** (seed ≥ ``HELD_OUT_FROM``): the strong
@@ -111,7 +113,10 @@ def _judge(check: Check, cells: dict, learning: dict, seeds=None) -> dict:
     margin = 0.0
     if x is not None and check.against == "dqn":
         base = _values(cells, learning, "dqn", check.metric)
-        if base is not None and check.relation == ">=":
+        if base is not None:  # the row's mean, the margin and the test: the same seeds
+            x = {s: v for s, v in x.items() if s in base}
+            base = {s: v for s, v in base.items() if s in x}
+        if base and check.relation == ">=":
             margin = 0.05 * abs(float(np.mean(list(base.values()))))
     elif x is not None:
         base = {s: float(check.against) for s in x}
