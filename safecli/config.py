@@ -161,7 +161,7 @@ class AlgoSettings:
     # Two-DQN: freeze, for stage 2, the P_safe of the stage-1 checkpoint whose evaluation
     # (argmax P_safe on its own episodes) reached the goal most often, a later one winning
     # ties, instead of stage 1's last iterate. Why: on Navigation the last stage-1 update
-    # can break a mask that was right for 40 k steps (issue 13, session 11).
+    # can break a mask that was right for 35 k steps (issue 13, session 11).
     stage1_best_mask: bool = False
     # A second final evaluation of the last iterate under another mask rule (phase
     # "final_rule", on the same episodes as "final"; Table 1 with `--deploy rule`). Training
