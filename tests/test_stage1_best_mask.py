@@ -48,7 +48,7 @@ def test_selection_restore_and_state(tiny_config):
     assert best.steps == [400, 200] and best.goal_rates == [0.8, 0.9]
     again = BestStage1Mask(trainer)
     again.load_state_dict(best.state_dict())
-    assert again.steps == [400, 200] and torch.equal(again.params, best.params)
+    assert again.steps == [400, 200] and torch.equal(again.params["p"], best.params["p"])
     before = p.clone()
     assert best.restore(400) == [400, 200]
     assert torch.equal(p[0], before[0])  # the last checkpoint was the best: not touched

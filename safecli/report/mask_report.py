@@ -35,7 +35,7 @@ def write_mask_report(data: dict, out: Path) -> str:
     report = data["cells"]
     (out / "mask.json").write_text(json.dumps(data, indent=1))
     fig = calibration_figure(report, out)
-    md = to_markdown(report, data["budget"], data.get("checkpoint", "last"))
+    md = to_markdown(report, data["budget"], data["checkpoint"])
     (out / "mask.md").write_text(md)
     return md + f"\nmask: wrote {out / 'mask.md'}, {out / 'mask.json'}, " + ", ".join(map(str, fig))
 

@@ -34,28 +34,63 @@ def tracker(trainer, enabled: bool) -> BestCheckpoint | None:
     return BestCheckpoint(trainer) if enabled and deployed_learners(trainer) else None
 
 
-class BestCheckpoint:
+class _BestSoFar:
+    """Per seed: the step, score and online weights of the best checkpoint seen so far in
+    one training stage (a later checkpoint wins ties), resumable. The two trackers below
+    differ in which networks they keep, what they score and what they do with the winner."""
+
+    score_key = "scores"  # the scores' name in the job's checkpoint file
+
+    def __init__(self, learners: dict[str, QLearner], n: int, stage: int):
+        self.learners = learners
+        self.stage = stage
+        self.steps: list[int | None] = [None] * n
+        self.scores: list[float | None] = [None] * n
+        self.params = {k: torch.zeros_like(v.online.flat) for k, v in learners.items()}
+
+    def _consider(self, seed_index: int, step: int, stage: int, score: float | None) -> None:
+        if stage != self.stage or score is None:
+            return
+        best = self.scores[seed_index]
+        if best is not None and score < best:
+            return
+        self.steps[seed_index], self.scores[seed_index] = step, float(score)
+        for k, learner in self.learners.items():
+            self.params[k][seed_index].copy_(learner.online.flat[seed_index])
+
+    # ---- resumable: rides along in the job's checkpoint file ----
+    def state_dict(self) -> dict:
+        return {
+            "steps": [-1 if s is None else s for s in self.steps],
+            self.score_key: [float("nan") if r is None else r for r in self.scores],
+            "params": {k: v.clone() for k, v in self.params.items()},
+        }
+
+    def load_state_dict(self, sd: dict) -> None:
+        self.steps = [None if s < 0 else int(s) for s in sd["steps"]]
+        pairs = zip(self.steps, sd[self.score_key], strict=True)
+        self.scores = [None if s is None else float(r) for s, r in pairs]
+        for k, v in sd["params"].items():
+            self.params[k].copy_(v)
+
+
+class BestCheckpoint(_BestSoFar):
     """Per seed: the best checkpoint's step, its evaluation return, its online weights."""
 
+    score_key = "returns"
+
     def __init__(self, trainer):
+        # For Two-DQN only its last stage counts (stage 1's policy is argmax P_safe).
+        super().__init__(deployed_learners(trainer), trainer.n, trainer.stages()[-1].number)
         self.trainer = trainer
-        self.learners = deployed_learners(trainer)
-        self.last_stage = trainer.stages()[-1].number
-        n = trainer.n
-        self.steps: list[int | None] = [None] * n
-        self.returns: list[float | None] = [None] * n
-        self.params = {k: torch.zeros_like(v.online.flat) for k, v in self.learners.items()}
+
+    @property
+    def returns(self) -> list[float | None]:
+        return self.scores
 
     def observe(self, seed_index: int, step: int, stage: int, eval_return: float | None):
         """Consider the trainer's current networks of one seed (call at a checkpoint)."""
-        if stage != self.last_stage or eval_return is None:
-            return
-        best = self.returns[seed_index]
-        if best is not None and eval_return < best:
-            return
-        self.steps[seed_index], self.returns[seed_index] = step, float(eval_return)
-        for k, learner in self.learners.items():
-            self.params[k][seed_index].copy_(learner.online.flat[seed_index])
+        self._consider(seed_index, step, stage, eval_return)
 
     @contextmanager
     def deployed(self, seed_index: int):
@@ -78,21 +113,6 @@ class BestCheckpoint:
             result = run_eval()
         return {**result, "best_step": self.steps[seed_index]}
 
-    # ---- resumable: rides along in the job's checkpoint file ----
-    def state_dict(self) -> dict:
-        return {
-            "steps": [-1 if s is None else s for s in self.steps],
-            "returns": [float("nan") if r is None else r for r in self.returns],
-            "params": {k: v.clone() for k, v in self.params.items()},
-        }
-
-    def load_state_dict(self, sd: dict) -> None:
-        self.steps = [None if s < 0 else int(s) for s in sd["steps"]]
-        pairs = zip(self.steps, sd["returns"], strict=True)
-        self.returns = [None if s is None else float(r) for s, r in pairs]
-        for k, v in sd["params"].items():
-            self.params[k].copy_(v)
-
 
 def stage1_mask_tracker(trainer, enabled: bool) -> BestStage1Mask | None:
     """A tracker where ``stage1_best_mask`` is on and the trainer has a stage-1 P_safe."""
@@ -100,7 +120,7 @@ def stage1_mask_tracker(trainer, enabled: bool) -> BestStage1Mask | None:
     return BestStage1Mask(trainer) if enabled and has_stage1 else None
 
 
-class BestStage1Mask:
+class BestStage1Mask(_BestSoFar):
     """Two-DQN's mask from its best stage-1 checkpoint instead of stage 1's last iterate.
 
     Stage 1's checkpoint evaluations run the safest policy, argmax P_safe, so their goal
@@ -113,43 +133,25 @@ class BestStage1Mask:
     network is left alone: stage 2 never reads it.
     """
 
+    score_key = "goal_rates"
+
     def __init__(self, trainer):
-        self.learner: QLearner = trainer.p
-        self.first_stage = trainer.stages()[0].number
-        n = trainer.n
-        self.steps: list[int | None] = [None] * n
-        self.goal_rates: list[float | None] = [None] * n
-        self.params = torch.zeros_like(self.learner.online.flat)
+        super().__init__({"p": trainer.p}, trainer.n, trainer.stages()[0].number)
+
+    @property
+    def goal_rates(self) -> list[float | None]:
+        return self.scores
 
     def observe(self, seed_index: int, step: int, stage: int, result: dict) -> None:
         """Consider seed ``seed_index``'s current P_safe (call at a stage-1 checkpoint)."""
-        if stage != self.first_stage or not result.get("episodes"):
-            return
-        rate = result["goal"] / result["episodes"]
-        best = self.goal_rates[seed_index]
-        if best is not None and rate < best:
-            return
-        self.steps[seed_index], self.goal_rates[seed_index] = step, float(rate)
-        self.params[seed_index].copy_(self.learner.online.flat[seed_index])
+        episodes = result.get("episodes")
+        self._consider(seed_index, step, stage, result["goal"] / episodes if episodes else None)
 
     def restore(self, step: int) -> list[int | None]:
         """At the stage boundary ``step``: each seed's P_safe from its best checkpoint.
         Returns, per seed, the step whose weights now mask stage 2 (None: no checkpoint)."""
+        online = self.learners["p"].online.flat
         for i, best_step in enumerate(self.steps):
             if best_step is not None and best_step != step:
-                self.learner.online.flat[i].copy_(self.params[i])
+                online[i].copy_(self.params["p"][i])
         return list(self.steps)
-
-    # ---- resumable: rides along in the job's checkpoint file ----
-    def state_dict(self) -> dict:
-        return {
-            "steps": [-1 if s is None else s for s in self.steps],
-            "goal_rates": [float("nan") if r is None else r for r in self.goal_rates],
-            "params": self.params.clone(),
-        }
-
-    def load_state_dict(self, sd: dict) -> None:
-        self.steps = [None if s < 0 else int(s) for s in sd["steps"]]
-        pairs = zip(self.steps, sd["goal_rates"], strict=True)
-        self.goal_rates = [None if s is None else float(r) for s, r in pairs]
-        self.params.copy_(sd["params"])
