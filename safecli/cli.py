@@ -28,6 +28,8 @@ from safecli.cli_options import (
     ExecutorOption,
     JobsOption,
     JsonOption,
+    KeptNetwork,
+    KeptNetworkOption,
     PresetOption,
     QuietOption,
     SeedOption,
@@ -694,6 +696,7 @@ def evaluate(
             "(a risk budget of 1 − θ per episode); default: the run's own.",
         ),
     ] = None,
+    deploy: KeptNetworkOption = KeptNetwork.last,
     as_json: JsonOption = False,
     db: DbOption = None,
 ) -> None:
@@ -715,6 +718,7 @@ def evaluate(
             episodes=episodes,
             eval_seed=eval_seed,
             mask_rule=mask_rule,
+            checkpoint=deploy.value,
         )
     except PolicyUnavailable as e:
         raise UsageError(str(e)) from None
@@ -725,6 +729,7 @@ def evaluate(
     unsafe = 100 * row["unsafe"] / decided if decided else float("nan")
     th = "" if row["theta"] is None else f" θ={row['theta']:g}"
     th += f" rule={mask_rule}" if mask_rule else ""
+    th += " (best checkpoint)" if deploy == KeptNetwork.best else ""
     typer.echo(
         f"run {run_id}{th}: {row['episodes']} episodes, return {row['return_mean']:.3f}, "
         f"goal {row['goal']}, unsafe {row['unsafe']} ({unsafe:.2f} %), timeout {row['timeout']}"
@@ -746,6 +751,7 @@ def watch(
     frames: Annotated[
         int, typer.Option("--frames", help="Most frames drawn per episode (every k-th step).")
     ] = 40,
+    deploy: KeptNetworkOption = KeptNetwork.last,
     db: DbOption = None,
 ) -> None:
     """Play episodes of a finished run's kept policy and draw them into a GIF."""
@@ -759,7 +765,8 @@ def watch(
         raise UsageError(f"--gif {gif}: the file name must end in .gif")
     engine = _engine(db, create=False)
     results = _results_dir(db)
-    target = gif or results / "watch" / f"run-{run_id}.gif"
+    suffix = "" if deploy == KeptNetwork.last else f"-{deploy.value}"
+    target = gif or results / "watch" / f"run-{run_id}{suffix}.gif"
     try:
         summaries, written = play(
             engine,
@@ -770,6 +777,7 @@ def watch(
             theta=theta,
             gif=target,
             frames_per_episode=frames,
+            checkpoint=deploy.value,
         )
     except PolicyUnavailable as e:
         raise UsageError(str(e)) from None

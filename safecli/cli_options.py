@@ -8,6 +8,7 @@ and `ConfigOption`. A cli-side module: only the CLI imports Typer.
 from __future__ import annotations
 
 import subprocess
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -34,6 +35,23 @@ ConfigOption = Annotated[
 ]
 JsonOption = Annotated[
     bool, typer.Option("--json", help="Machine-readable JSON on stdout (notes stay on stderr).")
+]
+
+
+class KeptNetwork(StrEnum):
+    """Which kept network of a finished run `evaluate` and `watch` use."""
+
+    last = "last"
+    best = "best"
+
+
+KeptNetworkOption = Annotated[
+    KeptNetwork,
+    typer.Option(
+        "--deploy",
+        help="The kept network: the last iterate, or the best checkpoint (kept by runs "
+        "with deploy_best = true).",
+    ),
 ]
 
 # ---- the training option set of `run` and `sweep-theta` ----------------------------------

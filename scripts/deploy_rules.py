@@ -6,8 +6,9 @@ under each rule × θ of the grid on the same episodes (``--eval-seed``), so eve
 comparison is paired twice: same network, same episodes. Then, per (algo, rule, θ): the
 mean over seeds of the unsafe %, the return and the fallback rate, and the paired
 difference to the paper's rule at the run's own θ, with a 95 % Student-t interval over
-seeds. Pairs already evaluated (same run, rule, θ, episodes, eval seed) are reused, so an
-interrupted sweep resumes.
+seeds. Pairs already evaluated (same run, kept network, rule, θ, episodes, eval seed) are
+reused, so an interrupted sweep resumes. ``--deploy best`` re-evaluates the best checkpoint
+that a ``deploy_best`` run keeps instead of its last iterate.
 
     PYTHONPATH=. python scripts/deploy_rules.py --db sqlite:///results/u60.db --env urban \
         --algo two-dqn --rules absolute,relative,budget --thetas 0.99,0.999 --episodes 2000
@@ -33,8 +34,9 @@ def _done(engine) -> pd.DataFrame:
         return pd.read_sql(text("SELECT * FROM evaluations"), c)
 
 
-def sweep(engine, db, runs, rules, thetas, episodes, eval_seed) -> pd.DataFrame:
+def sweep(engine, db, runs, rules, thetas, episodes, eval_seed, deploy) -> pd.DataFrame:
     done = _done(engine)
+    done = done[done["checkpoint"].fillna("last") == deploy]  # NULL: the last iterate
     results = results_dir_for(db)
     for run in runs.itertuples():
         for rule in rules:
@@ -50,7 +52,7 @@ def sweep(engine, db, runs, rules, thetas, episodes, eval_seed) -> pd.DataFrame:
                     continue
                 row = reevaluate(
                     engine, int(run.id), results, theta=theta, episodes=episodes,
-                    eval_seed=eval_seed, mask_rule=rule,
+                    eval_seed=eval_seed, mask_rule=rule, checkpoint=deploy,
                 )  # fmt: skip
                 print(
                     f"run {run.id} seed {run.seed} {rule} θ={theta:g}: unsafe {row['unsafe']}"
@@ -58,6 +60,7 @@ def sweep(engine, db, runs, rules, thetas, episodes, eval_seed) -> pd.DataFrame:
                     file=sys.stderr,
                 )
     ev = _done(engine)
+    ev = ev[ev["checkpoint"].fillna("last") == deploy]
     ev = ev[ev["run_id"].isin(runs["id"]) & (ev["episodes"] == episodes)]
     ev = ev[ev["eval_seed"] == eval_seed].assign(rule=ev["mask_rule"].fillna("absolute"))
     ev = ev.merge(runs[["id", "seed", "algo", "preset"]], left_on="run_id", right_on="id")
@@ -109,6 +112,7 @@ def main() -> None:
     ap.add_argument("--base-theta", type=float, default=0.99)
     ap.add_argument("--episodes", type=int, default=2000)
     ap.add_argument("--eval-seed", type=int, default=0)
+    ap.add_argument("--deploy", choices=["last", "best"], default="last", help="kept network")
     ap.add_argument("--csv")
     a = ap.parse_args()
     engine = make_engine(a.db)
@@ -125,7 +129,7 @@ def main() -> None:
     if a.seeds:
         runs = runs[runs["seed"].isin(_seed_list(a.seeds))]
     thetas = [float(t) for t in a.thetas.split(",")]
-    ev = sweep(engine, a.db, runs, a.rules.split(","), thetas, a.episodes, a.eval_seed)
+    ev = sweep(engine, a.db, runs, a.rules.split(","), thetas, a.episodes, a.eval_seed, a.deploy)
     out = table(ev, a.base_theta)
     if a.csv:
         ev.to_csv(a.csv, index=False)

@@ -18,7 +18,8 @@ from safecli.report.table1 import table1_frame
 from safecli.runner.best import FINAL_BEST, BestCheckpoint
 from safecli.runner.evaluation import evaluate
 from safecli.runner.job import Job, run_job
-from safecli.runner.policies import BEST, load_policy, policy_path
+from safecli.runner.policies import BEST, LAST, load_policy, policy_path
+from safecli.runner.reevaluate import PolicyUnavailable, reevaluate
 from safecli.store.engine import make_engine
 
 
@@ -91,6 +92,7 @@ def test_job_writes_final_best_beside_an_unchanged_final(algo, tiny_config, tmp_
     assert table1_frame(engine, "best")["seeds"].tolist() == [0]
     engine.dispose()
     _assert_kept_best_policies_are_the_deployed_ones(tmp_path, kept)
+    _assert_reevaluation_runs_the_network_asked_for(tmp_path, int(kept["run_id"].iloc[0]))
 
 
 def _assert_kept_best_policies_are_the_deployed_ones(tmp_path, kept):
@@ -115,3 +117,35 @@ def _assert_kept_best_policies_are_the_deployed_ones(tmp_path, kept):
         )
         assert result["unsafe"] == row.unsafe
         assert result["return_mean"] == pytest.approx(row.return_mean, rel=1e-9)
+
+
+def _assert_reevaluation_runs_the_network_asked_for(tmp_path, run_id):
+    """`safecli evaluate --deploy best` runs run-ID-best.pt and says so in its row; the
+    default stays the last iterate (NULL); a run without the file is refused in one line."""
+    engine = make_engine(f"sqlite:///{tmp_path}/best.db")
+    rows = {
+        which: reevaluate(engine, run_id, tmp_path / "best", episodes=50, checkpoint=which)
+        for which in (LAST, BEST)
+    }
+    con = sqlite3.connect(tmp_path / "best.db")
+    stored = dict(con.execute("SELECT id, checkpoint FROM evaluations").fetchall())
+    seed = con.execute("SELECT seed FROM runs WHERE id = ?", (run_id,)).fetchone()[0]
+    con.close()
+    assert stored == {rows[LAST]["evaluation_id"]: None, rows[BEST]["evaluation_id"]: "best"}
+    for which, row in rows.items():
+        policy = load_policy(policy_path(tmp_path / "best", run_id, which))
+        result = evaluate(
+            get_domain("continuum"),
+            policy,
+            50,
+            stream_seed(seed, Stream.REEVALUATION, 0),
+            gamma=policy.meta["gamma"],
+            options=policy.meta["options"],
+        )
+        assert (result["unsafe"], result["goal"]) == (row["unsafe"], row["goal"])
+        assert result["return_mean"] == pytest.approx(row["return_mean"], rel=1e-12)
+    engine.dispose()
+    plain = make_engine(f"sqlite:///{tmp_path}/plain.db")
+    with pytest.raises(PolicyUnavailable, match="deploy_best = true"):
+        reevaluate(plain, run_id, tmp_path / "plain", episodes=50, checkpoint=BEST)
+    plain.dispose()

@@ -216,6 +216,8 @@ def test_evaluate_adds_rows_and_keeps_the_final_numbers(trained, tmp_path):
         (["--theta", "1.5"], "θ must be in [0, 1]"),
         (["--mask-rule", "nope"], "--mask-rule 'nope': expected one of absolute"),
         (["--mask-rule", "budget"], "uses no safety mask"),
+        (["--deploy", "best"], "kept no best policy"),
+        (["--deploy", "rule"], "--deploy"),
     ]:
         bad = run_cli("evaluate", str(run_id), *args, "--db", url)
         assert bad.returncode == 2 and needle in bad.stderr, bad.stderr

@@ -3,7 +3,9 @@
 A re-evaluation runs the kept policy (optionally at another θ) for N episodes drawn from
 ``SeedSequence([seed, 3, eval_seed])`` — never the final evaluation's stream
 ``[seed, 2]`` unless asked for that exactly — and stores the summary as a new row of the
-``evaluations`` table; the run's own final numbers are never touched.
+``evaluations`` table; the run's own final numbers are never touched. ``checkpoint``
+picks the kept network: the last iterate, or the best checkpoint a ``deploy_best`` run
+also keeps.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from safecli.core.seeding import Stream, stream_seed
 from safecli.domains import get_domain
 from safecli.domains.base import OUTCOME_NAMES, RowRNG
 from safecli.runner.evaluation import evaluate
-from safecli.runner.policies import Policy, load_policy, policy_path
+from safecli.runner.policies import LAST, Policy, load_policy, policy_path
 from safecli.store import runs as store
 from safecli.store.runs import METRIC_FIELDS, utcnow
 from safecli.store.schema import FINISHED, Run
@@ -39,12 +41,19 @@ def finished_run(engine, run_id: int) -> Run:
     return run
 
 
-def run_policy(engine, run_id: int, results_dir: Path) -> tuple[Run, Policy]:
+def run_policy(
+    engine, run_id: int, results_dir: Path, checkpoint: str = LAST
+) -> tuple[Run, Policy]:
     run = finished_run(engine, run_id)
-    path = policy_path(results_dir, run_id)
+    path = policy_path(results_dir, run_id, checkpoint)
     if not path.exists():
-        why = "tabular-safety keeps none" if run.algo == "tabular-safety" else "no file"
-        raise PolicyUnavailable(f"run {run_id} kept no policy ({path}: {why})")
+        if checkpoint != LAST:
+            why = "only a run with deploy_best = true keeps one"
+        elif run.algo == "tabular-safety":
+            why = "tabular-safety keeps none"
+        else:
+            why = "no file"
+        raise PolicyUnavailable(f"run {run_id} kept no {checkpoint} policy ({path}: {why})")
     return run, load_policy(path, results_dir=results_dir)
 
 
@@ -62,10 +71,12 @@ def reevaluate(
     episodes: int | None = None,
     eval_seed: int = 0,
     mask_rule: str | None = None,
+    checkpoint: str = LAST,
 ) -> dict:
     """Evaluate run ``run_id``'s kept policy; store and return the summary (with its id).
-    ``mask_rule``: deploy under another rule than the run's (`agents.mask_rules`)."""
-    run, policy = run_policy(engine, run_id, results_dir)
+    ``mask_rule``: deploy under another rule than the run's (`agents.mask_rules`);
+    ``checkpoint``: the kept network, ``last`` or ``best``."""
+    run, policy = run_policy(engine, run_id, results_dir, checkpoint)
     check_theta_for(policy, theta)
     if mask_rule is not None and not policy.masked:
         raise PolicyUnavailable(f"--mask-rule: {policy.meta['algo']} uses no safety mask")
@@ -87,6 +98,7 @@ def reevaluate(
         run_id=run_id,
         theta=used_theta if policy.masked else None,
         mask_rule=mask_rule,
+        checkpoint=None if checkpoint == LAST else checkpoint,  # NULL: the last iterate
         eval_seed=eval_seed,
         created_at=utcnow(),
         wall_seconds=time.time() - t0,
@@ -111,10 +123,11 @@ def watch(
     gif: Path | None = None,
     fps: int = 10,
     frames_per_episode: int = FRAMES_PER_EPISODE,
+    checkpoint: str = LAST,
 ) -> tuple[list[dict], Path | None]:
     """Play ``episodes`` episodes of the kept policy one at a time; draw them into ``gif``
     with the domain's own ``render_frame`` (matplotlib; written by Pillow)."""
-    run, policy = run_policy(engine, run_id, results_dir)
+    run, policy = run_policy(engine, run_id, results_dir, checkpoint)
     check_theta_for(policy, theta)
     domain = get_domain(run.env)
     gen = np.random.default_rng(stream_seed(run.seed, EVAL_STREAM, eval_seed))

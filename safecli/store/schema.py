@@ -25,7 +25,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 # Mirrors the Alembic revision number (safecli/store/migrations/versions/): every schema
 # change is a migration that also writes this number into schema_info, so a safecli older
 # than the database (which only knows schema_info) refuses it instead of misreading it.
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 
 # Phases of a metrics row.
 ROLLOUT = "rollout"  # the real exploration episodes finished since the previous checkpoint
@@ -128,6 +128,9 @@ class Evaluation(Base):
     theta: Mapped[float | None] = mapped_column(Float, nullable=True)  # the mask's θ used
     # The mask rule used when it was not the run's own (NULL: the run's own rule).
     mask_rule: Mapped[str | None] = mapped_column(String(16), nullable=True)
+    # Which kept network ran: NULL the last iterate (``run-ID.pt``), "best" the best
+    # checkpoint of a ``deploy_best`` run (``run-ID-best.pt``).
+    checkpoint: Mapped[str | None] = mapped_column(String(8), nullable=True)
     eval_seed: Mapped[int] = mapped_column(Integer)
     created_at: Mapped[datetime] = mapped_column(DateTime)
     episodes: Mapped[int] = mapped_column(Integer)
