@@ -15,6 +15,7 @@ SCRIPT = ROOT / "benchmarks" / "reproduction_time.py"
 def _module():
     spec = importlib.util.spec_from_file_location("reproduction_time", SCRIPT)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclass looks its module up there
     spec.loader.exec_module(module)
     return module
 
