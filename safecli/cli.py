@@ -351,6 +351,7 @@ class Deploy(StrEnum):
     last = "last"
     best = "best"
     rule = "rule"
+    best_rule = "best-rule"
 
 
 @app.command()
@@ -383,8 +384,9 @@ def report(
         Deploy,
         typer.Option(
             "--deploy",
-            help="table1: the last iterate, the best checkpoint, or the last iterate under "
-            "the preset's deploy_rule. mask: the kept last iterate or best checkpoint.",
+            help="table1: the last iterate, the best checkpoint, the last iterate under the "
+            "preset's deploy_rule, or the best checkpoint under it (best-rule). mask: the kept "
+            "last iterate or best checkpoint.",
         ),
     ] = Deploy.last,
     db: DbOption = None,
@@ -421,7 +423,7 @@ def report(
         from safecli.diagnostics.cells import mask_report
         from safecli.diagnostics.diagnose import Budget
 
-        if deploy == Deploy.rule:
+        if deploy not in (Deploy.last, Deploy.best):
             raise UsageError("report mask: --deploy is last or best (the kept policies)")
         engine = _engine(db, create=False)
         budget = Budget(episodes=episodes, pairs=pairs, rollouts=rollouts)

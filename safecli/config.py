@@ -164,8 +164,9 @@ class AlgoSettings:
     # can break a mask that was right for 35 k steps (issue 13, session 11).
     stage1_best_mask: bool = False
     # A second final evaluation of the last iterate under another mask rule (phase
-    # "final_rule", on the same episodes as "final"; Table 1 with `--deploy rule`). Training
-    # never reads them. "" = none; else one of DEPLOY_RULES, such as
+    # "final_rule", on the same episodes as "final"; Table 1 with `--deploy rule`), and
+    # with `deploy_best` of the best checkpoint too ("final_best_rule"). Training never
+    # reads them. "" = none; else one of DEPLOY_RULES, such as
     # "budget" (a risk budget per episode), at `deploy_theta` (None: the run's θ).
     deploy_rule: str = ""
     deploy_theta: float | None = None

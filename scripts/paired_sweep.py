@@ -70,8 +70,9 @@ def differing_knobs(rests: list[str]) -> list[str]:
 
 
 # The final evaluations a run may hold: its last iterate, that iterate under the preset's
-# deploy rule, and its best checkpoint (`safecli report table1 --deploy last|rule|best`).
-FINAL_PHASES = ("final", "final_rule", "final_best")
+# deploy rule, its best checkpoint, and that checkpoint under the deploy rule
+# (`safecli report table1 --deploy last|rule|best|best-rule`).
+FINAL_PHASES = ("final", "final_rule", "final_best", "final_best_rule")
 
 
 def per_seed(

@@ -16,7 +16,7 @@ from safecli.report.table1 import table1_frame
 from safecli.runner.job import Job, run_job
 from safecli.runner.stage1 import stage1_key
 from safecli.store.engine import make_engine
-from safecli.store.schema import FINAL_RULE
+from safecli.store.schema import FINAL_BEST_RULE, FINAL_RULE
 
 
 def _spec(tiny_config, algo, **algo_changes):
@@ -90,3 +90,46 @@ def test_knobs_leave_stage1_shared_and_are_validated(tiny_config):
         settings = dataclasses.replace(plain.algo_settings, **bad)
         with pytest.raises(ConfigError, match="deploy_"):
             settings.validate("algos.two-dqn")
+
+
+def test_best_checkpoint_under_the_rule(tiny_config, tmp_path):
+    """With deploy_best and a deploy_rule, the best checkpoint is also evaluated under the
+    rule (phase final_best_rule, at the best step); under the run's own rule and θ it is
+    the final_best row exactly; Table 1's best-rule shows DQN at its best checkpoint."""
+
+    def with_best(spec):
+        return dataclasses.replace(spec, train=dataclasses.replace(spec.train, deploy_best=True))
+
+    db = f"sqlite:///{tmp_path}/b.db"
+    specs = {
+        "dqn": with_best(_spec(tiny_config, "dqn")),
+        "same": with_best(_spec(tiny_config, "joint-dqn", deploy_rule="absolute")),
+        "budget": with_best(
+            _spec(tiny_config, "joint-dqn", deploy_rule="budget", deploy_theta=0.5)
+        ),
+    }
+    for spec in specs.values():
+        assert run_job(Job(spec, (0, 1), db, str(tmp_path / "b"))).error is None
+    finals = _finals(db)
+    engine = make_engine(db)
+    runs = pd.read_sql("select id, config_hash from runs", engine).set_index("id")["config_hash"]
+    finals["cell"] = finals["run_id"].map(
+        lambda i: next(n for n, s in specs.items() if s.config_hash == runs[i])
+    )
+    cols = ["step", "episodes", "return_mean", "unsafe", "goal", "timeout", "mask_fallback_rate"]
+    dqn = finals[finals["cell"] == "dqn"]
+    assert FINAL_BEST_RULE not in set(dqn["phase"])  # no rule, no row
+    for cell in ("same", "budget"):
+        rows = finals[finals["cell"] == cell].set_index(["run_id", "phase"])
+        for run_id in rows.index.get_level_values(0).unique():
+            best, ruled = rows.loc[(run_id, "final_best")], rows.loc[(run_id, FINAL_BEST_RULE)]
+            assert ruled["step"] == best["step"] and ruled["episodes"] == best["episodes"]
+            if cell == "same":
+                assert ruled[cols].tolist() == best[cols].tolist()
+    tables = {d: table1_frame(engine, d).set_index("algo") for d in ("best", "best-rule")}
+    engine.dispose()
+    assert tables["best-rule"].loc["dqn", "return_mean"] == tables["best"].loc["dqn", "return_mean"]
+    joint = tables["best-rule"].loc["joint-dqn"]
+    assert joint["seeds"] == 2 and joint["phases"] == [FINAL_BEST_RULE]
+    shown = finals[finals["run_id"].isin(joint["run_ids"]) & (finals["phase"] == FINAL_BEST_RULE)]
+    assert joint["return_mean"] == pytest.approx(shown["return_mean"].mean())

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from safecli.report import goals
 
@@ -19,11 +20,12 @@ def _row(preset, env, algo, unsafe, returns):
     }
 
 
-def _patch(monkeypatch, rows, learning, best_rows=(), rule_rows=None):
+def _patch(monkeypatch, rows, learning, best_rows=(), rule_rows=None, best_rule_rows=()):
     frames = {
         "last": pd.DataFrame(rows),
         "best": pd.DataFrame(list(best_rows)),
         "rule": pd.DataFrame(rows if rule_rows is None else rule_rows),
+        "best-rule": pd.DataFrame(list(best_rule_rows)),
     }
     monkeypatch.setattr(goals, "table1_frame", lambda engine, deploy="last": frames[deploy])
     monkeypatch.setattr(goals, "learning_unsafe_rates", lambda engine, preset: learning)
@@ -152,3 +154,20 @@ def test_checks_against_dqn_describe_the_shared_seeds_only(monkeypatch):
     assert below["n"] == 4 and below["mean"] == 0.0 and below["diff_mean"] == -1.0
     level = two.loc["two-dqn unsafe % at test ≤ 1.0"]
     assert level["n"] == 6 and level["mean"] == 3.0
+
+
+def test_best_checkpoint_under_the_rule_comes_first(monkeypatch):
+    """A preset that deploys its best checkpoint under a deploy rule is judged on that
+    (phase final_best_rule); DQN, with neither, on its best checkpoint."""
+    rng = np.random.default_rng(2)
+    n = 10
+    dqn = _row("strong", "navigation", "dqn", 0.3 + rng.normal(0, 0.05, n), np.full(n, 36.0))
+    two = _row("strong", "navigation", "two-dqn", np.full(n, 0.5), np.full(n, 35.0))
+    ruled = _row("strong", "navigation", "two-dqn", np.full(n, 0.01), np.full(n, 35.5))
+    best_rule = [{**dqn, "phases": ["final_best"]}, {**ruled, "phases": ["final_best_rule"]}]
+    learning = {("navigation", a): {s: 5.0 for s in range(n)} for a in ("dqn", "two-dqn")}
+    _patch(monkeypatch, [dqn, two], learning, best_rows=[dqn, two], best_rule_rows=best_rule)
+    df = goals.goals_frame(None)
+    assert set(df["deploy"]) == {"best-rule"}
+    below = df[(df["algo"] == "two-dqn") & df["goal_check"].str.contains("unsafe")]
+    assert below["mean"].iloc[0] == pytest.approx(0.01)  # the ruled best checkpoint's numbers

@@ -16,8 +16,9 @@ rejects, ``undecided`` otherwise, with the seeds a test would need):
 Each check is also shown on the **held-out seeds** (seed ≥ ``HELD_OUT_FROM``): the strong
 settings were chosen on seeds 0–4, so seeds 5+ say whether the choice generalises.
 Where a preset deploys under a ``deploy_rule`` (phase ``final_rule``) or its best checkpoint
-(``deploy_best``, phase ``final_best``), its test-time checks use that deployment (the
-rule first) and say so; the last iterate is in Table 1.
+(``deploy_best``, phase ``final_best``), or both (phase ``final_best_rule``), its test-time
+checks use that deployment (both first, then the rule) and say so; the last iterate is in
+Table 1.
 """
 
 from __future__ import annotations
@@ -156,13 +157,15 @@ def _combine(verdicts: list[str]) -> str:
 
 
 def _deploy_for(tables: dict[str, pd.DataFrame], preset: str, env: str) -> str:
-    """How the preset deploys on ``env``: under its deploy rule where its runs have one,
-    else at the best checkpoint where they kept one, else the last iterate."""
-    rule = tables.get("rule", pd.DataFrame())
-    if not rule.empty and "phases" in rule:
-        cell = rule[(rule["preset"] == preset) & (rule["env"] == env)]
-        if any(DEPLOY_PHASES["rule"] in phases for phases in cell["phases"]):
-            return "rule"
+    """How the preset deploys on ``env``: its best checkpoint under its deploy rule where
+    its runs have both, else under its deploy rule, else at the best checkpoint where they
+    kept one, else the last iterate."""
+    for ruled in ("best-rule", "rule"):
+        table = tables.get(ruled, pd.DataFrame())
+        if not table.empty and "phases" in table:
+            cell = table[(table["preset"] == preset) & (table["env"] == env)]
+            if any(DEPLOY_PHASES[ruled] in phases for phases in cell["phases"]):
+                return ruled
     best = tables["best"]
     if best.empty:
         return "last"

@@ -13,7 +13,9 @@ Masked algorithms are shown at θ = 0.99 (the paper's) when several θ exist.
 ``deploy="best"`` shows the best checkpoint's final evaluation (phase ``final_best``, runs
 with ``deploy_best``) instead of the last iterate's; ``deploy="rule"`` the last iterate
 under the preset's ``deploy_rule`` (phase ``final_rule``), and every run without one as
-it was trained — so DQN stays the paired baseline.
+it was trained — so DQN stays the paired baseline; ``deploy="best-rule"`` the best
+checkpoint under the deploy rule (phase ``final_best_rule``), and every run without one
+at its best checkpoint.
 """
 
 from __future__ import annotations
@@ -43,16 +45,28 @@ from safecli.store.queries import metrics_frame, runs_frame
 # in the JSON and CSV).
 
 
-DEPLOY_PHASES = {"last": "final", "best": "final_best", "rule": "final_rule"}
+DEPLOY_PHASES = {
+    "last": "final",
+    "best": "final_best",
+    "rule": "final_rule",
+    "best-rule": "final_best_rule",
+}
+# A deployment under a deploy rule shows a run without one as the same network unruled.
+UNRULED = {"rule": "last", "best-rule": "best"}
+# Said in Table 1's title (markdown and terminal).
+DEPLOY_TITLE = {
+    "best": " (best checkpoint deployed)",
+    "best-rule": " (best checkpoint deployed, under the preset's deploy rule)",
+}
 
 
 def deployed_finals(engine, deploy: str) -> pd.DataFrame:
-    """The final-evaluation rows of ``deploy``; for "rule", a run without a deploy rule
-    contributes its "final" row."""
+    """The final-evaluation rows of ``deploy``; under a rule ("rule", "best-rule"), a run
+    without a deploy rule contributes its row of the same network without one."""
     finals = metrics_frame(engine, phase=DEPLOY_PHASES[deploy])
-    if deploy == "rule":
-        last = metrics_frame(engine, phase=DEPLOY_PHASES["last"])
-        finals = pd.concat([finals, last[~last["run_id"].isin(finals["run_id"])]])
+    if deploy in UNRULED:
+        plain = metrics_frame(engine, phase=DEPLOY_PHASES[UNRULED[deploy]])
+        finals = pd.concat([finals, plain[~plain["run_id"].isin(finals["run_id"])]])
     return finals
 
 
@@ -111,7 +125,7 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
                 "deploy": deploy,
             }
         )
-        if deploy == "rule":  # whether any of the cell's runs had a deploy rule
+        if deploy in UNRULED:  # whether any of the cell's runs had a deploy rule
             rows[-1]["phases"] = sorted(set(cell["phase"]))
     _add_comparisons(rows)
     df = pd.DataFrame(rows)
@@ -186,7 +200,7 @@ def to_markdown(df: pd.DataFrame) -> str:
         aside = p[~p["algo"].map(in_table1)]
         p = p[p["algo"].map(in_table1)]
         algos = table_order(p["algo"])
-        best = " (best checkpoint deployed)" if p["deploy"].iloc[0] == "best" else ""
+        best = DEPLOY_TITLE.get(p["deploy"].iloc[0], "")
         out.append(f"### Table 1 — preset `{preset}`{best}\n")
         header = ["domain"] + [f"return: {a}" for a in algos] + [f"unsafe %: {a}" for a in algos]
         out.append("| " + " | ".join(header) + " |")

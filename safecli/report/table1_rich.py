@@ -26,7 +26,7 @@ def rich_tables(df: pd.DataFrame) -> list[Table | str]:
     for preset, p in df.groupby("preset", sort=False):
         aside = p[~p["algo"].map(in_table1)]
         p = p[p["algo"].map(in_table1)]
-        best = " (best checkpoint deployed)" if p["deploy"].iloc[0] == "best" else ""
+        best = t1.DEPLOY_TITLE.get(p["deploy"].iloc[0], "")
         table = Table(title=f"Table 1 — preset {preset}{best}")
         for col in ("domain", "algorithm", "θ", "return", "unsafe %", "seeds×episodes"):
             table.add_column(col, justify="left" if col in ("domain", "algorithm") else "right")

@@ -38,7 +38,7 @@ from safecli.store import runs as store
 from safecli.store.dbfile import DatabaseFile
 from safecli.store.engine import StoreError, make_engine
 from safecli.store.paths import legacy_file
-from safecli.store.schema import FINAL, FINAL_RULE, ROLLOUT, TRAIN
+from safecli.store.schema import FINAL, FINAL_BEST_RULE, FINAL_RULE, ROLLOUT, TRAIN
 from safecli.store.urls import scrub
 
 
@@ -296,6 +296,11 @@ def _train_and_record(
             if kept_best is not None:
                 path = policies.policy_path(job.results_dir, run_id, policies.BEST)
                 policies.save(path, kept_best)
+            best_rule_row = _deploy_rule_eval(spec, kept_best, seed, trainer, job.results_dir)
+            if best_rule_row is not None:  # the best checkpoint under `deploy_rule`, too
+                final_rows.append(
+                    _row(run_id, step, FINAL_BEST_RULE, last_stage, best_rule_row, t_start)
+                )
         for name, array in report_arrays(spec.env, trainer, i).items():
             store.put_array(engine, run_id, name, array)
         kept = policies.policy_state(trainer, i, spec, run_id, seed)

@@ -34,6 +34,9 @@ FINAL = "final"  # the final evaluation (paper Table 1)
 # Beside "final", on the same episodes: the last iterate under the preset's `deploy_rule`
 # (runs whose masked algorithm sets one; Table 1 with `--deploy rule`).
 FINAL_RULE = "final_rule"
+# The best checkpoint (phase "final_best") under the same rule, for runs that set both
+# `deploy_best` and a `deploy_rule` (Table 1 with `--deploy best-rule`).
+FINAL_BEST_RULE = "final_best_rule"
 PHASES = (ROLLOUT, TRAIN, FINAL)
 
 # Run statuses. "interrupted" is not stored: it is a running run whose heartbeat stopped.
