@@ -8,8 +8,12 @@ import sys
 
 from tests.conftest import REPO
 
+# Ctrl-C must be live in the child: a shell's background job (`cmd &`) starts with SIGINT
+# ignored, and Python then installs no KeyboardInterrupt handler, so the interrupt handed
+# back to the main thread would be dropped for a reason that has nothing to do with it.
 SNIPPET = """
-import time, weakref
+import signal, time, weakref
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from safecli.runner.interrupts import install_sigterm_handler
 install_sigterm_handler()
 class A: pass
