@@ -296,7 +296,7 @@ def _train_and_record(
             if kept_best is not None:
                 path = policies.policy_path(job.results_dir, run_id, policies.BEST)
                 policies.save(path, kept_best)
-            best_rule_row = _deploy_rule_eval(spec, kept_best, seed, trainer, job.results_dir)
+            best_rule_row = _deploy_rule_eval(spec, kept_best, seed, trainer)
             if best_rule_row is not None:  # the best checkpoint under `deploy_rule`, too
                 final_rows.append(
                     _row(run_id, step, FINAL_BEST_RULE, last_stage, best_rule_row, t_start)
@@ -306,7 +306,7 @@ def _train_and_record(
         kept = policies.policy_state(trainer, i, spec, run_id, seed)
         if kept is not None:  # the deployed policy outlives the checkpoint (runner.policies)
             policies.save(policies.policy_path(job.results_dir, run_id), kept)
-        rule_row = _deploy_rule_eval(spec, kept, seed, trainer, job.results_dir)
+        rule_row = _deploy_rule_eval(spec, kept, seed, trainer)
         if rule_row is not None:  # the last iterate under `deploy_rule`, same final episodes
             step = trainer.global_step
             final_rows.append(_row(run_id, step, FINAL_RULE, last_stage, rule_row, t_start))
@@ -318,14 +318,15 @@ def _train_and_record(
         checkpoints.remove(legacy)
 
 
-def _deploy_rule_eval(spec, kept: dict | None, seed: int, trainer, results_dir) -> dict | None:
+def _deploy_rule_eval(spec, kept: dict | None, seed: int, trainer) -> dict | None:
     """The final evaluation again under the preset's ``deploy_rule`` at ``deploy_theta``
     (default the run's θ), from the kept policy: a stateful rule such as the risk budget
     needs `Deployment`'s per-episode hooks, which the trainer's own policy does not have."""
     rule = spec.algo_settings.deploy_rule
     if not rule or kept is None or kept["mask"] is None:
         return None
-    gt = _mask_source(spec, results_dir) if kept["mask"] == "groundtruth" else None
+    # VI-DQN's model: the one its trainer already holds, not loaded again per evaluation.
+    gt = trainer.mask_source if kept["mask"] == "groundtruth" else None
     policy = policies.from_state(kept, gt)
     theta = spec.algo_settings.deploy_theta
     return evaluate(
