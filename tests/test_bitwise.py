@@ -21,6 +21,16 @@ def test_small_runs_match_the_recorded_fixture(tmp_path):
     assert not differ, f"runs whose numbers changed: {differ}"
 
 
+def test_paper_width_runs_match_their_fixture(tmp_path):
+    """The paper's 64-wide layers and 64-row minibatches: the GEMM layouts every real run
+    takes (a layout that rounds differently passes the tiny fixture and fails here)."""
+    recorded = json.loads(bitwise.WIDE_FIXTURE.read_text())
+    got = bitwise.digests(tmp_path, bitwise.WIDE_CASES, "wide")
+    assert set(got) == set(recorded)
+    differ = sorted(k for k in got if got[k] != recorded[k])
+    assert not differ, f"runs whose numbers changed: {differ}"
+
+
 def test_the_fixture_covers_every_algorithm_and_domain():
     from safecli.config import ALGORITHMS
 
