@@ -127,7 +127,14 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=2,
             plot_order=3,
             masked=True,
-            knobs=(*_SAFETY, "lambda_safe", "beta_fraction", *_P_SAFE, *_DEPLOY),
+            knobs=(
+                *_SAFETY,
+                "lambda_safe",
+                "beta_fraction",
+                "mask_after_goals",
+                *_P_SAFE,
+                *_DEPLOY,
+            ),
             description="Joint-DQN: P_safe and Q learned together, β-decayed masking",
         ),
         AlgorithmSpec(

@@ -163,6 +163,12 @@ class AlgoSettings:
     # ties, instead of stage 1's last iterate. Why: on Navigation the last stage-1 update
     # can break a mask that was right for 35 k steps (issue 13, session 11).
     stage1_best_mask: bool = False
+    # Joint-DQN: per seed, act without the mask (as with β = 1) until that seed's training
+    # has reached the goal this many times (0: the paper's β schedule alone). Why: before
+    # the first goal every P_safe target is 0, so once β has decayed a seed that has not
+    # found the goal is held to argmax P_safe and may never find it (issue 13, session 13:
+    # 5 of Navigation's seeds 43-59 never reached it, one ending 100 % unsafe).
+    mask_after_goals: int = 0
     # A second final evaluation of the last iterate under another mask rule (phase
     # "final_rule", on the same episodes as "final"; Table 1 with `--deploy rule`), and
     # with `deploy_best` of the best checkpoint too ("final_best_rule"). Training never
@@ -204,6 +210,8 @@ class AlgoSettings:
             raise ConfigError(f"{where}.safety_n_step must be >= 1")
         if self.safety_n_step_after_goals < 0:
             raise ConfigError(f"{where}.safety_n_step_after_goals must be >= 0")
+        if self.mask_after_goals < 0:
+            raise ConfigError(f"{where}.mask_after_goals must be >= 0")
         if self.penalty < 0 or self.lagrange_lr < 0 or not 0.0 <= self.budget <= 1.0:
             raise ConfigError(f"{where}: penalty, lagrange_lr >= 0 and budget in [0, 1]")
 
@@ -297,6 +305,7 @@ LATER_FIELDS = (
     "safety_n_step",
     "safety_n_step_after_goals",
     "stage1_best_mask",
+    "mask_after_goals",
     "deploy_rule",
     "deploy_theta",
 )

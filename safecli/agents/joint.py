@@ -3,7 +3,8 @@
 One replay buffer feeds both networks; the loss is ``λ·(P_safe TD)² + (Q TD)²``. Acting:
 with probability β the candidate set is every action, otherwise the safe set of the
 current P_safe at θ; β decays linearly from 1 to 0; the action is ε-greedy on Q among the
-candidates. With β = 0 (the deployed policy) it is a masked DQN like Two-DQN's stage 2.
+candidates (with ``mask_after_goals = G``, every action for a seed until its G-th training
+goal). With β = 0 (the deployed policy) it is a masked DQN like Two-DQN's stage 2.
 
 Per seed and minibatch (each term is `learner.reference_td_gradient`'s loss, the
 hand-written gradients are tested against it)::
@@ -50,6 +51,8 @@ class JointDQN(MaskedDQN):
         allowed, fallback = self.mask(obs, self.sim.state)
         allowed, fallback = allowed[:, 0], fallback[:, 0]
         unmasked = u[:, 2] < self.beta(step, stage.steps)
+        if self.algo.mask_after_goals:  # no mask for a seed before its G-th training goal
+            unmasked |= self.goals_reached < self.algo.mask_after_goals
         allowed = np.where(unmasked[:, None], True, allowed)
         fallback = fallback & ~unmasked
         actions = epsilon_greedy(values, torch.from_numpy(allowed), epsilon, u[:, 0], u[:, 1])

@@ -404,8 +404,8 @@ class SeedBatchTrainer(ABC):
         self.ep_discount = ep["discount"].numpy().copy()
         self.ep_length = ep["length"].numpy().copy()
         self.logs = [EpisodeLog.from_state(x) for x in ep["logs"]]
-        # Checkpoints made before the counter existed: it only gates safety_n_step_after_goals,
-        # a knob added with it, so their runs never read it.
+        # Checkpoints made before the counter existed: it only gates safety_n_step_after_goals
+        # and mask_after_goals, knobs added with it or later, so their runs never read it.
         goals = ep.get("goals")
         self.goals_reached = np.zeros(self.n, np.int64) if goals is None else goals.numpy().copy()
         self.load_learner_state(sd["learners"])
