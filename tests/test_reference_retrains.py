@@ -19,25 +19,11 @@ import sys
 
 import pytest
 
+from safecli.core.metrics import METRIC_FIELDS
 from tests.conftest import REPO
 
-# The columns a run computes (not ids, wall clocks or later schema additions).
-COMPARED = [
-    "step",
-    "phase",
-    "stage",
-    "episodes",
-    "goal",
-    "unsafe",
-    "timeout",
-    "started_terminal",
-    "return_mean",
-    "return_std",
-    "steps_mean",
-    "goal_steps_mean",
-    "mask_fallback_rate",
-    "mask_removed_mean",
-]
+# The columns a run computes: its key and every metric but the wall clock.
+COMPARED = ["step", "phase", *(f for f in METRIC_FIELDS if f != "wall_seconds")]
 QUERY = (
     f"SELECT {', '.join('m.' + c for c in COMPARED)} FROM metrics m JOIN runs r ON r.id = m.run_id "
     "WHERE r.env = 'continuum' AND r.algo = 'dqn' AND r.seed = 1 ORDER BY m.phase, m.step"
