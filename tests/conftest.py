@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+PAPER_COMMIT = "3769aa6"  # the commit reports/paper.db was made with
 
 TINY_TOML = """
 [defaults]
@@ -58,3 +59,18 @@ def run_cli(
 @pytest.fixture
 def cli():
     return run_cli
+
+
+@pytest.fixture
+def paper_toml(tmp_path: Path) -> Path:
+    """The experiments.toml reports/paper.db was made with (skips without git history)."""
+    res = subprocess.run(
+        ["git", "-C", str(REPO), "show", f"{PAPER_COMMIT}:experiments.toml"],
+        capture_output=True,
+        text=True,
+    )
+    if res.returncode != 0:
+        pytest.skip(f"git history with {PAPER_COMMIT} not available")
+    path = tmp_path / "paper-experiments.toml"
+    path.write_text(res.stdout)
+    return path

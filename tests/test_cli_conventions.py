@@ -160,16 +160,9 @@ def test_bad_set_is_one_line_exit_2(config, tmp_path, item, needle):
     assert not (tmp_path / "x.db").exists()
 
 
-def test_overrides_equal_to_the_paper_file_keep_paper_db_identities(tmp_path):
-    old = subprocess.run(
-        ["git", "show", "3769aa6:experiments.toml"], cwd=REPO, capture_output=True, text=True
-    )
-    if old.returncode != 0:
-        pytest.skip("git history not available")
-    path = tmp_path / "experiments.toml"
-    path.write_text(old.stdout)
+def test_overrides_equal_to_the_paper_file_keep_paper_db_identities(paper_toml):
     exp = load_experiments(
-        path, ["domains.urban.hidden=[128, 128]", "domains.urban.train_steps=60000"]
+        paper_toml, ["domains.urban.hidden=[128, 128]", "domains.urban.train_steps=60000"]
     )
     specs = expand_runs(exp, ["urban"], ["dqn", "two-dqn", "joint-dqn"], "paper")
     assert {s.algo: s.config_hash for s in specs} == {

@@ -22,7 +22,6 @@ from safecli.store.runs import finished_seeds
 from tests.conftest import REPO, run_cli
 
 PAPER_DB = REPO / "reports" / "paper.db"
-PAPER_COMMIT = "3769aa6"  # the commit reports/paper.db was made with
 
 
 @pytest.fixture
@@ -30,20 +29,6 @@ def paper_copy(tmp_path: Path) -> Path:
     dst = tmp_path / "paper.db"
     shutil.copy(PAPER_DB, dst)
     return dst
-
-
-@pytest.fixture
-def paper_toml(tmp_path: Path) -> Path:
-    res = subprocess.run(
-        ["git", "-C", str(REPO), "show", f"{PAPER_COMMIT}:experiments.toml"],
-        capture_output=True,
-        text=True,
-    )
-    if res.returncode != 0:
-        pytest.skip(f"git history with {PAPER_COMMIT} not available")
-    path = tmp_path / "paper-experiments.toml"
-    path.write_text(res.stdout)
-    return path
 
 
 def _upgrade(db_file: Path) -> subprocess.CompletedProcess:

@@ -45,20 +45,13 @@ def _reference_cpu() -> bool:
 
 
 @pytest.mark.slow
-def test_paper_db_continuum_dqn_seed_1_retrains_bit_for_bit(tmp_path):
+def test_paper_db_continuum_dqn_seed_1_retrains_bit_for_bit(tmp_path, paper_toml):
     if not _reference_cpu():
         pytest.skip("not the reference's CPU kind (AMD EPYC, AVX2): MKL's own kernels differ")
-    old = subprocess.run(
-        ["git", "show", "3769aa6:experiments.toml"], cwd=REPO, capture_output=True, text=True
-    )
-    if old.returncode != 0:
-        pytest.skip("git history not available")
-    config = tmp_path / "experiments.toml"
-    config.write_text(old.stdout)
     db = tmp_path / "check.db"
     env = {**os.environ, "MKL_CBWR": "AUTO", "PYTHONPATH": str(REPO)}
     cmd = [sys.executable, "-m", "safecli.cli", "run", "--preset", "paper", "--env"]
-    cmd += ["continuum", "--algo", "dqn", "--seed", "1", "--config", str(config)]
+    cmd += ["continuum", "--algo", "dqn", "--seed", "1", "--config", str(paper_toml)]
     cmd += ["--db", f"sqlite:///{db}", "-q"]
     done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]

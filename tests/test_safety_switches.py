@@ -5,7 +5,6 @@ Each default must leave the paper preset's runs (and their hashes) as they were;
 non-default must do what it says, with the hand-written gradient still autograd's."""
 
 import dataclasses
-import subprocess
 
 import numpy as np
 import pytest
@@ -20,7 +19,7 @@ from safecli.agents.safety_learner import SafetyLearner, remaining_horizon, with
 from safecli.config import AlgoSettings, ConfigError, expand_runs, load_experiments
 from safecli.domains import get_domain
 
-from .conftest import REPO, TINY_TOML
+from .conftest import TINY_TOML
 
 SWITCHES = {
     "stage1_behaviour": "allowed-progress",
@@ -31,18 +30,11 @@ SWITCHES = {
 
 
 # ---- config ------------------------------------------------------------------------------
-def test_paper_hashes_unchanged_by_the_new_knobs(tmp_path):
+def test_paper_hashes_unchanged_by_the_new_knobs(paper_toml):
     # The reference database was made with this experiments.toml; its Urban cells' hashes
     # under today's run identity (sweep axes out of the hash; migration 0002 re-keys
     # reports/paper.db to these, tests/test_migrations.py checks every one of its runs).
-    old = subprocess.run(
-        ["git", "show", "3769aa6:experiments.toml"], cwd=REPO, capture_output=True, text=True
-    )
-    if old.returncode != 0:
-        pytest.skip("git history not available")
-    path = tmp_path / "experiments.toml"
-    path.write_text(old.stdout)
-    exp = load_experiments(path)
+    exp = load_experiments(paper_toml)
     specs = expand_runs(exp, ["urban"], ["dqn", "two-dqn", "joint-dqn"], "paper")
     hashes = {s.algo: s.config_hash for s in specs}
     assert hashes == {
