@@ -84,6 +84,6 @@ def test_per_seed_exact_with_the_gate_mixed(tiny_config):
 
 def test_a_negative_count_is_refused(tiny_config):
     exp = load_experiments(tiny_config)
-    algo = dataclasses.replace(exp.algo_settings("subhunt", "joint-dqn", "tiny"))
+    algo = exp.algo_settings("subhunt", "joint-dqn", "tiny")
     with pytest.raises(ConfigError, match="mask_after_goals"):
         dataclasses.replace(algo, mask_after_goals=-1).validate("algos.joint-dqn")
