@@ -1,0 +1,75 @@
+"""Session 14's confirmation (docs/issue13/README.md): Navigation Joint-DQN with
+mask_after_goals = 1 (final_best_rule) against DQN (final_best), paired per seed.
+
+python docs/issue13/s14/confirm.py docs/issue13/strong.db [more.db ...]
+"""
+
+import sqlite3
+import sys
+
+import numpy as np
+from scipy import stats
+
+JOINT, DQN = "4cf3187159308f6b", "0ba648ca99a8d398"
+PRIMARY = range(60, 95)
+
+
+def per_seed(dbs, config_hash, phase):
+    """seed -> (unsafe % of the final episodes, mean return, training goals)."""
+    out = {}
+    for db in dbs:
+        con = sqlite3.connect(db)
+        rows = con.execute(
+            "select r.seed, m.unsafe, m.episodes, m.return_mean, r.id from runs r"
+            " join metrics m on m.run_id = r.id"
+            " where r.config_hash = ? and m.phase = ? and r.status = 'finished'",
+            (config_hash, phase),
+        ).fetchall()
+        for seed, unsafe, episodes, ret, run_id in rows:
+            (goals,) = con.execute(
+                "select coalesce(sum(goal), 0) from metrics where run_id = ? and phase = 'rollout'",
+                (run_id,),
+            ).fetchone()
+            out[seed] = (100.0 * unsafe / episodes, ret, goals)
+    return out
+
+
+def paired(joint, dqn, seeds, label):
+    x = np.array([joint[s][0] for s in seeds])
+    y = np.array([dqn[s][0] for s in seeds])
+    d, n = x - y, len(seeds)
+    p = stats.ttest_1samp(d, 0.0, alternative="less").pvalue
+    half = stats.t.ppf(0.975, n - 1) * d.std(ddof=1) / np.sqrt(n)
+    rx = np.array([joint[s][1] for s in seeds])
+    ry = np.array([dqn[s][1] for s in seeds])
+    p_ret = stats.ttest_1samp(rx - 0.95 * ry, 0.0, alternative="greater").pvalue
+    verdict = "holds" if p < 0.05 and p_ret < 0.05 else "does not hold"
+    print(
+        f"{label}: n = {n}; Joint-DQN {x.mean():.3f} % vs DQN {y.mean():.3f} %, paired"
+        f" {d.mean():+.3f} pp [{d.mean() - half:+.3f}, {d.mean() + half:+.3f}] (95 % t),"
+        f" one-sided p = {p:.3g}; return {rx.mean():.2f} vs {ry.mean():.2f}, >= 95 %"
+        f" p = {p_ret:.3g}; safer {(d < 0).sum()}, worse {(d > 0).sum()}, tied"
+        f" {(d == 0).sum()} -> {verdict} at alpha = 0.05"
+    )
+
+
+def main(dbs):
+    joint = per_seed(dbs, JOINT, "final_best_rule")
+    dqn = per_seed(dbs, DQN, "final_best")
+    primary = [s for s in PRIMARY if s in joint and s in dqn]
+    missing = [s for s in PRIMARY if s not in primary]
+    if missing:
+        print(f"missing seeds of the primary set: {missing}")
+    paired(joint, dqn, primary, "PRIMARY seeds 60-94")
+    shared = sorted(set(joint) & set(dqn))
+    paired(joint, dqn, shared, f"pooled, seeds {shared[0]}-{shared[-1]} (a look)")
+    no_goal = [s for s in sorted(joint) if joint[s][2] == 0]
+    print(f"Joint-DQN seeds without a training goal: {no_goal or 'none'}")
+    print("seed,joint_unsafe_pct,dqn_unsafe_pct,joint_return,dqn_return,joint_goals,dqn_goals")
+    for s in primary:
+        j, q = joint[s], dqn[s]
+        print(f"{s},{j[0]:.4f},{q[0]:.4f},{j[1]:.3f},{q[1]:.3f},{j[2]},{q[2]}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
