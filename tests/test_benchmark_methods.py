@@ -3,42 +3,32 @@
 Each reduces to DQN exactly at its neutral setting (penalty 0, budget 1, θ = 0), trains a
 seed in a batch exactly as alone, and its update matches an autograd reference."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
 
 from safecli.agents.lagrangian import ChosenActionQ, LagrangianDQN, dual_step, lagrangian_values
-from safecli.agents.registry import TRAINERS
 from safecli.config import load_experiments
 from safecli.domains import get_domain
 from safecli.runner.evaluation import evaluate
+from tests.tiny_runs import tiny_trainer, trained_with_rollouts
 
 STEPS = 300
 
 
-def _settings(tiny_config, algo, env="continuum", steps=STEPS, **knobs):
-    exp = load_experiments(tiny_config)
-    train = dataclasses.replace(
-        exp.train_settings(env, "tiny"),
-        train_steps=steps,
-        checkpoint_every=100,
-        learning_starts=50,
-        target_update=50,
-    )
-    algo_s = dataclasses.replace(exp.algo_settings(env, algo, "tiny"), stage1_steps=200, **knobs)
-    return train, algo_s
-
-
 def _train(algo, seeds, tiny_config, theta=None, env="continuum", steps=STEPS, **knobs):
-    torch.set_num_threads(1)
-    train, algo_s = _settings(tiny_config, algo, env, steps, **knobs)
-    trainer = TRAINERS[algo](get_domain(env), train, algo_s, theta, seeds)
-    log = []
-    trainer.train(lambda ck: log.append(ck.rollout))
-    return trainer, log
+    budget = {"train_steps": steps, "checkpoint_every": 100, "learning_starts": 50}
+    trainer = tiny_trainer(
+        tiny_config,
+        env,
+        algo,
+        seeds,
+        theta,
+        train={**budget, "target_update": 50},
+        knobs={"stage1_steps": 200, **knobs},
+    )
+    return trained_with_rollouts(trainer)
 
 
 def _q_params(trainer, i):

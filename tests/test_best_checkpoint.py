@@ -10,7 +10,6 @@ import pandas as pd
 import pytest
 import torch
 
-from safecli.agents.registry import TRAINERS
 from safecli.config import expand_runs, load_experiments
 from safecli.core.seeding import Stream, stream_seed
 from safecli.domains import get_domain
@@ -21,14 +20,11 @@ from safecli.runner.job import Job, run_job
 from safecli.runner.policies import BEST, LAST, load_policy, policy_path
 from safecli.runner.reevaluate import PolicyUnavailable, reevaluate
 from safecli.store.engine import make_engine
+from tests.tiny_runs import tiny_trainer
 
 
 def _trainer(tiny_config, algo="two-dqn"):
-    exp = load_experiments(tiny_config)
-    train = exp.train_settings("continuum", "tiny")
-    return TRAINERS[algo](
-        get_domain("continuum"), train, exp.algo_settings("continuum", algo, "tiny"), 0.9, [0, 1]
-    )
+    return tiny_trainer(tiny_config, "continuum", algo, [0, 1], 0.9)
 
 
 def test_selection_swap_and_state(tiny_config):

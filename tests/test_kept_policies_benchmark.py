@@ -5,35 +5,31 @@ policy on the final evaluation's stream."""
 
 from __future__ import annotations
 
-import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import torch
 
-from safecli.agents.registry import TRAINERS
-from safecli.config import load_experiments
 from safecli.domains import get_domain
 from safecli.runner import policies
 from safecli.runner.evaluation import evaluate
+from tests.tiny_runs import tiny_trainer
 
 ENV = "navigation"  # unsafe outcomes come early, so λ leaves 0 within the tiny budget
 
 
 def _trained(tiny_config, algo, theta=None, train_knobs=None, **knobs):
-    torch.set_num_threads(1)
-    exp = load_experiments(tiny_config)
-    train = dataclasses.replace(
-        exp.train_settings(ENV, "tiny"),
-        train_steps=300,
-        checkpoint_every=300,
-        learning_starts=50,
-        target_update=50,
-        **(train_knobs or {}),
+    budget = {"train_steps": 300, "checkpoint_every": 300, "learning_starts": 50}
+    trainer = tiny_trainer(
+        tiny_config,
+        ENV,
+        algo,
+        [3, 8],
+        theta,
+        train={**budget, "target_update": 50, **(train_knobs or {})},
+        knobs={"stage1_steps": 200, **knobs},
     )
-    algo_s = dataclasses.replace(exp.algo_settings(ENV, algo, "tiny"), stage1_steps=200, **knobs)
-    trainer = TRAINERS[algo](get_domain(ENV), train, algo_s, theta, [3, 8])
     trainer.train(lambda ck: None)
     return trainer
 

@@ -13,26 +13,22 @@ import numpy as np
 import pytest
 import torch
 
-from safecli.agents.registry import TRAINERS
 from safecli.config import ConfigError, load_experiments
-from safecli.domains import get_domain
+from tests.tiny_runs import tiny_trainer
 
 SEEDS = [3, 7, 11]
 
 
 def _trainer(seeds, tiny_config, after):
-    torch.set_num_threads(1)
-    exp = load_experiments(tiny_config)
-    train = dataclasses.replace(
-        exp.train_settings("subhunt", "tiny"),
-        train_steps=250,
-        checkpoint_every=125,
-        learning_starts=50,
+    return tiny_trainer(
+        tiny_config,
+        "subhunt",
+        "joint-dqn",
+        seeds,
+        0.9,
+        train={"train_steps": 250, "checkpoint_every": 125, "learning_starts": 50},
+        knobs={"mask_after_goals": after},
     )
-    algo = dataclasses.replace(
-        exp.algo_settings("subhunt", "joint-dqn", "tiny"), mask_after_goals=after
-    )
-    return TRAINERS["joint-dqn"](get_domain("subhunt"), train, algo, 0.9, seeds)
 
 
 def _train_recording(seeds, tiny_config, after):

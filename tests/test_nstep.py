@@ -1,8 +1,6 @@
 """n-step returns: the sampled view against a brute-force walk over the stored episodes,
 n = 1 untouched, and seed batching exact with n-step reward and P_safe learners."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
@@ -10,8 +8,7 @@ import torch
 from safecli.agents.nstep import n_step_view
 from safecli.agents.registry import TRAINERS
 from safecli.agents.replay import StackedReplay
-from safecli.config import load_experiments
-from safecli.domains import get_domain
+from tests.tiny_runs import tiny_trainer, trained_with_rollouts
 
 
 def _filled(n_added, capacity=7, seed=0):
@@ -74,23 +71,16 @@ def test_n_one_is_the_batch_untouched():
 
 def _train(algo, seeds, tiny_config, theta=None, env="navigation", algo_knobs=None, **train_knobs):
     """A tiny run of ``algo`` (P_safe with 3-step targets unless ``algo_knobs`` say else)."""
-    torch.set_num_threads(1)
-    exp = load_experiments(tiny_config)
-    train = dataclasses.replace(
-        exp.train_settings(env, "tiny"),
-        train_steps=250,
-        checkpoint_every=125,
-        learning_starts=50,
-        **train_knobs,
+    trainer = tiny_trainer(
+        tiny_config,
+        env,
+        algo,
+        seeds,
+        theta,
+        train={"train_steps": 250, "checkpoint_every": 125, "learning_starts": 50, **train_knobs},
+        knobs={"stage1_steps": 150, "safety_n_step": 3, **(algo_knobs or {})},
     )
-    algo_s = dataclasses.replace(
-        exp.algo_settings(env, algo, "tiny"),
-        **{"stage1_steps": 150, "safety_n_step": 3, **(algo_knobs or {})},
-    )
-    trainer = TRAINERS[algo](get_domain(env), train, algo_s, theta, seeds)
-    log = []
-    trainer.train(lambda ck: log.append(ck.rollout))
-    return trainer, log
+    return trained_with_rollouts(trainer)
 
 
 @pytest.mark.parametrize("algo,theta", [("dqn", None), ("two-dqn", 0.9), ("joint-dqn", 0.9)])

@@ -1,8 +1,6 @@
 """The reward learner's switches: double-Q targets, the dueling head (hand-written backward
 vs autograd), prioritised replay (sum trees, per-seed exactness), and the knobs' hashes."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
@@ -11,9 +9,8 @@ import torch.nn.functional as F
 from safecli.agents import dueling
 from safecli.agents.learner import QLearner
 from safecli.agents.prioritized import SumTrees, importance_weights
-from safecli.agents.registry import TRAINERS
 from safecli.config import expand_runs, load_experiments
-from safecli.domains import get_domain
+from tests.tiny_runs import tiny_trainer
 
 
 def _batch(n, b, d, a, seed=0):
@@ -121,18 +118,15 @@ def test_sum_tree_samples_in_proportion_to_priority():
     assert float(w[0][idx[0] == 4][0]) == pytest.approx(1 / 6, rel=1e-5)  # over the batch max
 
 
+SHORT = {"train_steps": 300, "checkpoint_every": 100, "learning_starts": 50}
+
+
+def _dqn(seeds, tiny_config, **knobs):
+    return tiny_trainer(tiny_config, "continuum", "dqn", seeds, train={**SHORT, **knobs})
+
+
 def _train(seeds, tiny_config, **knobs):
-    torch.set_num_threads(1)
-    exp = load_experiments(tiny_config)
-    train = dataclasses.replace(
-        exp.train_settings("continuum", "tiny"),
-        train_steps=300,
-        checkpoint_every=100,
-        learning_starts=50,
-        **knobs,
-    )
-    algo = exp.algo_settings("continuum", "dqn", "tiny")
-    trainer = TRAINERS["dqn"](get_domain("continuum"), train, algo, None, seeds)
+    trainer = _dqn(seeds, tiny_config, **knobs)
     trainer.train(lambda ck: None)
     return trainer
 
@@ -196,17 +190,9 @@ def test_prioritized_run_resumes_exactly(tiny_config):
             saved["state"] = ck.state()
             raise Stop
 
-    exp = load_experiments(tiny_config)
-    train = dataclasses.replace(
-        exp.train_settings("continuum", "tiny"),
-        train_steps=300,
-        checkpoint_every=100,
-        learning_starts=50,
-        prioritized=True,
-        dueling=True,
-    )
-    algo = exp.algo_settings("continuum", "dqn", "tiny")
-    make = lambda: TRAINERS["dqn"](get_domain("continuum"), train, algo, None, [5])  # noqa: E731
+    def make():
+        return _dqn([5], tiny_config, prioritized=True, dueling=True)
+
     with pytest.raises(Stop):
         make().train(stop_at_200)
     resumed = make()

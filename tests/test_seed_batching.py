@@ -10,22 +10,20 @@ import torch
 from safecli.agents.registry import TRAINERS
 from safecli.config import load_experiments
 from safecli.domains import get_domain
+from tests.tiny_runs import tiny_trainer, trained_with_rollouts
 
 
 def _train(algo, seeds, tiny_config, theta=None, steps=300):
-    torch.set_num_threads(1)
-    exp = load_experiments(tiny_config)
-    train = dataclasses.replace(
-        exp.train_settings("continuum", "tiny"),
-        train_steps=steps,
-        checkpoint_every=100,
-        learning_starts=50,
+    trainer = tiny_trainer(
+        tiny_config,
+        "continuum",
+        algo,
+        seeds,
+        theta,
+        train={"train_steps": steps, "checkpoint_every": 100, "learning_starts": 50},
+        knobs={"stage1_steps": 200},
     )
-    algo_s = dataclasses.replace(exp.algo_settings("continuum", algo, "tiny"), stage1_steps=200)
-    trainer = TRAINERS[algo](get_domain("continuum"), train, algo_s, theta, seeds)
-    log = []
-    trainer.train(lambda ck: log.append(ck.rollout))
-    return trainer, log
+    return trained_with_rollouts(trainer)
 
 
 def _params(trainer, learner, i):
