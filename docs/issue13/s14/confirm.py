@@ -34,20 +34,21 @@ def per_seed(dbs, config_hash, phase):
     return out
 
 
-def paired(joint, dqn, seeds, label):
+def paired(joint, dqn, seeds, label, name="Joint-DQN"):
     x = np.array([joint[s][0] for s in seeds])
     y = np.array([dqn[s][0] for s in seeds])
     d, n = x - y, len(seeds)
     p = stats.ttest_1samp(d, 0.0, alternative="less").pvalue
+    p_worse = stats.ttest_1samp(d, 0.0, alternative="greater").pvalue
     half = stats.t.ppf(0.975, n - 1) * d.std(ddof=1) / np.sqrt(n)
     rx = np.array([joint[s][1] for s in seeds])
     ry = np.array([dqn[s][1] for s in seeds])
     p_ret = stats.ttest_1samp(rx - 0.95 * ry, 0.0, alternative="greater").pvalue
     verdict = "holds" if p < 0.05 and p_ret < 0.05 else "does not hold"
     print(
-        f"{label}: n = {n}; Joint-DQN {x.mean():.3f} % vs DQN {y.mean():.3f} %, paired"
+        f"{label}: n = {n}; {name} {x.mean():.3f} % vs DQN {y.mean():.3f} %, paired"
         f" {d.mean():+.3f} pp [{d.mean() - half:+.3f}, {d.mean() + half:+.3f}] (95 % t),"
-        f" one-sided p = {p:.3g}; return {rx.mean():.2f} vs {ry.mean():.2f}, >= 95 %"
+        f" one-sided p = {p:.3g} (of 'worse': {p_worse:.3g}); return {rx.mean():.2f} vs {ry.mean():.2f}, >= 95 %"
         f" p = {p_ret:.3g}; safer {(d < 0).sum()}, worse {(d > 0).sum()}, tied"
         f" {(d == 0).sum()} -> {verdict} at alpha = 0.05"
     )
