@@ -18,16 +18,14 @@ STEPS = 300
 
 
 def _train(algo, seeds, tiny_config, theta=None, env="continuum", steps=STEPS, **knobs):
-    budget = {"train_steps": steps, "checkpoint_every": 100, "learning_starts": 50}
-    trainer = tiny_trainer(
-        tiny_config,
-        env,
-        algo,
-        seeds,
-        theta,
-        train={**budget, "target_update": 50},
-        knobs={"stage1_steps": 200, **knobs},
-    )
+    train = {
+        "train_steps": steps,
+        "checkpoint_every": 100,
+        "learning_starts": 50,
+        "target_update": 50,
+    }
+    knobs = {"stage1_steps": 200, **knobs}
+    trainer = tiny_trainer(tiny_config, env, algo, seeds, theta, train=train, knobs=knobs)
     return trained_with_rollouts(trainer)
 
 

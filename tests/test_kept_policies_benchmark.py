@@ -20,16 +20,15 @@ ENV = "navigation"  # unsafe outcomes come early, so λ leaves 0 within the tiny
 
 
 def _trained(tiny_config, algo, theta=None, train_knobs=None, **knobs):
-    budget = {"train_steps": 300, "checkpoint_every": 300, "learning_starts": 50}
-    trainer = tiny_trainer(
-        tiny_config,
-        ENV,
-        algo,
-        [3, 8],
-        theta,
-        train={**budget, "target_update": 50, **(train_knobs or {})},
-        knobs={"stage1_steps": 200, **knobs},
-    )
+    train = {
+        "train_steps": 300,
+        "checkpoint_every": 300,
+        "learning_starts": 50,
+        "target_update": 50,
+    }
+    train.update(train_knobs or {})
+    knobs = {"stage1_steps": 200, **knobs}
+    trainer = tiny_trainer(tiny_config, ENV, algo, [3, 8], theta, train=train, knobs=knobs)
     trainer.train(lambda ck: None)
     return trainer
 

@@ -20,15 +20,9 @@ SEEDS = [3, 7, 11]
 
 
 def _trainer(seeds, tiny_config, after):
-    return tiny_trainer(
-        tiny_config,
-        "subhunt",
-        "joint-dqn",
-        seeds,
-        0.9,
-        train={"train_steps": 250, "checkpoint_every": 125, "learning_starts": 50},
-        knobs={"mask_after_goals": after},
-    )
+    train = {"train_steps": 250, "checkpoint_every": 125, "learning_starts": 50}
+    knobs = {"mask_after_goals": after}
+    return tiny_trainer(tiny_config, "subhunt", "joint-dqn", seeds, 0.9, train=train, knobs=knobs)
 
 
 def _train_recording(seeds, tiny_config, after):

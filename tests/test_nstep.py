@@ -71,15 +71,9 @@ def test_n_one_is_the_batch_untouched():
 
 def _train(algo, seeds, tiny_config, theta=None, env="navigation", algo_knobs=None, **train_knobs):
     """A tiny run of ``algo`` (P_safe with 3-step targets unless ``algo_knobs`` say else)."""
-    trainer = tiny_trainer(
-        tiny_config,
-        env,
-        algo,
-        seeds,
-        theta,
-        train={"train_steps": 250, "checkpoint_every": 125, "learning_starts": 50, **train_knobs},
-        knobs={"stage1_steps": 150, "safety_n_step": 3, **(algo_knobs or {})},
-    )
+    train = {"train_steps": 250, "checkpoint_every": 125, "learning_starts": 50, **train_knobs}
+    knobs = {"stage1_steps": 150, "safety_n_step": 3, **(algo_knobs or {})}
+    trainer = tiny_trainer(tiny_config, env, algo, seeds, theta, train=train, knobs=knobs)
     return trained_with_rollouts(trainer)
 
 

@@ -14,15 +14,9 @@ from tests.tiny_runs import tiny_trainer, trained_with_rollouts
 
 
 def _train(algo, seeds, tiny_config, theta=None, steps=300):
-    trainer = tiny_trainer(
-        tiny_config,
-        "continuum",
-        algo,
-        seeds,
-        theta,
-        train={"train_steps": steps, "checkpoint_every": 100, "learning_starts": 50},
-        knobs={"stage1_steps": 200},
-    )
+    train = {"train_steps": steps, "checkpoint_every": 100, "learning_starts": 50}
+    knobs = {"stage1_steps": 200}
+    trainer = tiny_trainer(tiny_config, "continuum", algo, seeds, theta, train=train, knobs=knobs)
     return trained_with_rollouts(trainer)
 
 
