@@ -1,15 +1,10 @@
 """Seed-batched training gives each seed exactly the numbers it gets trained alone, and
 masked DQN with θ = 0 acts exactly like DQN."""
 
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
 
-from safecli.agents.registry import TRAINERS
-from safecli.config import load_experiments
-from safecli.domains import get_domain
 from tests.tiny_runs import tiny_trainer, trained_with_rollouts
 
 
@@ -41,24 +36,10 @@ def test_masked_dqn_with_theta_zero_acts_like_dqn(tiny_config):
         def p_safe(self, state):
             return np.full((len(state["pos"]), 4), 0.5)
 
-    exp = load_experiments(tiny_config)
-    train = dataclasses.replace(
-        exp.train_settings("continuum", "tiny"),
-        train_steps=300,
-        learning_starts=50,
-        checkpoint_every=100,
-    )
-    domain = get_domain("continuum")
-    torch.set_num_threads(1)
-    dqn = TRAINERS["dqn"](domain, train, exp.algo_settings("continuum", "dqn", "tiny"), None, [5])
-    vi = TRAINERS["vi-dqn"](
-        domain,
-        train,
-        exp.algo_settings("continuum", "vi-dqn", "tiny"),
-        0.0,
-        [5],
-        mask_source=AnyMask(),
-    )
+    train = {"train_steps": 300, "learning_starts": 50, "checkpoint_every": 100}
+    dqn = tiny_trainer(tiny_config, "continuum", "dqn", [5], train=train)
+    mask = AnyMask()
+    vi = tiny_trainer(tiny_config, "continuum", "vi-dqn", [5], 0.0, train=train, mask_source=mask)
     dqn.train(lambda ck: None)
     vi.train(lambda ck: None)
     assert torch.equal(dqn.replay.field("actions"), vi.replay.field("actions"))

@@ -10,20 +10,16 @@ import json
 import pandas as pd
 import torch
 
-from safecli.agents.registry import TRAINERS
 from safecli.config import expand_runs, load_experiments
-from safecli.domains import get_domain
 from safecli.runner.best import BestStage1Mask, stage1_mask_tracker
 from safecli.runner.job import Job, run_job
 from safecli.runner.policies import policy_path
 from safecli.store.engine import make_engine
+from tests.tiny_runs import tiny_trainer
 
 
 def _trainer(tiny_config, algo):
-    exp = load_experiments(tiny_config)
-    train = exp.train_settings("continuum", "tiny")
-    settings = exp.algo_settings("continuum", algo, "tiny")
-    return TRAINERS[algo](get_domain("continuum"), train, settings, 0.9, [0, 1])
+    return tiny_trainer(tiny_config, "continuum", algo, [0, 1], 0.9)
 
 
 def _result(goal, episodes=10):

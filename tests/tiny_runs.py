@@ -24,14 +24,16 @@ def tiny_trainer(
     *,
     train: dict[str, Any] | None = None,
     knobs: dict[str, Any] | None = None,
+    **trainer_options: Any,
 ):
     """An untrained trainer for ``seeds``; ``train`` and ``knobs`` replace fields of the
-    cell's TrainSettings and AlgoSettings."""
+    cell's TrainSettings and AlgoSettings, ``trainer_options`` go to its constructor (for
+    example VI-DQN's ``mask_source``)."""
     torch.set_num_threads(1)  # the batching tests compare bits, so one thread everywhere
     exp = load_experiments(config)
     hp = dataclasses.replace(exp.train_settings(env, "tiny"), **(train or {}))
     algo_s = dataclasses.replace(exp.algo_settings(env, algo, "tiny"), **(knobs or {}))
-    return TRAINERS[algo](get_domain(env), hp, algo_s, theta, seeds)
+    return TRAINERS[algo](get_domain(env), hp, algo_s, theta, seeds, **trainer_options)
 
 
 def trained_with_rollouts(trainer):
