@@ -8,7 +8,9 @@ import sqlite3
 import sys
 
 import numpy as np
-from scipy import stats
+
+from safecli.report.claims import verdict
+from safecli.report.paired import paired_comparison
 
 JOINT, DQN = "4cf3187159308f6b", "0ba648ca99a8d398"
 PRIMARY = range(60, 95)
@@ -35,22 +37,24 @@ def per_seed(dbs, config_hash, phase):
 
 
 def paired(joint, dqn, seeds, label, name="Joint-DQN"):
-    x = np.array([joint[s][0] for s in seeds])
-    y = np.array([dqn[s][0] for s in seeds])
-    d, n = x - y, len(seeds)
-    p = stats.ttest_1samp(d, 0.0, alternative="less").pvalue
-    p_worse = stats.ttest_1samp(d, 0.0, alternative="greater").pvalue
-    half = stats.t.ppf(0.975, n - 1) * d.std(ddof=1) / np.sqrt(n)
-    rx = np.array([joint[s][1] for s in seeds])
-    ry = np.array([dqn[s][1] for s in seeds])
-    p_ret = stats.ttest_1samp(rx - 0.95 * ry, 0.0, alternative="greater").pvalue
-    verdict = "holds" if p < 0.05 and p_ret < 0.05 else "does not hold"
+    """The checks `report goals` makes, by its own functions: unsafe % below DQN's, and
+    return at >= 95 % of DQN's (a margin of 5 % of DQN's mean return)."""
+    unsafe = paired_comparison(
+        {s: joint[s][0] for s in seeds}, {s: dqn[s][0] for s in seeds}, higher_is_better=False
+    )
+    base = {s: dqn[s][1] for s in seeds}
+    margin = 0.05 * abs(float(np.mean(list(base.values()))))
+    ret = paired_comparison({s: joint[s][1] for s in seeds}, base, margin=margin)
+    d = np.array([joint[s][0] - dqn[s][0] for s in seeds])
+    lo, hi = unsafe.diff_ci
     print(
-        f"{label}: n = {n}; {name} {x.mean():.3f} % vs DQN {y.mean():.3f} %, paired"
-        f" {d.mean():+.3f} pp [{d.mean() - half:+.3f}, {d.mean() + half:+.3f}] (95 % t),"
-        f" one-sided p = {p:.3g} (of 'worse': {p_worse:.3g}); return {rx.mean():.2f} vs {ry.mean():.2f}, >= 95 %"
-        f" p = {p_ret:.3g}; safer {(d < 0).sum()}, worse {(d > 0).sum()}, tied"
-        f" {(d == 0).sum()} -> {verdict} at alpha = 0.05"
+        f"{label}: n = {unsafe.n}; {name} {np.mean([joint[s][0] for s in seeds]):.3f} % vs"
+        f" DQN {np.mean([dqn[s][0] for s in seeds]):.3f} %, paired {unsafe.diff_mean:+.3f} pp"
+        f" [{lo:+.3f}, {hi:+.3f}] (95 % t), one-sided p = {unsafe.p_better:.3g} (of 'worse':"
+        f" {unsafe.p_worse:.3g}): {verdict(unsafe)}; return"
+        f" {np.mean([joint[s][1] for s in seeds]):.2f} vs {np.mean(list(base.values())):.2f},"
+        f" >= 95 % p = {ret.p_better:.3g}: {verdict(ret)}; safer {(d < 0).sum()}, worse"
+        f" {(d > 0).sum()}, tied {(d == 0).sum()}"
     )
 
 
