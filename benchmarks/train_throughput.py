@@ -29,6 +29,7 @@ import gymnasium as gym
 import torch
 
 import safecli.domains  # noqa: F401  (registers the environments)
+from safecli import numerics
 from safecli.agents.registry import TRAINERS
 from safecli.config import AlgoSettings, TrainSettings
 from safecli.domains import get_domain
@@ -155,6 +156,9 @@ def main() -> None:
     seed_counts = [int(x) for x in args.seeds.split(",")]
     torch.set_num_threads(args.threads)
     summary: dict = {"env": args.env, "steps": args.steps, "torch_threads": args.threads}
+    # MKL's mode sets our GEMMs' (and SB3's) speed: COMPATIBLE is 2-3x slower than AUTO at
+    # 8-32 seeds (benchmarks/README.md), so every summary says which one ran.
+    summary.update({k: v for k, v in numerics.provenance().items() if k != "cpu"})
     base = sb3(args.env, args.steps)
     print(json.dumps(base), flush=True)
     summary["sb3_steps_per_s"] = round(base["aggregate_steps_per_s"], 1)

@@ -1,0 +1,212 @@
+"""``torch.compile`` of the TD update on a CPU: does it pay, and does it keep the numbers?
+
+Issue 19 lists "``torch.compile`` of the update where it pays on CPU" among the levers.
+This measures it three ways, at each seed count, one torch thread:
+
+1. ``update_us``: µs of one `QLearner.update` (TD gradient, per-seed clipping, Adam) on a
+   fixed minibatch, eager against the same update with its TD gradient and clipping
+   compiled (``torch.compile(fullgraph=True)``; Adam stays the eager fused kernel; compile
+   time printed apart, the compiled call timed warm), and how much of the eager
+   call is its batched GEMMs (torch's profiler): what no fusion of the rest can remove.
+2. ``bits``: after two updates from the same state on the same minibatch, are the
+   compiled learner's parameters eager's, bit for bit (and the largest difference if not)?
+3. ``train``: `train_throughput.ours`' whole DQN run (Continuum World, 64-64, batch 64)
+   with each learner's ``update`` swapped for its compiled twin, against eager, A/B
+   interleaved (the fastest of each variant's ``--rounds``), steps per CPU second, and
+   whether the trained parameters match eager's.
+
+Inductor writes C++ for the CPU and needs a C++ compiler (``g++``); the GEMMs stay
+MKL's (extern kernels), the elementwise tail around them is fused. Never asserts.
+
+    python benchmarks/compiled_update.py [--env continuum] [--seeds 1,8,32] [--steps 3000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import time
+
+import torch
+import train_throughput as tt
+
+from safecli import numerics
+from safecli.agents.learner import QLearner
+from safecli.agents.networks import clip_per_model_
+from safecli.agents.registry import TRAINERS
+from safecli.config import AlgoSettings
+from safecli.domains import get_domain
+
+
+def make_learner(n: int, obs_dim: int, n_actions: int) -> QLearner:
+    return QLearner(n, obs_dim, n_actions, (64, 64), lr=1e-3, init_seeds=list(range(n)))
+
+
+def minibatch(n: int, obs_dim: int, n_actions: int, batch: int = 64) -> dict[str, torch.Tensor]:
+    """A minibatch laid out as `ReplayBuffer.gather` lays it out (strided views into one
+    packed row per sample), so the compiled graph is the one training runs."""
+    g = torch.Generator().manual_seed(0)
+    rows = torch.randn(n, batch, 2 * obs_dim + 4, generator=g)
+    obs, next_obs, scalars = rows.split([obs_dim, obs_dim, 4], dim=-1)
+    actions, rewards, safe_rewards, terminals = scalars.unbind(-1)
+    actions.copy_(torch.randint(0, n_actions, (n, batch), generator=g))
+    terminals.copy_((torch.rand(n, batch, generator=g) < 0.05).float())
+    return {
+        "obs": obs,
+        "next_obs": next_obs,
+        "actions": actions.long(),
+        "rewards": rewards,
+        "safe_rewards": safe_rewards,
+        "terminals": terminals,
+    }
+
+
+def compiled_update(learner: QLearner):
+    """``learner.update`` with its TD gradient and per-seed clipping compiled once for this
+    learner (one graph, no Python fallback). Adam stays the eager fused kernel: inductor
+    cannot take ``torch._fused_adam_`` on a tensor it did not make (torch 2.13 raises
+    "mutating a non-functional tensor with a functional tensor"), and it is one call."""
+
+    def clipped_gradient(batch, gamma, next_allowed, sample_weight):
+        grad = learner.td_gradient(batch, gamma, next_allowed, sample_weight=sample_weight)
+        clip_per_model_(grad, learner.grad_clip)
+        return grad
+
+    gradient = torch.compile(clipped_gradient, fullgraph=True, dynamic=False)
+
+    def update(batch, gamma, next_allowed=None, sample_weight=None):
+        learner.optimizer.step(gradient(batch, gamma, next_allowed, sample_weight))
+
+    return update
+
+
+def per_call_us(fn, reps: int, blocks: int = 3) -> float:
+    """CPU µs per call: the fastest of ``blocks`` blocks of ``reps`` calls, after a warm-up
+    block (a single block's mean moved by ±50 % between runs at one seed)."""
+    for _ in range(reps):
+        fn()
+    best = float("inf")
+    for _ in range(blocks):
+        c0 = time.process_time()
+        for _ in range(reps):
+            fn()
+        best = min(best, (time.process_time() - c0) / reps)
+    return 1e6 * best
+
+
+def gemm_share_us(update, reps: int = 100) -> float:
+    """µs per call that ``update`` spends in its batched GEMMs (``bmm``/``baddbmm``, MKL's
+    kernels), from torch's profiler: the floor no compiler of the surrounding ops removes."""
+    from torch.profiler import ProfilerActivity, profile
+
+    best = float("inf")
+    for _ in range(3):  # the least of three profiled blocks, as `per_call_us` does
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            for _ in range(reps):
+                update()
+        gemm = sum(e.self_cpu_time_total for e in prof.key_averages() if e.key in GEMM_OPS)
+        best = min(best, gemm / reps)
+    return best
+
+
+GEMM_OPS = ("aten::bmm", "aten::baddbmm")
+
+
+def micro(n: int, obs_dim: int, n_actions: int, gamma: float, reps: int) -> dict:
+    batch = minibatch(n, obs_dim, n_actions)
+    eager, compiled = make_learner(n, obs_dim, n_actions), make_learner(n, obs_dim, n_actions)
+    step = compiled_update(compiled)
+    c0 = time.perf_counter()
+    step(batch, gamma)  # first call: trace and compile
+    compile_s = time.perf_counter() - c0
+    # Bits: one more update from equal states (the eager twin catches up by one step first).
+    eager.update(batch, gamma)
+    eager.update(batch, gamma)
+    step(batch, gamma)
+    diff = (eager.online.flat - compiled.online.flat).abs().max().item()
+    eager_us = per_call_us(lambda: eager.update(batch, gamma), reps)
+    compiled_us = per_call_us(lambda: step(batch, gamma), reps)
+    gemm_us = gemm_share_us(lambda: eager.update(batch, gamma))
+    return {
+        "seeds": n,
+        "compile_seconds": round(compile_s, 1),
+        "update_us_eager": round(eager_us, 1),
+        "update_us_compiled": round(compiled_us, 1),
+        "update_speedup": round(eager_us / compiled_us, 2),
+        "update_us_in_gemms": round(gemm_us, 1),
+        "gemm_us_per_seed": round(gemm_us / n, 1),
+        "bits_equal_after_2_updates": diff == 0.0,
+        "max_abs_param_diff": diff,
+    }
+
+
+def timed_first_call(update, out: list[float]):
+    """``update``, with the CPU time of its first call (the compile) written to ``out[0]``:
+    the replay's minibatches are strided views, so compiling on a made-up batch would
+    compile for the wrong layout."""
+    calls = [0]
+
+    def wrapped(*args, **kwargs):
+        if calls[0]:
+            return update(*args, **kwargs)
+        calls[0] += 1
+        c0 = time.process_time()
+        update(*args, **kwargs)
+        out[0] = time.process_time() - c0
+
+    return wrapped
+
+
+def train_run(env: str, steps: int, n: int, compile_update: bool) -> dict:
+    """`train_throughput.ours`' run, optionally with the learner's update compiled."""
+    domain = get_domain(env)
+    trainer = TRAINERS["dqn"](
+        domain, tt.settings(steps, domain.gamma), AlgoSettings(), None, list(range(n))
+    )
+    first_call = [0.0]  # CPU seconds of the first update: tracing and compiling
+    if compile_update:
+        trainer.q.update = timed_first_call(compiled_update(trainer.q), first_call)
+    c0 = time.process_time()
+    trainer.train(lambda ck: None)
+    cpu = time.process_time() - c0 - first_call[0]  # compile time excluded
+    digest = hashlib.sha256(trainer.q.online.flat.numpy().tobytes()).hexdigest()[:16]
+    return {"steps_per_cpu_s": steps * n / cpu, "cpu_seconds": cpu, "params_sha": digest}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="continuum")
+    ap.add_argument("--seeds", default="1,8,32")
+    ap.add_argument("--steps", type=int, default=3000, help="training steps of each run")
+    ap.add_argument("--reps", type=int, default=500, help="timed calls of the micro benchmark")
+    ap.add_argument("--rounds", type=int, default=2, help="interleaved eager/compiled pairs")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    sim = get_domain(args.env).sim_cls
+    gamma = get_domain(args.env).gamma
+    summary: dict = {"env": args.env, "steps": args.steps, "torch": torch.__version__}
+    summary.update({k: v for k, v in numerics.provenance().items() if k != "cpu"})
+    for n in [int(x) for x in args.seeds.split(",")]:
+        m = micro(n, sim.obs_dim, sim.n_actions, gamma, args.reps)
+        print(json.dumps({"part": "micro", **m}), flush=True)
+        runs: dict[str, list[dict]] = {"eager": [], "compiled": []}
+        for _ in range(args.rounds):
+            for name in runs:
+                r = train_run(args.env, args.steps, n, name == "compiled")
+                runs[name].append(r)
+                print(json.dumps({"part": "train", "seeds": n, "variant": name, **r}), flush=True)
+        best = {k: max(r["steps_per_cpu_s"] for r in v) for k, v in runs.items()}
+        summary[f"seeds_{n}"] = {
+            **{k: v for k, v in m.items() if k != "seeds"},
+            "train_steps_per_cpu_s_eager": round(best["eager"], 1),
+            "train_steps_per_cpu_s_compiled": round(best["compiled"], 1),
+            "train_speedup": round(best["compiled"] / best["eager"], 2),
+            "trained_params_equal": runs["eager"][0]["params_sha"]
+            == runs["compiled"][0]["params_sha"],
+        }
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()
