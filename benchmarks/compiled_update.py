@@ -28,6 +28,7 @@ import hashlib
 import json
 import time
 
+import numpy as np
 import torch
 import train_throughput as tt
 
@@ -35,6 +36,7 @@ from safecli import numerics
 from safecli.agents.learner import QLearner
 from safecli.agents.networks import clip_per_model_
 from safecli.agents.registry import TRAINERS
+from safecli.agents.replay import StackedReplay
 from safecli.config import AlgoSettings
 from safecli.domains import get_domain
 
@@ -44,22 +46,17 @@ def make_learner(n: int, obs_dim: int, n_actions: int) -> QLearner:
 
 
 def minibatch(n: int, obs_dim: int, n_actions: int, batch: int = 64) -> dict[str, torch.Tensor]:
-    """A minibatch laid out as `ReplayBuffer.gather` lays it out (strided views into one
-    packed row per sample), so the compiled graph is the one training runs."""
-    g = torch.Generator().manual_seed(0)
-    rows = torch.randn(n, batch, 2 * obs_dim + 4, generator=g)
-    obs, next_obs, scalars = rows.split([obs_dim, obs_dim, 4], dim=-1)
-    actions, rewards, safe_rewards, terminals = scalars.unbind(-1)
-    actions.copy_(torch.randint(0, n_actions, (n, batch), generator=g))
-    terminals.copy_((torch.rand(n, batch, generator=g) < 0.05).float())
-    return {
-        "obs": obs,
-        "next_obs": next_obs,
-        "actions": actions.long(),
-        "rewards": rewards,
-        "safe_rewards": safe_rewards,
-        "terminals": terminals,
-    }
+    """A minibatch from a `StackedReplay` of random transitions: the strided views into
+    packed rows that training's minibatches are, so the compiled graph is the one it runs."""
+    rng = np.random.default_rng(0)
+    replay = StackedReplay(n, 4 * batch, obs_dim, n_actions, store_mask=False)
+    for _ in range(replay.capacity):
+        obs, next_obs = rng.standard_normal((2, n, obs_dim))
+        terminal = rng.random(n) < 0.05
+        replay.add(
+            obs, rng.integers(0, n_actions, n), rng.standard_normal(n), 0.0, terminal, next_obs
+        )
+    return replay.gather(replay.sample_indices([np.random.default_rng(i) for i in range(n)], batch))
 
 
 def compiled_update(learner: QLearner):
