@@ -26,6 +26,8 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
+import shutil
 import time
 
 import numpy as np
@@ -179,6 +181,11 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=500, help="timed calls of the micro benchmark")
     ap.add_argument("--rounds", type=int, default=2, help="interleaved eager/compiled pairs")
     args = ap.parse_args()
+    # Inductor writes C++ and builds it with $CXX where set, else a compiler on PATH.
+    compilers = [os.environ["CXX"]] if os.environ.get("CXX") else ["g++", "c++", "clang++"]
+    if not any(shutil.which(c) for c in compilers):
+        print(json.dumps({"impl": "torch.compile", "skipped": f"no C++ compiler ({compilers})"}))
+        return
     torch.set_num_threads(1)
     sim = get_domain(args.env).sim_cls
     gamma = get_domain(args.env).gamma
