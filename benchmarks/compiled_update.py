@@ -190,7 +190,7 @@ def main() -> None:
     sim = get_domain(args.env).sim_cls
     gamma = get_domain(args.env).gamma
     summary: dict = {"env": args.env, "steps": args.steps, "torch": torch.__version__}
-    summary.update({k: v for k, v in numerics.provenance().items() if k != "cpu"})
+    summary.update(numerics.provenance())
     for n in [int(x) for x in args.seeds.split(",")]:
         m = micro(n, sim.obs_dim, sim.n_actions, gamma, args.reps)
         print(json.dumps({"part": "micro", **m}), flush=True)

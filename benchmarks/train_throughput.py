@@ -158,7 +158,7 @@ def main() -> None:
     summary: dict = {"env": args.env, "steps": args.steps, "torch_threads": args.threads}
     # MKL's mode sets our GEMMs' (and SB3's) speed: COMPATIBLE is 2-3x slower than AUTO at
     # 8-32 seeds (benchmarks/README.md), so every summary says which one ran.
-    summary.update({k: v for k, v in numerics.provenance().items() if k != "cpu"})
+    summary.update(numerics.provenance())
     base = sb3(args.env, args.steps)
     print(json.dumps(base), flush=True)
     summary["sb3_steps_per_s"] = round(base["aggregate_steps_per_s"], 1)
