@@ -119,7 +119,7 @@ def micro(n: int, obs_dim: int, n_actions: int, gamma: float, reps: int) -> dict
     c0 = time.perf_counter()
     step(batch, gamma)  # first call: trace and compile
     compile_s = time.perf_counter() - c0
-    # Bits: one more update from equal states (the eager twin catches up by one step first).
+    # Bits: two updates each from equal initial states (the compile call was the first).
     eager.update(batch, gamma)
     eager.update(batch, gamma)
     step(batch, gamma)
@@ -141,9 +141,9 @@ def micro(n: int, obs_dim: int, n_actions: int, gamma: float, reps: int) -> dict
 
 
 def timed_first_call(update, out: list[float]):
-    """``update``, with the CPU time of its first call (the compile) written to ``out[0]``:
-    the replay's minibatches are strided views, so compiling on a made-up batch would
-    compile for the wrong layout."""
+    """``update``, with the CPU time of its first call (tracing and compiling, on the
+    trainer's own first minibatch, so the graph is exactly the one training runs) written
+    to ``out[0]``, for the caller to take out of the run's time."""
     calls = [0]
 
     def wrapped(*args, **kwargs):
