@@ -37,9 +37,7 @@ import train_throughput as tt
 from safecli import numerics
 from safecli.agents.learner import QLearner
 from safecli.agents.networks import clip_per_model_
-from safecli.agents.registry import TRAINERS
 from safecli.agents.replay import StackedReplay
-from safecli.config import AlgoSettings
 from safecli.domains import get_domain
 
 
@@ -144,12 +142,13 @@ def timed_first_call(update, out: list[float]):
     """``update``, with the CPU time of its first call (tracing and compiling, on the
     trainer's own first minibatch, so the graph is exactly the one training runs) written
     to ``out[0]``, for the caller to take out of the run's time."""
-    calls = [0]
+    first = True
 
     def wrapped(*args, **kwargs):
-        if calls[0]:
+        nonlocal first
+        if not first:
             return update(*args, **kwargs)
-        calls[0] += 1
+        first = False
         c0 = time.process_time()
         update(*args, **kwargs)
         out[0] = time.process_time() - c0
@@ -159,10 +158,7 @@ def timed_first_call(update, out: list[float]):
 
 def train_run(env: str, steps: int, n: int, compile_update: bool) -> dict:
     """`train_throughput.ours`' run, optionally with the learner's update compiled."""
-    domain = get_domain(env)
-    trainer = TRAINERS["dqn"](
-        domain, tt.settings(steps, domain.gamma), AlgoSettings(), None, list(range(n))
-    )
+    trainer = tt.dqn_trainer(env, steps, n)
     first_call = [0.0]  # CPU seconds of the first update: tracing and compiling
     if compile_update:
         trainer.q.update = timed_first_call(compiled_update(trainer.q), first_call)
@@ -187,8 +183,8 @@ def main() -> None:
         print(json.dumps({"impl": "torch.compile", "skipped": f"no C++ compiler ({compilers})"}))
         return
     torch.set_num_threads(1)
-    sim = get_domain(args.env).sim_cls
-    gamma = get_domain(args.env).gamma
+    domain = get_domain(args.env)
+    sim, gamma = domain.sim_cls, domain.gamma
     summary: dict = {"env": args.env, "steps": args.steps, "torch": torch.__version__}
     summary.update(numerics.provenance())
     for n in [int(x) for x in args.seeds.split(",")]:

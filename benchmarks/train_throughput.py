@@ -54,11 +54,16 @@ def settings(steps: int, gamma: float) -> TrainSettings:
     )
 
 
-def ours(env: str, steps: int, n_seeds: int) -> dict:
+def dqn_trainer(env: str, steps: int, n_seeds: int):
+    """Our DQN trainer for this comparison: `settings`, seeds 0..n-1 stacked."""
     domain = get_domain(env)
-    trainer = TRAINERS["dqn"](
+    return TRAINERS["dqn"](
         domain, settings(steps, domain.gamma), AlgoSettings(), None, list(range(n_seeds))
     )
+
+
+def ours(env: str, steps: int, n_seeds: int) -> dict:
+    trainer = dqn_trainer(env, steps, n_seeds)
     t0, c0 = time.perf_counter(), time.process_time()
     trainer.train(lambda ck: None)  # one checkpoint at the end; its callback does nothing
     dt, cpu = time.perf_counter() - t0, time.process_time() - c0
