@@ -17,6 +17,8 @@ import time
 import torch
 import train_throughput as tt
 
+from safecli import numerics
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -24,7 +26,9 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--steps", type=int, default=2500)
     ap.add_argument("--top", type=int, default=40)
+    ap.add_argument("--numerics", default=None, help="fast (default) or reproducible")
     args = ap.parse_args()
+    numerics.apply(args.numerics)
     torch.set_num_threads(1)
     profile = cProfile.Profile(time.process_time)
     profile.enable()

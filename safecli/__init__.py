@@ -6,11 +6,6 @@ re-exported here lazily, so ``import safecli.domains`` stays light (no pandas, n
 
 import sys
 
-from safecli import numerics as _numerics
-
-# Before anything imports torch: MKL reads MKL_CBWR when it first runs (safecli.numerics).
-_numerics.set_default()
-
 __version__ = "0.1.0"
 
 # gym.make("safecli:safecli/SubHunt-v0") imports this package: register the envs then.

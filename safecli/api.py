@@ -84,6 +84,7 @@ def train(
     config: str | Path | None = None,
     jobs: int = 1,
     progress: bool = False,
+    numerics: str | None = None,
 ) -> list[RunInfo]:
     """Train and evaluate every env × algo × θ × seed asked for, like ``safecli run``.
 
@@ -92,6 +93,10 @@ def train(
     count (seeds 0..N-1) or the seeds themselves (default: the config's count). Returns one
     `RunInfo` per run, in the order of the plan; a failed run has ``status == "failed"``
     and its ``error`` (the call does not raise for it, so the other runs' results survive).
+    ``numerics``: ``"fast"`` (default: ``$SAFECLI_NUMERICS``, else fast) or
+    ``"reproducible"`` (safecli.numerics); it is applied to this process when training
+    starts, so ``"reproducible"`` raises if this process has already run a torch GEMM in
+    another MKL mode.
     """
     from safecli.algorithms import ALGORITHMS
     from safecli.config import check_theta, default_config_path, expand_runs, load_experiments
@@ -119,6 +124,9 @@ def train(
     if theta is not None:
         thetas = [check_theta(float(t)) for t in ([theta] if _is_number(theta) else theta)]
     n_seeds, explicit = _seed_list(seeds)
+    from safecli import numerics as numerics_modes
+
+    mode = numerics_modes.resolve(numerics)
 
     exp = load_experiments(config or default_config_path())
     specs = expand_runs(exp, envs, algos, preset, thetas)
@@ -128,6 +136,7 @@ def train(
     planned = []
     for spec in specs:
         planned.extend(plan_jobs([spec], seeds_for(spec, n_seeds, explicit), url, where))
+    numerics_modes.apply(mode)
     outcomes = run_local(planned, workers=jobs, engine=engine, show_progress=progress)
     trained = {(o.label, s) for o in outcomes for s in o.trained_seeds}
     try:

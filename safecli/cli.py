@@ -17,7 +17,7 @@ from typing import Annotated
 
 import typer
 
-from safecli import validation
+from safecli import numerics, validation
 from safecli.cli_options import (
     AddressOption,
     AlgosOption,
@@ -30,6 +30,7 @@ from safecli.cli_options import (
     JsonOption,
     KeptNetwork,
     KeptNetworkOption,
+    NumericsOption,
     PresetOption,
     QuietOption,
     SeedOption,
@@ -66,6 +67,7 @@ RUN_COLUMNS = (
     "status",
     "step",
     "total_steps",
+    "numerics",
     "error",
 )
 
@@ -164,7 +166,7 @@ def _guard(fn):
         install_sigterm_handler()  # SIGTERM stops like Ctrl-C: runs released, a message
         try:
             return fn(*args, **kwargs)
-        except (validation.BadInput, StoreError) as e:
+        except (validation.BadInput, StoreError, numerics.NumericsError) as e:
             fail(" ".join(str(e).split()))
         except UnknownDomainError as e:
             fail(str(e.args[0]))
@@ -202,10 +204,12 @@ def _train(
     sets: list[str] | None,
     db: str | None,
     config: Path | None,
+    numerics_mode: str | None = None,
     default_algos: list[str] | None = None,
     default_thetas: list[float] | None = None,
 ) -> None:
     """Check everything (nothing is written before), expand the cells, run, print."""
+    mode = numerics.resolve(numerics_mode)
     given = validation.check_training_inputs(
         envs=env,
         algos=algo,
@@ -226,6 +230,8 @@ def _train(
     results_dir = validation.writable_dir(_results_dir(db), "results folder")
     from safecli.runner.scheduling import run_specs
 
+    if not dry_run:
+        numerics.apply(mode)  # this process and the job processes it starts
     result = run_specs(
         specs,
         seeds_override=given.seed_values,
@@ -260,6 +266,7 @@ def run(
     address: AddressOption = None,
     dry_run: DryRunOption = False,
     quiet: QuietOption = False,
+    numerics_mode: NumericsOption = None,
     as_json: JsonOption = False,
     sets: SetOption = None,
     db: DbOption = None,
@@ -330,6 +337,12 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
             f"{100 * prog:.0f} %",
         )
     _stdout_console().print(table)
+    # Like "configs" > 1: a cell whose runs were trained in different numerics modes.
+    for (env_, algo_, th), g in df.groupby(["env", "algo", "theta_s"], sort=True):
+        modes = g["numerics"].fillna("unrecorded").value_counts().sort_index()
+        if len(modes) > 1:
+            mix = ", ".join(f"{m} ({n} runs)" for m, n in modes.items())
+            typer.echo(f"mixed numerics: {env_}/{algo_} θ={th}: {mix}", err=True)
     failed = df[df["status"] == "failed"]
     for r in failed.itertuples():
         first = (r.error or "").splitlines()[0] if r.error else ""
@@ -570,6 +583,7 @@ def sweep_theta(
     address: AddressOption = None,
     dry_run: DryRunOption = False,
     quiet: QuietOption = False,
+    numerics_mode: NumericsOption = None,
     as_json: JsonOption = False,
     sets: SetOption = None,
     db: DbOption = None,
@@ -606,6 +620,7 @@ def sweep(
         bool, typer.Option("--dry-run", help="List the runs; train nothing.")
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
+    numerics_mode: NumericsOption = None,
     db: DbOption = None,
     config: ConfigOption = None,
 ) -> None:
@@ -619,6 +634,7 @@ def sweep(
         envs=[env], algos=algos_, thetas_=None, seeds=seeds, seed_list=seed, jobs=jobs, db=db,
         env_option="ENV", algo_option="--algos",
     )  # fmt: skip
+    mode = numerics.resolve(numerics_mode)
     parsed = parse_values(param, values)
     exp = _load_config(config)
     pairs = _resolve_algos(given.algos or ["all"], _resolve_envs(given.envs))
@@ -629,6 +645,8 @@ def sweep(
         value = f"{param}={value_of(s, param)}" if reads(s.algo, param) else "reference"
         typer.echo(f"sweep: {s.env}/{s.algo} {value} ({s.config_hash})", err=True)
     results_dir = validation.writable_dir(_results_dir(db), "results folder")
+    if not dry_run:
+        numerics.apply(mode)
     result = run_specs(
         specs, seeds_override=given.seed_values, n_seeds=given.seeds, db=given.db_url,
         results_dir=results_dir, jobs=jobs, executor="local", address=None,
@@ -699,6 +717,7 @@ def evaluate(
         ),
     ] = None,
     deploy: KeptNetworkOption = KeptNetwork.last,
+    numerics_mode: NumericsOption = None,
     as_json: JsonOption = False,
     db: DbOption = None,
 ) -> None:
@@ -710,7 +729,9 @@ def evaluate(
     theta = _finished_policy_checks(theta, episodes)
     if mask_rule is not None and mask_rule not in DEPLOY_RULES:
         raise UsageError(f"--mask-rule {mask_rule!r}: expected one of {', '.join(DEPLOY_RULES)}")
+    mode = numerics.resolve(numerics_mode)
     engine = _engine(db)
+    numerics.apply(mode)
     try:
         row = reevaluate(
             engine,
@@ -754,6 +775,7 @@ def watch(
         int, typer.Option("--frames", help="Most frames drawn per episode (every k-th step).")
     ] = 40,
     deploy: KeptNetworkOption = KeptNetwork.last,
+    numerics_mode: NumericsOption = None,
     db: DbOption = None,
 ) -> None:
     """Play episodes of a finished run's kept policy and draw them into a GIF."""
@@ -765,7 +787,9 @@ def watch(
         raise UsageError("--frames must be >= 1")
     if gif is not None and gif.suffix.lower() != ".gif":
         raise UsageError(f"--gif {gif}: the file name must end in .gif")
+    mode = numerics.resolve(numerics_mode)
     engine = _engine(db, create=False)
+    numerics.apply(mode)
     results = _results_dir(db)
     suffix = "" if deploy == KeptNetwork.last else f"-{deploy.value}"
     target = gif or results / "watch" / f"run-{run_id}{suffix}.gif"

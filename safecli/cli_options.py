@@ -101,6 +101,16 @@ DryRunOption = Annotated[
     bool, typer.Option("--dry-run", help="List the runs and the projected time; train nothing.")
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")]
+NumericsOption = Annotated[
+    str | None,
+    typer.Option(
+        "--numerics",
+        help="fast (the default: MKL's kernels for this CPU, the same numbers run after run "
+        "on one machine) or reproducible (one code path on every x86 CPU, the same numbers "
+        "across machines; slower). Default: $SAFECLI_NUMERICS, else fast.",
+        show_default=False,
+    ),
+]
 SetOption = Annotated[
     list[str] | None,
     typer.Option(

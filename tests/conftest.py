@@ -9,6 +9,12 @@ from pathlib import Path
 
 import pytest
 
+from safecli import numerics
+
+# The whole suite runs in one numerics mode, applied before any test runs a torch GEMM:
+# $SAFECLI_NUMERICS, else the default (fast). Subprocesses inherit it.
+numerics.apply()
+
 REPO = Path(__file__).resolve().parents[1]
 PAPER_COMMIT = "3769aa6"  # the commit reports/paper.db was made with
 

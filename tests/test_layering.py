@@ -75,8 +75,8 @@ def test_no_import_circles_between_modules():
 
 def _reach(graph: dict[str, set[str]], start: str) -> set[str]:
     """Every module ``start`` imports, directly or through others. The root ``safecli``
-    is not followed: its ``__init__`` loads only ``numerics`` eagerly and re-exports the
-    API lazily (``__getattr__``), so ``from safecli import numerics`` is no path to it."""
+    is not followed: its ``__init__`` loads nothing eagerly and re-exports the API lazily
+    (``__getattr__``), so ``from safecli import numerics`` is no path to it."""
     seen: set[str] = set()
     todo = [start]
     while todo:

@@ -1,11 +1,12 @@
 """reports/paper.db re-trained from today's code: one of its runs, bit for bit.
 
-paper.db (commit 3769aa6) was made on an AMD EPYC before safecli pinned
-``MKL_CBWR=COMPATIBLE``, i.e. under MKL's own per-CPU kernel choice. So this check sets
-``MKL_CBWR=AUTO`` and runs only on the CPU kind the reference was made on (AMD EPYC, torch
-kernels at AVX2); on any other CPU MKL's own choice rounds differently (docs/NUMERICS.md)
-and the test is skipped. Session 13 checked two runs this way by hand (Continuum DQN seed
-1, Sub Hunt Two-DQN seed 0: every metric row equal); this keeps the cheaper one checked.
+paper.db (commit 3769aa6) was made on an AMD EPYC under MKL's own per-CPU kernel choice,
+which the fast numerics mode (``MKL_CBWR=AUTO``) reproduces. So this check trains with
+``--numerics fast`` and runs only on the CPU kind the reference was made on (AMD EPYC,
+torch kernels at AVX2); on any other CPU MKL's own choice rounds differently
+(docs/NUMERICS.md) and the test is skipped. Two runs were checked this way by hand
+(Continuum DQN seed 1, Sub Hunt Two-DQN seed 0: every metric row equal); this keeps the
+cheaper one checked.
 """
 
 from __future__ import annotations
@@ -49,8 +50,9 @@ def test_paper_db_continuum_dqn_seed_1_retrains_bit_for_bit(tmp_path, paper_toml
     if not _reference_cpu():
         pytest.skip("not the reference's CPU kind (AMD EPYC, AVX2): MKL's own kernels differ")
     db = tmp_path / "check.db"
-    env = {**os.environ, "MKL_CBWR": "AUTO", "PYTHONPATH": str(REPO)}
-    cmd = [sys.executable, "-m", "safecli.cli", "run", "--preset", "paper", "--env"]
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    cmd = [sys.executable, "-m", "safecli.cli", "run", "--numerics", "fast", "--preset", "paper"]
+    cmd += ["--env"]
     cmd += ["continuum", "--algo", "dqn", "--seed", "1", "--config", str(paper_toml)]
     cmd += ["--db", f"sqlite:///{db}", "-q"]
     done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True)

@@ -23,18 +23,25 @@ def _git(*args: str) -> str | None:
     return out.stdout.strip() if out.returncode == 0 else None
 
 
-@functools.cache
 def collect() -> dict:
+    from safecli import numerics
+
+    fixed = _fixed()
+    # Flat strings beside the package versions: what decides the CPU's rounding. Read on
+    # every call, not cached: the numerics mode is applied when a process starts training.
+    versions = {**fixed["versions"], **numerics.provenance()}
+    return {**fixed, "versions": versions}
+
+
+@functools.cache
+def _fixed() -> dict:
+    """What cannot change while the process runs: versions, commit, host (read once)."""
     versions = {"python": platform.python_version()}
     for name in PACKAGES:
         try:
             versions[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             versions[name] = None
-    from safecli import numerics
-
-    # Flat strings beside the package versions: what decides the CPU's rounding.
-    versions.update(numerics.provenance())
     commit = _git("rev-parse", "HEAD")
     status = _git("status", "--porcelain", "--untracked-files=no")
     return {

@@ -21,6 +21,7 @@ from pathlib import Path
 import torch
 from sqlalchemy.exc import SQLAlchemyError
 
+from safecli import numerics
 from safecli.agents.loop import Checkpoint
 from safecli.algorithms import get_algorithm
 from safecli.config import RunSpec
@@ -89,6 +90,8 @@ def _describe(e: BaseException) -> str:
 
 def _run_job(job: Job) -> JobOutcome:
     torch.set_num_threads(1)  # one core per job: parallelism comes from --jobs
+    if numerics.applied() is None:  # a caller that chose no mode gets the default's
+        numerics.apply()
     t0 = time.time()
     spec = job.spec
     engine = make_engine(job.db_url)
@@ -116,6 +119,7 @@ def _run_job(job: Job) -> JobOutcome:
         engine.dispose()
         return outcome
     ids = [run_ids[s] for s in seeds]
+    store.record_provenance(engine, ids, prov)
     beat = _Heartbeat(engine, {i: 0 for i in ids}, owner)
     beat.start()
     try:
@@ -214,6 +218,7 @@ def _train_and_record(
     if not ckpt_file.exists() and (legacy := legacy_file(ckpt_file, job.results_dir)):
         resume_file = legacy  # interrupted under an older safecli's layout: resume from there
     state = checkpoints.load(resume_file)
+    numerics.check_resume(state, resume_file)  # a run's numbers come from one mode
     resumed = checkpoints.load_into(trainer, state, resume_file)
     if resumed is None:
         trainer = new_trainer()  # a half-loaded trainer is not a fresh one
@@ -255,7 +260,7 @@ def _train_and_record(
             for row, mask_step in zip(train_rows, best_mask.restore(ck.step), strict=True):
                 row["extra_json"] = json.dumps({"stage2_mask_from_step": mask_step})
         store.upsert_metrics(engine, rows)
-        full_state = {"trainer": ck.state()}
+        full_state = {"trainer": ck.state(), "numerics": numerics.applied()}
         if best is not None:
             full_state["best"] = best.state_dict()
         if best_mask is not None:

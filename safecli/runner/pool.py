@@ -24,6 +24,7 @@ from multiprocessing.connection import wait
 
 from sqlalchemy import Engine
 
+from safecli import numerics
 from safecli.runner.job import Job, JobOutcome, run_job
 from safecli.runner.job_queue import JobQueue
 
@@ -48,6 +49,7 @@ def die_with_parent() -> None:
 
 def _worker(job: Job, conn) -> None:
     die_with_parent()
+    numerics.apply()  # the parent's mode, from the environment it set (spawned: fresh MKL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # → KeyboardInterrupt
     try:

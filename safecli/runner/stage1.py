@@ -12,6 +12,7 @@ import hashlib
 import json
 from pathlib import Path
 
+from safecli import numerics
 from safecli.agents.behaviour import needs_scout
 from safecli.config import RunSpec, relevant_algo_settings, train_identity
 from safecli.runner import checkpoints
@@ -44,7 +45,11 @@ def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
 
 
 def stage1_path(results_dir: str, spec: RunSpec, seeds: list[int]) -> Path:
-    return Path(results_dir) / "stage1" / f"{stage1_key(spec, seeds)}.pt"
+    """One file per numerics mode: a stage 2 continues the stage 1 of its own mode (the
+    reproducible mode keeps the plain name, which stage-1 files had before the modes)."""
+    mode = numerics.applied() or numerics.resolve()
+    suffix = "" if mode == "reproducible" else f"-{mode}"
+    return Path(results_dir) / "stage1" / f"{stage1_key(spec, seeds)}{suffix}.pt"
 
 
 def save(path: Path, state: dict, engine, ids: list[int]) -> None:

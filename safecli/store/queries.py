@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
+
 import pandas as pd
 from sqlalchemy import Engine, select
 
+from safecli import numerics
 from safecli.store.runs import is_interrupted, utcnow
 from safecli.store.schema import Metric, Run
 
@@ -46,6 +49,9 @@ def runs_frame(engine: Engine, *, with_config: bool = False) -> pd.DataFrame:
         return "interrupted" if is_interrupted(run, now) else row.status
 
     df["status"] = [shown_status(r) for r in df.itertuples()]
+    df["numerics"] = [
+        numerics.mode_of(json.loads(v)) if isinstance(v, str) else None for v in df["versions_json"]
+    ]
     return df
 
 

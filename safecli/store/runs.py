@@ -154,6 +154,21 @@ def claim_runs(engine: Engine, run_ids: Iterable[int], owner: str | None = None)
     return claimed
 
 
+@retrying
+def record_provenance(engine: Engine, run_ids: Iterable[int], provenance: dict[str, Any]) -> None:
+    """Record who trains the runs among ``run_ids`` that start from step 0 now (a run
+    registered earlier, by another command, keeps no provenance of a process that never
+    trained it); runs with progress keep what their first training recorded."""
+    values = dict(
+        git_commit=provenance.get("git_commit"),
+        git_dirty=provenance.get("git_dirty"),
+        versions_json=json.dumps(provenance.get("versions", {}), sort_keys=True),
+        host=provenance.get("host"),
+    )
+    with Session(engine) as s, s.begin():
+        s.execute(update(Run).where(Run.id.in_(list(run_ids)), Run.step == 0).values(**values))
+
+
 class ClaimLost(RuntimeError):
     """Another worker took these runs over (this one's heartbeat went stale): stop."""
 
