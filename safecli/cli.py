@@ -663,7 +663,7 @@ def export(
         typer.echo(f"export: wrote {path}")
 
 
-# ---- kept work: re-evaluate, watch, manage runs, upgrade the schema (issue 15) -----------
+# ---- kept work: re-evaluate, watch, manage runs, upgrade the schema ----------------------
 # Logic lives in safecli.runner.{reevaluate,rerun,policies} and safecli.store.{manage,
 # migrations}; these commands only parse, check and print.
 RunIdArg = Annotated[int, typer.Argument(help="Run id (see `safecli runs list`).")]

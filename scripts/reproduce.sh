@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The reference reproduction (issue 9): the paper preset on every domain, the θ sweep of
+# The reference reproduction: the paper preset on every domain, the θ sweep of
 # Figure 7, then every report. Resumable: run it again after an interruption.
 #   scripts/reproduce.sh [DB_URL]     (default: sqlite:///results/paper/paper.db)
 set -euo pipefail

@@ -1,4 +1,4 @@
-"""Issue 20's baselines: Penalty DQN, Lagrangian DQN and the deploy-only shield.
+"""The benchmark's baselines: Penalty DQN, Lagrangian DQN and the deploy-only shield.
 
 Each reduces to DQN exactly at its neutral setting (penalty 0, budget 1, θ = 0), trains a
 seed in a batch exactly as alone, and its update matches an autograd reference."""

@@ -1,5 +1,5 @@
 """Numbers unchanged bit for bit: small runs of every algorithm × domain against a fixture
-recorded on the code before the restructuring of issue 18 (tests/fixtures/bitwise.py)."""
+recorded on earlier code (tests/fixtures/bitwise.py)."""
 
 from __future__ import annotations
 

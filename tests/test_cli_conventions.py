@@ -1,4 +1,4 @@
-"""The CLI's conventions (issue 17): --version, completion, SAFECLI_DB, --json on run /
+"""The CLI's conventions: --version, completion, SAFECLI_DB, --json on run /
 dry run / report with notes on stderr, one option set for run and sweep-theta, --theta
 comma lists, --set overrides in the run identity, pydantic config errors all at once,
 the published schema, terminal width, Table 1 in a terminal, VI progress."""

@@ -1,4 +1,4 @@
-"""Issue 15 through the CLI: reports never spoil tracked files, failed runs never hide
+"""Kept work through the CLI: reports never spoil tracked files, failed runs never hide
 finished ones, finished runs can be re-evaluated, watched, retried and removed, and a
 dry run or a quick preset is what it says."""
 

@@ -1,4 +1,4 @@
-"""Kept policies of issue 20's methods: Lagrangian DQN keeps its cost critic and λ (its
+"""Kept policies of the benchmark's methods: Lagrangian DQN keeps its cost critic and λ (its
 policy is greedy on ``Q_r − λ·Q_c``), a dueling head keeps its ``[V, A]`` layout, and the
 deploy shield keeps its P_safe. Each loaded file acts exactly as the trainer's deployed
 policy on the final evaluation's stream."""

@@ -4,8 +4,8 @@ paper.db (commit 3769aa6) was made on an AMD EPYC before safecli pinned
 ``MKL_CBWR=COMPATIBLE``, i.e. under MKL's own per-CPU kernel choice. So this check sets
 ``MKL_CBWR=AUTO`` and runs only on the CPU kind the reference was made on (AMD EPYC, torch
 kernels at AVX2); on any other CPU MKL's own choice rounds differently (docs/NUMERICS.md)
-and the test is skipped. Session 13 checked two runs this way by hand (Continuum DQN seed
-1, Sub Hunt Two-DQN seed 0: every metric row equal); this keeps the cheaper one checked.
+and the test is skipped. Two runs were checked this way by hand (Continuum DQN seed 1,
+Sub Hunt Two-DQN seed 0: every metric row equal); this keeps the cheaper one checked.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 13's P_safe switches: stage-1 behaviour, the "within the horizon" semantics,
+"""The P_safe switches: stage-1 behaviour, the "within the horizon" semantics,
 double-Q targets, the relative mask rule, and per-domain algorithm knobs of a preset.
 
 Each default must leave the paper preset's runs (and their hashes) as they were; each

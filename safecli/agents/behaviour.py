@@ -4,7 +4,7 @@ The paper says stage 1 acts "ε-greedily" and leaves open greedy with respect to
 Greedy on P_safe itself (``"greedy-p"``, today's default) collapses on Urban Driving: once
 γ_safe reaches 1, standing still for ever is a fixed point of the undiscounted safety MDP
 (time-limit cuts are bootstrapped), every later episode is a timeout, and the states
-where P_safe must discriminate are never visited again (shared/audits/fidelity-urban.md).
+where P_safe must discriminate are never visited again (docs/DESIGN_NOTES.md, Urban Driving).
 The alternatives keep driving while still avoiding what the current mask forbids:
 
 - ``"allowed-progress"``: the domain's most progressive action among those the current

@@ -15,8 +15,8 @@ behaviour's own next ``m - 1`` actions, not the greedy ones. For P_safe (``safet
 that errs low, since no behaviour reaches the goal more safely than the safest policy: a
 pessimistic mask, the direction in which the VI mask's noisier model errs too. The learned
 P_safe is then no longer Theorem 1's fixed point but that of "behave for m − 1 steps, then
-act greedily on P_safe" (issue 13, session 9: it is what brought Urban's Joint-DQN and
-Navigation's Two-DQN below DQN; docs/issue13/README.md).
+act greedily on P_safe" (it is what brought Urban's Joint-DQN and Navigation's Two-DQN
+below DQN in the design of the ``strong`` preset; docs/DESIGN_NOTES.md).
 """
 
 from __future__ import annotations

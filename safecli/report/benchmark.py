@@ -1,5 +1,5 @@
 """``safecli report benchmark``: every method and every swept knob value, per domain and
-across domains (issue 20).
+across domains.
 
 A *variant* is one configuration of one algorithm in one domain (a config hash: a sweep's
 values, a θ); its label names what sets it apart from the algorithm's other variants.

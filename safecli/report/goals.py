@@ -1,4 +1,4 @@
-"""``safecli report goals``: the learned-mask goals of issue 13, decided from any database.
+"""``safecli report goals``: the learned-mask goals, decided from any database.
 
 Every preset in the database is judged against the same goals (so ``paper`` and ``strong``
 can be read side by side). A goal is a conjunction of checks; each check is a one-sided
@@ -254,7 +254,7 @@ def _fmt(v, ci=None, digits=3) -> str:
 def to_markdown(df: pd.DataFrame) -> str:
     if df.empty:
         return "Goals: no finished runs in this database yet."
-    lines = ["### Issue 13's goals, per preset\n"]
+    lines = ["### The learned-mask goals, per preset\n"]
     s = summary(df)
     lines += [
         f"| preset | domain | goal | deployed | all seeds | held-out seeds (≥ {HELD_OUT_FROM}) |",

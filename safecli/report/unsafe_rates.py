@@ -1,4 +1,4 @@
-"""Per-seed unsafe rates, the paired values claims 1, 2, 5 and issue 13's goals compare.
+"""Per-seed unsafe rates, the paired values claims 1, 2, 5 and the learned-mask goals compare.
 
 A seed's rate is 100 × its unsafe episodes over its episodes that did not start terminal,
 summed over the rows given (a start already inside a terminal state decides nothing).

@@ -41,7 +41,7 @@ def measured_rates(engine) -> dict[str, tuple[float, int]]:
 
 
 # Seconds of a value-iteration solve on the reference machine (Sub Hunt 8.5 s and
-# Continuum World 4.4 s as recorded in their caches; Urban 117 s, docs/STRONG_URBAN.md),
+# Continuum World 4.4 s as recorded in their caches; Urban 117 s measured under load),
 # added once per domain whose VI-DQN jobs need a mask that is not cached yet.
 VI_SOLVE_SECONDS = {"subhunt": 10.0, "continuum": 5.0, "urban": 120.0}
 
