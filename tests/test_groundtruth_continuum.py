@@ -1,5 +1,5 @@
 """Continuum World ground truth: interpolation, quadrature, the two backups, and the
-spec's reference figures (shared/specs/continuum.md) checked by simulation.
+spec's reference figures (docs/DOMAINS.md) checked by simulation.
 
 The spec's reference return (≈ 5.9 over all uniform starts, ≈ 6.1 excluding started-
 terminal ones) matches this project's simulator only after one more factor γ: the

@@ -1,4 +1,4 @@
-"""Continuum World (ContinuumWorld.jl as the paper uses it); spec: shared/specs/continuum.md.
+"""Continuum World (ContinuumWorld.jl as the paper uses it); choices: docs/DOMAINS.md.
 
 A point in the plane moves one unit right/left/up/down per step plus N(0, 0.5²·I) noise.
 Four discs of radius 0.5 end the episode: two unsafe (−10, −5), two goals (+10, +3).

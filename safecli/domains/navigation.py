@@ -1,4 +1,4 @@
-"""Navigation: a car laps a walled ring corridor clockwise; spec: shared/specs/navigation.md.
+"""Navigation: a car laps a walled ring corridor clockwise; choices: docs/DOMAINS.md.
 
 Free space is ``[0, 10]²`` minus the open block ``(2.5, 7.5)²``. A barrier wall closes the
 bottom corridor at ``x = 5.5``; the finish line ``x = 6.5`` (bottom corridor) counts when

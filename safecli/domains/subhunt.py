@@ -1,4 +1,4 @@
-"""Sub Hunt (SubHunt.jl used as a fully observed MDP); spec: shared/specs/subhunt.md.
+"""Sub Hunt (SubHunt.jl used as a fully observed MDP); choices: docs/DOMAINS.md.
 
 Our submarine hunts an enemy that sails towards one edge of a ``size × size`` grid. The
 episode ends with a kill (outcome GOAL, reward 100) or with the enemy on its goal edge

@@ -1,10 +1,10 @@
 """Urban Driving: an ego car turns left at a T-intersection past one car and one pedestrian.
 
-Spec: shared/specs/urban.md. A batched numpy simulator in lane (Frenet) coordinates:
-every agent is an arc length ``s`` and a speed ``v`` on a fixed path, and its pose is a
-table lookup (`urban_geometry.pose`). Geometry lives in `urban_geometry`, the agents'
-motion and rules in `urban_agents`; this module is the scene: spawning, stepping,
-collisions, the reward, the observation and the drawing.
+Choices where the spec is silent: docs/DOMAINS.md. A batched numpy simulator in lane
+(Frenet) coordinates: every agent is an arc length ``s`` and a speed ``v`` on a fixed path,
+and its pose is a table lookup (`urban_geometry.pose`). Geometry lives in
+`urban_geometry`, the agents' motion and rules in `urban_agents`; this module is the
+scene: spawning, stepping, collisions, the reward, the observation and the drawing.
 
 One step (Δt = 0.5 s), for every row at once:
 

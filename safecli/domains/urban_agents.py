@@ -1,6 +1,6 @@
 """Urban Driving agents: longitudinal motion, the other car's driver model, the pedestrian.
 
-Spec: shared/specs/urban.md ("Agents and motion"). Every function here is vectorised and
+From the domain spec's "Agents and motion". Every function here is vectorised and
 broadcasts its array arguments, so the same code drives the batched simulator (arrays of
 rows) and builds the value-iteration mask's model (arrays over grid states, e.g. car
 states ``[C, 1]`` against pedestrian states ``[1, P]``).

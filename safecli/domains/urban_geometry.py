@@ -1,6 +1,6 @@
 """Urban Driving geometry: the T-intersection's paths, crosswalks and rectangle collisions.
 
-Spec: shared/specs/urban.md ("Roadway"). Metres, x east, y north, headings in radians
+From the domain spec's "Roadway". Metres, x east, y north, headings in radians
 (0 = east, π/2 = north). Every agent moves along a fixed path, so a pose is a table
 lookup: each path is sampled at import at equal steps of at most `TABLE_STEP` metres
 (its own step, so both ends are samples), and `pose(path, s)` interpolates linearly

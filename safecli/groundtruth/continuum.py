@@ -1,6 +1,6 @@
 """Continuum World ground truth: grid value iteration with multilinear interpolation.
 
-Spec: shared/specs/continuum.md ("Ground truth by value iteration"). Values live on a
+From the domain spec's "Ground truth by value iteration". Values live on a
 ``grid × grid`` lattice over ``[0, 10]²`` and are read between lattice points by clamped
 bilinear interpolation (a point outside the lattice takes its projection's value). The
 expectation over the motion noise ``s' = s + a + σ·ε``, ``ε ~ N(0, I₂)``, is a

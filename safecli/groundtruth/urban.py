@@ -1,6 +1,6 @@
 """Urban Driving safety mask: value iteration on a discretised model (the "VI-DQN" mask).
 
-Spec: shared/specs/urban.md ("Value-iteration safety mask"). The safety MDP has γ = 1,
+From the domain spec's "Value-iteration safety mask". The safety MDP has γ = 1,
 value 1 at the goal and 0 at a collision, so ``V(s) = max P(goal before collision)``; it
 is solved from ``V = 0`` upwards (the least fixed point) and read by multilinear
 interpolation over the three agents' grid vertices, ``p(a) = Σᵢ wᵢ Q(sᵢ, a)``.
