@@ -334,14 +334,15 @@ def test_a_cell_shows_only_its_newest_configuration():
 
 
 def test_dry_run_rates_come_from_the_database_when_it_has_runs(engine, empty_db):
-    from safecli.runner.estimate import DEFAULT_STEPS_PER_SECOND, measured_rates
+    """Every finished job recorded where its time went; the estimator reads them back,
+    one row per job (dqn, vi-dqn ×2 θ, two-dqn ×2 θ: one job each)."""
+    from safecli.runner.estimate import Rates
     from safecli.store.engine import make_engine
 
-    rates = measured_rates(engine)
-    assert set(rates) == {"continuum"}
-    rate, n_jobs = rates["continuum"]
-    assert rate > 0 and n_jobs == 5  # dqn, vi-dqn ×2 θ, two-dqn ×2 θ: one job each
+    jobs = Rates.measured(engine).jobs
+    assert len(jobs) == 5 and set(jobs["env"]) == {"continuum"}
+    assert (jobs["train_seconds"] > 0).all() and (jobs["eval_seconds"] > 0).all()
+    assert (jobs["train_seconds"] + jobs["eval_seconds"] <= jobs["wall_seconds"]).all()
     empty = make_engine(empty_db, create=False)
-    assert measured_rates(empty) == {}
+    assert Rates.measured(empty).jobs.empty
     empty.dispose()
-    assert DEFAULT_STEPS_PER_SECOND["continuum"] > 0

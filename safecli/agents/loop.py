@@ -12,6 +12,7 @@ Learners know no database: at every checkpoint they hand a `Checkpoint` to a cal
 
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -25,6 +26,7 @@ from safecli.agents.prioritized import make_replay
 from safecli.agents.safety_learner import remaining_horizon, with_time
 from safecli.agents.schedules import linear
 from safecli.config import AlgoSettings, TrainSettings
+from safecli.core import timing
 from safecli.core.seeding import restore_rng_states, rng_states, training_generators
 from safecli.domains.base import GOAL, OUTCOME_NAMES, STARTED_TERMINAL, DomainSpec, RowRNG
 
@@ -292,6 +294,14 @@ class SeedBatchTrainer(ABC):
         stages = self.stages()  # fixed for the run: not rebuilt every step
         total = sum(s.steps for s in stages)
         every = self.hp.checkpoint_every
+        t0, first_step, self._callback_seconds = time.perf_counter(), self.global_step, 0.0
+        try:
+            self._loop(stages, total, every, on_checkpoint)
+        finally:  # the loop's own time, without its checkpoints' evaluations and writes
+            timing.TOTALS.train_seconds += time.perf_counter() - t0 - self._callback_seconds
+            timing.TOTALS.train_steps += self.global_step - first_step
+
+    def _loop(self, stages: list[Stage], total: int, every: int, on_checkpoint) -> None:
         while self.global_step < total:
             stage, step = self._stage_at(stages, self.global_step)
             if step == 0:
@@ -349,8 +359,15 @@ class SeedBatchTrainer(ABC):
             self.ep_return[i], self.ep_discount[i], self.ep_length[i] = 0.0, 1.0, 0
 
     def _checkpoint(self, on_checkpoint, stage: Stage, is_last: bool) -> None:
+        t0 = time.perf_counter()
         rollout = [log.summary() for log in self.logs]
         self.logs = [EpisodeLog() for _ in range(self.n)]
+        try:
+            self._call_back(on_checkpoint, stage, is_last, rollout)
+        finally:
+            self._callback_seconds += time.perf_counter() - t0
+
+    def _call_back(self, on_checkpoint, stage: Stage, is_last: bool, rollout) -> None:
         on_checkpoint(
             Checkpoint(
                 step=self.global_step,

@@ -1,48 +1,61 @@
 """``safecli run --dry-run``: what would run, and a projected wall time.
 
-The rate of a domain comes from the database itself when it can: every finished run
-records its job's wall time (training, checkpoint evaluations and the final evaluation),
-and a job trains its seeds together, so a job's aggregate rate is the steps of its runs
-over that wall time; a domain's rate is the median over its jobs. Domains with no
-finished run yet fall back to fixed rates measured on the reference machine.
+A job's time is modelled as its parts, each learned from this machine's finished jobs
+(every job stores where its time went, safecli.core.timing) and falling back to the
+reference machine's figures where none has run here:
+
+* a fixed cost per job (process start, building the trainer, loading a model, database
+  and checkpoint writes), by domain and algorithm;
+* training: env steps × seconds per step of a stack of that many seeds, by domain,
+  algorithm and network width (a stack of n seeds costs ``(c + n) / (c + m)`` of one of
+  m seeds: a step's Python and small GEMMs are shared, the arithmetic is not);
+* evaluation: per batched evaluation, its simulator steps (about the longest episode) and
+  its episode steps, each at a per-domain rate fitted from both small checkpoint
+  evaluations and large final ones;
+* value iteration, once per domain whose model is not cached yet.
+
+Two-DQN's stage 1 is shared by every θ of a sweep: it is charged to the first job that
+trains it and to no other (nor to any when its file already exists).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+import numpy as np
+
 from safecli.runner.job import Job
-from safecli.store.queries import runs_frame
+from safecli.store.queries import job_timings
 from safecli.store.runs import finished_seeds
-from safecli.store.schema import FINISHED
 
-# Aggregate env-steps/s of one seed-batched job (5 seeds, paper preset) on one core of
-# the reference machine (2-core x86, CPU torch), training plus evaluations, by domain.
-DEFAULT_STEPS_PER_SECOND = {
-    "subhunt": 1500.0,
-    "continuum": 1500.0,
-    "navigation": 1100.0,
-    "urban": 900.0,
-    "highway": 20.0,
+# The reference machine (2-core Intel Xeon @ 2.60 GHz, fast numerics, one thread per job),
+# measured with `safecli run --preset quick` and `--preset paper` jobs; see
+# benchmarks/reproduction_time.py. Seconds per env step of a 5-seed stack of 64×64 DQNs.
+REFERENCE_STEP_SECONDS = {
+    "subhunt": 1.6e-3,
+    "continuum": 1.1e-3,
+    "navigation": 1.3e-3,
+    "urban": 1.9e-3,
+    "highway": 0.25,
 }
-FALLBACK_STEPS_PER_SECOND = 500.0  # a domain neither measured nor listed above
-
-
-def measured_rates(engine) -> dict[str, tuple[float, int]]:
-    """Per domain: (median aggregate env-steps/s over finished jobs, number of jobs)."""
-    df = None if engine is None else runs_frame(engine)
-    if df is None or df.empty:
-        return {}
-    df = df[(df["status"] == FINISHED) & (df["wall_seconds"] > 0)]
-    # Seeds of one configuration share a job (and its wall time).
-    jobs = df.groupby(["env", "config_hash"]).agg(
-        steps=("total_steps", "sum"), wall=("wall_seconds", "max")
-    )
-    rates = (jobs["steps"] / jobs["wall"]).groupby(level="env")
-    return {env: (float(r.median()), int(r.size)) for env, r in rates}
-
-
-# Seconds of a value-iteration solve on the reference machine (Sub Hunt 8.5 s and
-# Continuum World 4.4 s as recorded in their caches; Urban 117 s measured under load),
-# added once per domain whose VI-DQN jobs need a mask that is not cached yet.
+FALLBACK_STEP_SECONDS = 2e-3  # a domain neither measured nor listed above
+REFERENCE_SEEDS = 5
+STACK_CONSTANT = 4.0  # c in (c + n) / (c + m): how much of a step all seeds share
+# A step of these costs about this many DQN steps (two learners, a model lookup, …).
+ALGO_STEP_FACTOR = {"joint-dqn": 1.7, "vi-dqn": 1.2, "lagrangian-dqn": 1.1}
+# Per batched evaluation: seconds per simulator step, and per episode step.
+REFERENCE_EVAL = {"loop_step": 2.5e-4, "episode_step": 2.0e-6}
+# Simulator steps of one evaluation (its longest episode) and a mean episode's steps.
+REFERENCE_EPISODE_STEPS = {
+    "subhunt": (60.0, 25.0),
+    "continuum": (120.0, 30.0),
+    "navigation": (100.0, 40.0),
+    "urban": (400.0, 120.0),
+    "highway": (40.0, 20.0),
+}
+REFERENCE_FIXED_SECONDS = 3.0  # per job: start-up, trainer, writes
+# Seconds of a value-iteration solve on the reference machine, added once per domain whose
+# VI-DQN jobs need a mask that is not cached yet.
 VI_SOLVE_SECONDS = {"subhunt": 10.0, "continuum": 5.0, "urban": 120.0}
 
 
@@ -55,25 +68,149 @@ def needs_vi(algo: str) -> bool:
     return bool(spec and spec.needs_model)
 
 
+def _stack(n: int) -> float:
+    return STACK_CONSTANT + n
+
+
+@dataclass
+class Rates:
+    """What this machine's finished jobs say, by domain (and algorithm, width)."""
+
+    jobs: object  # pandas DataFrame of job_timings, possibly empty
+
+    @classmethod
+    def measured(cls, engine) -> Rates:
+        import pandas as pd
+
+        df = pd.DataFrame() if engine is None else job_timings(engine)
+        if not df.empty:
+            df = df[(df["wall_seconds"] > 0) & (df["seeds"] > 0)].copy()
+            df["fixed"] = (df["wall_seconds"] - df["train_seconds"] - df["eval_seconds"]).clip(0)
+        return cls(df)
+
+    def _of(self, **match):
+        df = self.jobs
+        if getattr(df, "empty", True):
+            return df
+        for k, v in match.items():
+            df = df[df[k].map(lambda x, v=v: x == v)]
+        return df
+
+    def step_seconds(self, env: str, algo: str, hidden: tuple, batch: int, n: int):
+        """(seconds per env step of an n-seed stack, where the figure comes from)."""
+        for match, what in (
+            ({"env": env, "algo": algo, "hidden": hidden, "batch_size": batch}, "measured"),
+            ({"env": env, "algo": algo}, "measured at another width"),
+        ):
+            df = self._of(**match)
+            df = df[df["train_steps"] > 0] if len(df) else df
+            if len(df):
+                per_job = df["train_seconds"] / df["train_steps"] / df["seeds"].map(_stack)
+                return float(per_job.median()) * _stack(n), f"{what} over {len(df)} job(s)"
+        reference = REFERENCE_STEP_SECONDS.get(env, FALLBACK_STEP_SECONDS)
+        factor = ALGO_STEP_FACTOR.get(algo, 1.0)
+        return reference * factor * _stack(n) / _stack(REFERENCE_SEEDS), "reference machine"
+
+    def fixed_seconds(self, env: str, algo: str) -> float:
+        for match in ({"env": env, "algo": algo}, {"env": env}):
+            df = self._of(**match)
+            if len(df):
+                return float(df["fixed"].median())
+        return REFERENCE_FIXED_SECONDS
+
+    def eval_rates(self, env: str) -> tuple[float, float]:
+        """(seconds per simulator step, per episode step) of a batched evaluation: the
+        least-squares fit over this domain's jobs where they pin both down, else the
+        reference's ratio scaled to what was measured."""
+        df = self._of(env=env)
+        df = df[df["eval_calls"] > 0] if len(df) else df
+        ref = (REFERENCE_EVAL["loop_step"], REFERENCE_EVAL["episode_step"])
+        if not len(df):
+            return ref
+        x = df[["eval_loop_steps", "eval_episode_steps"]].to_numpy(float)
+        y = df["eval_seconds"].to_numpy(float)
+        if len(df) >= 2 and np.linalg.matrix_rank(x / x.max(axis=0)) == 2:
+            coef, *_ = np.linalg.lstsq(x, y, rcond=None)
+            if (coef > 0).all():
+                return float(coef[0]), float(coef[1])
+        scale = float(y.sum() / (x @ np.array(ref)).sum())  # one size measured: keep the ratio
+        return ref[0] * scale, ref[1] * scale
+
+    def episode_steps(self, env: str) -> tuple[float, float]:
+        """(simulator steps of one evaluation, steps of a mean episode) in this domain."""
+        df = self._of(env=env)
+        df = df[df["eval_calls"] > 0] if len(df) else df
+        if len(df) and "eval_episodes" in df and (df["eval_episodes"] > 0).all():
+            loop = float((df["eval_loop_steps"] / df["eval_calls"]).median())
+            mean = float((df["eval_episode_steps"] / df["eval_episodes"]).median())
+            return loop, mean
+        return REFERENCE_EPISODE_STEPS.get(env, (100.0, 40.0))
+
+
+def _final_evaluations(spec) -> int:
+    """Final evaluations per seed: the last iterate, the best checkpoint, and each again
+    under the deploy rule where the preset sets one."""
+    per_network = 1 + int(bool(getattr(spec.algo_settings, "deploy_rule", "")))
+    return per_network * (1 + int(bool(spec.train.deploy_best)))
+
+
+def _shared_stage1(job: Job) -> tuple[str | None, int]:
+    """(the file of the stage 1 this job shares, its env steps), or (None, 0)."""
+    from safecli.algorithms import get_algorithm
+
+    if not get_algorithm(job.spec.algo).shares_stage1:
+        return None, 0
+    from safecli.config import stage1_budget
+    from safecli.runner import stage1
+
+    path = stage1.stage1_path(job.results_dir, job.spec, list(job.seeds))
+    return str(path), stage1_budget(job.spec.train, job.spec.algo_settings)
+
+
+def job_seconds(job: Job, todo: list[int], rates: Rates, stage1_paid: set[str]):
+    """(projected seconds of ``todo``'s seeds of the job, its env steps, the step rate's
+    source). Marks a shared stage 1 it pays for in ``stage1_paid``."""
+    from pathlib import Path
+
+    spec, n = job.spec, len(todo)
+    if not n:
+        return 0.0, 0, None
+    steps = spec.total_steps
+    shared, stage1_steps = _shared_stage1(job)
+    if shared is not None and (shared in stage1_paid or Path(shared).exists()):
+        steps -= stage1_steps  # trained once, by the job that paid for it
+    elif shared is not None:
+        stage1_paid.add(shared)
+    train = spec.train
+    per_step, source = rates.step_seconds(
+        spec.env, spec.algo, tuple(train.hidden), train.batch_size, n
+    )
+    checkpoints = max(1, spec.total_steps // max(1, train.checkpoint_every))
+    finals = _final_evaluations(spec)
+    calls = n * (checkpoints + finals)
+    episodes = n * (checkpoints * train.eval_episodes + finals * train.final_episodes)
+    loop_steps, mean_steps = rates.episode_steps(spec.env)
+    per_loop, per_episode_step = rates.eval_rates(spec.env)
+    evaluation = calls * loop_steps * per_loop + episodes * mean_steps * per_episode_step
+    fixed = rates.fixed_seconds(spec.env, spec.algo)
+    return fixed + steps * per_step + evaluation, steps * n, source
+
+
 def plan(jobs: list[Job], engine, workers: int = 1) -> dict:
     """The plan as data (``--dry-run --json``): per job the seeds to run, their env steps
     and projected seconds; the value-iteration solves still to do; totals; the rates used.
     ``engine`` None: no database yet, so every run is still to do."""
     from safecli.groundtruth import is_solved
 
-    measured = measured_rates(engine)
-    rows, sources, solves = [], {}, {}
+    rates = Rates.measured(engine)
+    rows, sources, solves, stage1_paid = [], {}, {}, set()
     for job in jobs:
         env = job.spec.env
         done = set() if engine is None else finished_seeds(engine, job.spec.config_hash)
         todo = [s for s in job.seeds if s not in done]
-        steps = job.spec.total_steps * len(todo)
-        if env in measured:
-            rate, n_jobs = measured[env]
-            sources[env] = f"{env}: {rate:.0f} steps/s measured over {n_jobs} job(s) here"
-        else:
-            rate = DEFAULT_STEPS_PER_SECOND.get(env, FALLBACK_STEPS_PER_SECOND)
-            sources[env] = f"{env}: {rate:.0f} steps/s, the reference machine's (none run here)"
+        seconds, steps, source = job_seconds(job, todo, rates, stage1_paid)
+        if source is not None:
+            sources[f"{env}/{job.spec.algo}"] = f"{env}/{job.spec.algo}: step rate {source}"
         needs_solve = todo and needs_vi(job.spec.algo) and env not in solves
         if needs_solve and not is_solved(env, job.results_dir):
             solves[env] = VI_SOLVE_SECONDS.get(env, 60.0)
@@ -88,14 +225,13 @@ def plan(jobs: list[Job], engine, workers: int = 1) -> dict:
                 "seeds": list(job.seeds),
                 "seeds_to_run": todo,
                 "env_steps": steps,
-                "seconds": steps / rate,
+                "seconds": seconds,
             }
         )
     # Solves run first, one after another, in the command's own process.
     solve_total = sum(solves.values())
     total = solve_total + sum(r["seconds"] for r in rows)
-    longest = max((r["seconds"] for r in rows), default=0.0)
-    parallel = solve_total + max(sum(r["seconds"] for r in rows) / workers, longest)
+    parallel = solve_total + _parallel_seconds([r["seconds"] for r in rows], workers)
     return {
         "jobs": rows,
         "vi_solves": [{"env": e, "seconds": t} for e, t in solves.items()],
@@ -105,6 +241,15 @@ def plan(jobs: list[Job], engine, workers: int = 1) -> dict:
         "seconds_parallel": parallel if workers > 1 else total,
         "rates": list(sources.values()),
     }
+
+
+def _parallel_seconds(seconds: list[float], workers: int) -> float:
+    """The pool's makespan: each job goes to the worker that frees up first, in plan order
+    (as `runner.pool` hands them out)."""
+    free = [0.0] * max(1, workers)
+    for s in seconds:
+        free[free.index(min(free))] += s
+    return max(free)
 
 
 def describe_plan(jobs: list[Job], engine, workers: int = 1) -> str:
@@ -122,5 +267,5 @@ def describe_plan(jobs: list[Job], engine, workers: int = 1) -> str:
     lines.append(f"projected: ~{p['seconds_one_core'] / 60:.1f} min on one core")
     if workers > 1:  # a job uses one core: the longest job bounds the parallel time
         lines.append(f"  with {workers} jobs in parallel: ~{p['seconds_parallel'] / 60:.1f} min")
-    lines.extend(f"  rate {text}" for text in p["rates"])
+    lines.extend(f"  {text}" for text in p["rates"])
     return "\n".join(lines)

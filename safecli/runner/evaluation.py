@@ -6,11 +6,13 @@ Finished rows leave the batch at once (`BatchedSim.take`), so long tails cost li
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import numpy as np
 
 from safecli.agents.loop import summarise_episodes
+from safecli.core import timing
 from safecli.domains.base import DomainSpec, RowRNG
 
 Policy = Callable[[np.ndarray, dict], tuple[np.ndarray, dict]]
@@ -32,6 +34,7 @@ def evaluate(
     state (a risk budget, `runner.policies.Deployment`) also has ``begin(rows)``, called
     once, and ``keep(rows)``, called with the rows that stay whenever episodes end.
     """
+    t0 = time.perf_counter()
     sim = domain.make_sim(episodes, evaluation=True, **(options or {}))
     rng = RowRNG(np.random.default_rng(seed), episodes)
     sim.reset(rng)
@@ -43,7 +46,9 @@ def evaluate(
     mask_steps = mask_fallbacks = mask_removed = 0
     if hasattr(policy, "begin"):
         policy.begin(episodes)
+    loop_steps = 0
     while len(live):
+        loop_steps += 1
         actions, info = policy(sim.observe(), sim.state)
         if "fallback" in info:
             mask_steps += len(live)
@@ -60,6 +65,11 @@ def evaluate(
             sim, rng, live = sim.take(rows), rng.take(rows), live[rows]
             if hasattr(policy, "keep"):
                 policy.keep(rows)
+    timing.TOTALS.eval_seconds += time.perf_counter() - t0
+    timing.TOTALS.eval_calls += 1
+    timing.TOTALS.eval_episodes += episodes
+    timing.TOTALS.eval_loop_steps += loop_steps
+    timing.TOTALS.eval_episode_steps += int(lengths.sum())
     return summarise_episodes(
         outcomes,
         returns,

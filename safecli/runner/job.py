@@ -25,7 +25,7 @@ from safecli import numerics
 from safecli.agents.loop import Checkpoint
 from safecli.algorithms import get_algorithm
 from safecli.config import RunSpec
-from safecli.core import provenance
+from safecli.core import provenance, timing
 from safecli.core.metrics import metric_row
 from safecli.core.seeding import Stream, stream_seed
 from safecli.core.trainer import Trainer
@@ -90,6 +90,7 @@ def _describe(e: BaseException) -> str:
 
 def _run_job(job: Job) -> JobOutcome:
     torch.set_num_threads(1)  # one core per job: parallelism comes from --jobs
+    tally = timing.snapshot()
     if numerics.applied() is None:  # a caller that chose no mode gets the default's
         numerics.apply()
     t0 = time.time()
@@ -125,7 +126,9 @@ def _run_job(job: Job) -> JobOutcome:
     try:
         _train_and_record(job, engine, seeds, ids, beat, db_file)
         db_file.check()  # never mark finished what went to a vanished file
-        store.finish_runs(engine, ids, time.time() - t0, owner)
+        wall = time.time() - t0
+        spent = {"wall_seconds": wall, "seeds": len(ids), **timing.TOTALS.since(tally)}
+        store.finish_runs(engine, ids, wall, owner, timing=spent)
     except KeyboardInterrupt:
         store.release_runs(engine, ids, owner)
         raise

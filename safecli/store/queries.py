@@ -104,3 +104,28 @@ def metrics_frame(
     query = query.order_by(Run.env, Run.algo, Run.theta, Run.seed, Metric.phase, Metric.step)
     with engine.connect() as conn:
         return pd.read_sql(query, conn)
+
+
+def job_timings(engine: Engine) -> pd.DataFrame:
+    """One row per finished job that recorded where its time went (``runs.timing_json``):
+    env, algo, config hash, the seeds it trained, its widths and evaluation sizes (from
+    the run's configuration), and the timing fields (safecli.core.timing)."""
+    query = select(
+        Run.env, Run.algo, Run.config_hash, Run.config_json, Run.timing_json
+    ).where(Run.status == "finished", Run.timing_json.is_not(None))
+    with engine.connect() as conn:
+        rows = conn.execute(query).all()
+    jobs: dict[tuple, dict] = {}
+    for env, algo, config_hash, config_json, timing_json in rows:
+        spent = json.loads(timing_json)
+        train = json.loads(config_json).get("train", {})
+        key = (config_hash, spent.get("wall_seconds"))  # the runs of one job share it
+        jobs[key] = {
+            "env": env,
+            "algo": algo,
+            "config_hash": config_hash,
+            "hidden": tuple(train.get("hidden") or ()),
+            "batch_size": train.get("batch_size"),
+            **spent,
+        }
+    return pd.DataFrame(list(jobs.values()))

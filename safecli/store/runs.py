@@ -213,10 +213,15 @@ def lost_claim_message(engine: Engine, run_ids: Iterable[int]) -> str:
 
 @retrying
 def finish_runs(
-    engine: Engine, run_ids: Iterable[int], wall_seconds: float, owner: str | None = None
+    engine: Engine,
+    run_ids: Iterable[int],
+    wall_seconds: float,
+    owner: str | None = None,
+    timing: dict[str, float] | None = None,
 ) -> None:
     """Mark runs finished; with ``owner``, only if it still holds every one of them
-    (else `ClaimLost`, and nothing changes)."""
+    (else `ClaimLost`, and nothing changes). ``timing``: where the job's time went
+    (safecli.core.timing), kept for the dry run's estimates."""
     run_ids = list(run_ids)
     now = utcnow()
     with Session(engine) as s, s.begin():
@@ -228,6 +233,7 @@ def finish_runs(
                 finished_at=now,
                 heartbeat=now,
                 wall_seconds=wall_seconds,
+                timing_json=None if timing is None else json.dumps(timing, sort_keys=True),
                 error=None,
                 step=Run.total_steps,
             )

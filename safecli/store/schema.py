@@ -25,7 +25,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 # Mirrors the Alembic revision number (safecli/store/migrations/versions/): every schema
 # change is a migration that also writes this number into schema_info, so a safecli older
 # than the database (which only knows schema_info) refuses it instead of misreading it.
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 
 # Phases of a metrics row.
 ROLLOUT = "rollout"  # the real exploration episodes finished since the previous checkpoint
@@ -80,6 +80,8 @@ class Run(Base):
     versions_json: Mapped[str | None] = mapped_column(Text, nullable=True)
     host: Mapped[str | None] = mapped_column(String(128), nullable=True)
     error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    # Where the job's time went (safecli.runner.timing), read by the dry run's estimates.
+    timing_json: Mapped[str | None] = mapped_column(Text, nullable=True)
 
 
 class Metric(Base):
