@@ -639,6 +639,97 @@ def sweep(
     raise typer.Exit(result.code)
 
 
+@app.command("tune")
+@_guard
+def tune(
+    env: Annotated[str, typer.Argument(help="Domain.")],
+    algo: Annotated[str, typer.Option("--algo", help="Algorithm to tune (one).")],
+    space: Annotated[
+        str, typer.Option("--space", help="Search space: shared, masked, or one of --space-file.")
+    ] = "shared",
+    space_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--space-file", help="TOML file of [tune.space.NAME] tables.", show_default=False
+        ),
+    ] = None,
+    trials: Annotated[
+        int, typer.Option("--trials", help="Trials (the same for every method).")
+    ] = 20,
+    seeds: Annotated[
+        str, typer.Option("--seeds", help="Design seeds, a range or list (0-4, 0,3,7); < 1000.")
+    ] = "0-4",
+    preset: PresetOption = "paper",
+    theta: Annotated[
+        float | None, typer.Option("--theta", help="θ of a masked algorithm (one).")
+    ] = None,
+    objective: Annotated[
+        str, typer.Option("--objective", help="safe-return, return or unsafe (docs/TUNING.md).")
+    ] = "safe-return",
+    max_unsafe: Annotated[
+        float, typer.Option("--max-unsafe", help="safe-return: the mean unsafe % allowed.")
+    ] = 1.0,
+    sampler_seed: Annotated[int, typer.Option("--sampler-seed", help="TPE sampler seed.")] = 0,
+    study_db: Annotated[
+        str | None,
+        typer.Option(
+            "--study-db",
+            help="Optuna storage URL (default: optuna.db in the store's results folder).",
+            show_default=False,
+        ),
+    ] = None,
+    jobs: Annotated[
+        int, typer.Option("--jobs", "-j", help="Trials proposed and trained at a time.")
+    ] = 1,
+    quiet: QuietOption = False,
+    as_json: JsonOption = False,
+    sets: SetOption = None,
+    db: DbOption = None,
+    config: ConfigOption = None,
+) -> None:
+    """Search a space of knobs on design seeds with Optuna; every trial is an ordinary run.
+    Prints the best trial as an experiments.toml fragment."""
+    from safecli.tune import fragment as frag
+    from safecli.tune.objective import OBJECTIVES
+    from safecli.tune.search import MAX_TRIALS, TuneRequest, run_tune
+    from safecli.tune.seeds import design_seeds
+    from safecli.tune.space import load_space
+    from safecli.tune.study import require_optuna
+
+    require_optuna()
+    design = design_seeds(seeds)
+    given = validation.check_training_inputs(
+        envs=[env], algos=[algo], thetas_=None if theta is None else [theta], seeds=None,
+        seed_list=design, jobs=jobs, db=db, env_option="ENV",
+    )  # fmt: skip
+    validation.count(trials, "--trials", 1, MAX_TRIALS)
+    validation.choice(objective, "--objective", OBJECTIVES)
+    if not 0.0 <= max_unsafe <= 100.0:
+        raise UsageError(f"--max-unsafe must be a percentage in [0, 100], got {max_unsafe}")
+    validation.count(sampler_seed, "--sampler-seed", 0, validation.MAX_SEED_VALUE)
+    _resolve_algos(given.algos, _resolve_envs(given.envs))
+    exp = _load_config(config, sets)
+    req = TuneRequest(
+        env=env, algo=algo, space=load_space(space, space_file), trials=trials, seeds=design,
+        preset=preset, objective=objective, max_unsafe=max_unsafe,
+        theta=given.thetas[0] if given.thetas else None, sampler_seed=sampler_seed,
+    )  # fmt: skip
+    results_dir = validation.writable_dir(_results_dir(db), "results folder")
+    result = run_tune(
+        req, exp, db_url=given.db_url, results_dir=results_dir, study_db=study_db, jobs=jobs,
+        quiet=quiet or as_json, say=lambda line: typer.echo(line, err=True),
+    )  # fmt: skip
+    for line in result.failed:
+        typer.echo(f"safecli: failed: {line}", err=True)
+    if as_json:
+        _echo_json(frag.as_json(result))
+    elif result.best is not None and not result.failed:
+        typer.echo(frag.fragment(result), nl=False)
+    if result.failed:
+        typer.echo("safecli: run the same command again to retry the failed trial", err=True)
+    raise typer.Exit(1 if result.failed else 0)
+
+
 class ExportFormat(StrEnum):
     csv = "csv"
     parquet = "parquet"

@@ -1,0 +1,112 @@
+"""The best trial as a ready-to-paste experiments.toml fragment, and as JSON.
+
+Training knobs go into ``[presets.P.domains.D]``, algorithm knobs into
+``[presets.P.domains.D.algos.A]`` (the preset's layers, which win over the domain's). The
+design seeds, the trial count and the objective are recorded as a comment line
+``# design_seeds = 0-4, …``, so the fragment stays a valid file today.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from safecli.tune.search import TrialResult, TuneResult
+from safecli.tune.space import TRAIN_KNOBS
+
+
+def seed_text(seeds: list[int]) -> str:
+    """``[0, 1, 2, 3, 4, 7]`` → ``0-4,7``."""
+    parts, run = [], []
+    for s in sorted(seeds):
+        if run and s == run[-1] + 1:
+            run.append(s)
+            continue
+        if run:
+            parts.append(_span(run))
+        run = [s]
+    if run:
+        parts.append(_span(run))
+    return ",".join(parts)
+
+
+def _span(run: list[int]) -> str:
+    return str(run[0]) if len(run) == 1 else f"{run[0]}-{run[-1]}"
+
+
+def objective_text(result: TuneResult) -> str:
+    req = result.request
+    if req.objective == "safe-return":
+        return f"safe-return (mean unsafe <= {req.max_unsafe:g} %)"
+    return req.objective
+
+
+def toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)
+    return json.dumps(v)  # a TOML basic string
+
+
+def fragment(result: TuneResult) -> str:
+    req, best = result.request, result.best
+    assert best is not None
+    head = f"presets.{req.preset}.domains.{req.env}"
+    train = {k: v for k, v in best.params.items() if k in TRAIN_KNOBS}
+    knobs = {k: v for k, v in best.params.items() if k not in TRAIN_KNOBS}
+    lines = [
+        f"# design_seeds = {seed_text(req.seeds)}, {req.trials} trials, objective "
+        f"{objective_text(result)}",
+        f"# {req.algo} best: trial {best.slot + 1} of study {result.study_name} "
+        f"({best.config_hash}); on the design seeds ({best.score.phase}) return "
+        f"{best.score.mean_return:.6g}, unsafe {best.score.mean_unsafe:.4g} %",
+    ]
+    if train:
+        lines += [
+            f"# the training settings apply to every algorithm of {req.env} in preset {req.preset}",
+            f"[{head}]",
+            *(f"{k} = {toml_value(v)}" for k, v in train.items()),
+        ]
+    if knobs:
+        lines += [
+            f"[{head}.algos.{req.algo}]",
+            *(f"{k} = {toml_value(v)}" for k, v in knobs.items()),
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def _trial_json(t: TrialResult) -> dict[str, Any]:
+    return {
+        "trial": t.slot + 1,
+        "params": t.params,
+        "config_hash": t.config_hash,
+        "phase": t.score.phase,
+        "mean_return": t.score.mean_return,
+        "mean_unsafe": t.score.mean_unsafe,
+        "seed_returns": {str(k): v for k, v in sorted(t.score.seed_returns.items())},
+        "seed_unsafe": {str(k): v for k, v in sorted(t.score.seed_unsafe.items())},
+        "trained_seeds": t.trained_seeds,
+    }
+
+
+def as_json(result: TuneResult) -> dict[str, Any]:
+    req, best = result.request, result.best
+    return {
+        "study": result.study_name,
+        "storage": result.storage,
+        "env": req.env,
+        "algo": req.algo,
+        "preset": req.preset,
+        "theta": req.theta,
+        "space": {req.space.name: req.space.describe()},
+        "design_seeds": list(req.seeds),
+        "trials": req.trials,
+        "objective": req.objective,
+        "max_unsafe": req.max_unsafe if req.objective == "safe-return" else None,
+        "base_config_hash": result.base_hash,
+        "finished": [_trial_json(t) for t in result.trials],
+        "failed": result.failed,
+        "best": None if best is None else _trial_json(best),
+        "fragment": None if best is None else fragment(result),
+    }
