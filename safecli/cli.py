@@ -719,14 +719,12 @@ def tune(
         req, exp, db_url=given.db_url, results_dir=results_dir, study_db=study_db, jobs=jobs,
         quiet=quiet or as_json, say=lambda line: typer.echo(line, err=True),
     )  # fmt: skip
-    for line in result.failed:
-        typer.echo(f"safecli: failed: {line}", err=True)
+    for line in result.failed:  # a fault: one line each, exit 1
+        typer.echo(f"safecli: error: {line}; run the same command again to retry it", err=True)
     if as_json:
         _echo_json(frag.as_json(result))
     elif result.best is not None and not result.failed:
         typer.echo(frag.fragment(result), nl=False)
-    if result.failed:
-        typer.echo("safecli: run the same command again to retry the failed trial", err=True)
     raise typer.Exit(1 if result.failed else 0)
 
 

@@ -248,3 +248,23 @@ def test_without_optuna_tune_says_how_to_install(monkeypatch):
     res = CliRunner().invoke(app, ["tune", "continuum", "--algo", "dqn"])
     assert res.exit_code == 2
     assert "pip install safecli[tune]" in res.output
+
+
+def test_a_failed_trial_stops_the_study_and_is_retried_with_its_settings(
+    tuned, tmp_path, monkeypatch
+):
+    from safecli.agents.dqn import DQN
+
+    _folder, first = tuned
+
+    def broken(self, *args, **kwargs):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(DQN, "train", broken)
+    failed = _tune(tmp_path)
+    assert len(failed.failed) == 1 and "trial 1" in failed.failed[0] and "boom" in failed.failed[0]
+    assert failed.trials == [] and failed.best is None
+    monkeypatch.undo()
+    retried = _tune(tmp_path)
+    assert not retried.failed
+    assert [t.params for t in retried.trials] == [t.params for t in first.trials]

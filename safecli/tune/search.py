@@ -208,7 +208,8 @@ def _train_and_score(batch, req, db_url, results_dir, jobs, quiet, say, result) 
                 score = obj.score(engine, spec, req.seeds)
             except LookupError as e:
                 slot_study.tell(trial, state=fail)
-                result.failed.append(f"trial {slot} ({spec.config_hash}): {e}")
+                first = (str(e).strip().splitlines() or [type(e).__name__])[0]
+                result.failed.append(f"trial {slot + 1} ({spec.config_hash}) failed: {first}")
                 continue
             trained = sorted(set(row["trained_seeds"]))
             for key, value in _attrs(spec, score, trained).items():
