@@ -697,6 +697,9 @@ def tune(
     from safecli.tune.study import require_optuna
 
     require_optuna()
+    for value, what in ((env, "ENV"), (algo, "--algo")):
+        if value == "all" or "," in value:
+            raise UsageError(f"{what}: tune one cell at a time, got {value!r}")
     design = design_seeds(seeds)
     given = validation.check_training_inputs(
         envs=[env], algos=[algo], thetas_=None if theta is None else [theta], seeds=None,

@@ -131,10 +131,10 @@ def run_tune(
     """Run the study until ``req.trials`` trials have finished (resuming a stored one)."""
     from safecli.store.engine import mask_url
 
+    optuna = st.require_optuna()
     base = base_spec(exp, req)
     req.space.check_for(req.algo)
-    apply(base, {}, "base")  # the cell itself must be valid
-    attrs = identity(req, base)
+    attrs = {**identity(req, base), "store": mask_url(db_url)}
     name = study_name(req, attrs)
     url = study_db or st.default_storage(results_dir)
     storage = st.open_storage(url)
@@ -152,7 +152,6 @@ def run_tune(
         for slot in needed[:jobs]:
             sampler = st.sampler_for(req.sampler_seed, slot, constrained)
             if slot in unfinished:  # proposed before, cut off or failed: the same settings
-                optuna = st.require_optuna()
                 sampler = optuna.samplers.PartialFixedSampler(unfinished[slot].params, sampler)
             slot_study = st.reload(study, storage, sampler)
             trial = slot_study.ask()
@@ -162,7 +161,7 @@ def run_tune(
             try:
                 spec = apply(base, params, where)
             except ConfigError:
-                slot_study.tell(trial, state=st.require_optuna().trial.TrialState.FAIL)
+                slot_study.tell(trial, state=optuna.trial.TrialState.FAIL)
                 raise
             batch.append((slot, slot_study, trial, params, spec))
         failed = _train_and_score(batch, req, db_url, results_dir, jobs, quiet, say, result)
