@@ -650,7 +650,7 @@ def tune(
     space_file: Annotated[
         Path | None,
         typer.Option(
-            "--space-file", help="TOML file of [tune.space.NAME] tables.", show_default=False
+            "--space-file", help="TOML file of more spaces (tune.space.NAME).", show_default=False
         ),
     ] = None,
     trials: Annotated[
