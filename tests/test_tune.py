@@ -268,3 +268,31 @@ def test_a_failed_trial_stops_the_study_and_is_retried_with_its_settings(
     retried = _tune(tmp_path)
     assert not retried.failed
     assert [t.params for t in retried.trials] == [t.params for t in first.trials]
+
+
+def _propose(storage_url: str, slots: range, space) -> list[dict]:
+    """Slots proposed and told a made-up score, as the search loop does, without training."""
+    from safecli.tune import study as st
+
+    storage = st.open_storage(storage_url)
+    study = st.open_study("s", storage, "maximize", {"test": True})
+    out = []
+    for slot in slots:
+        slot_study = st.reload(study, storage, st.sampler_for(0, slot, False))
+        trial = slot_study.ask()
+        trial.set_user_attr(st.SLOT, slot)
+        params = search.suggest(trial, space)
+        slot_study.tell(trial, params["lr"] * (2.0 if params["double_q"] else 1.0))
+        out.append(params)
+    return out
+
+
+def test_model_based_proposals_are_the_same_after_a_resume(tmp_path):
+    """Past TPE's random start-up trials too, a study continued in a new process proposes
+    what one uninterrupted study proposes."""
+    space = load_space("shared")
+    whole = _propose(f"sqlite:///{tmp_path / 'a.db'}", range(14), space)
+    resumed = _propose(f"sqlite:///{tmp_path / 'b.db'}", range(7), space)
+    resumed += _propose(f"sqlite:///{tmp_path / 'b.db'}", range(7, 14), space)
+    assert resumed == whole
+    assert len({json.dumps(p, sort_keys=True) for p in whole}) == 14
