@@ -66,14 +66,23 @@ def fragment(result: TuneResult) -> str:
         lines += [
             f"# the training settings apply to every algorithm of {req.env} in preset {req.preset}",
             f"[{head}]",
-            *(f"{k} = {toml_value(v)}" for k, v in train.items()),
+            *(_line(k, v, result.base_values) for k, v in train.items()),
         ]
     if knobs:
         lines += [
             f"[{head}.algos.{req.algo}]",
-            *(f"{k} = {toml_value(v)}" for k, v in knobs.items()),
+            *(_line(k, v, result.base_values) for k, v in knobs.items()),
         ]
     return "\n".join(lines) + "\n"
+
+
+def _line(knob: str, value: Any, before: dict[str, Any]) -> str:
+    """``knob = value``, with the cell's value before the search where it changed."""
+    text = f"{knob} = {toml_value(value)}"
+    if knob in before and before[knob] != value:
+        was = before[knob]
+        text += f"  # was {'unset' if was is None else toml_value(was)}"
+    return text
 
 
 def _trial_json(t: TrialResult) -> dict[str, Any]:
@@ -105,6 +114,7 @@ def as_json(result: TuneResult) -> dict[str, Any]:
         "objective": req.objective,
         "max_unsafe": req.max_unsafe if req.objective == "safe-return" else None,
         "base_config_hash": result.base_hash,
+        "base_values": result.base_values,
         "finished": [_trial_json(t) for t in result.trials],
         "failed": result.failed,
         "best": None if best is None else _trial_json(best),

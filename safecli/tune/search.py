@@ -20,7 +20,7 @@ from typing import Any
 from safecli.config import ConfigError, RunSpec, expand_runs, masked_algorithms
 from safecli.tune import objective as obj
 from safecli.tune import study as st
-from safecli.tune.space import Choice, SearchSpace, apply
+from safecli.tune.space import TRAIN_KNOBS, Choice, SearchSpace, apply
 
 MAX_TRIALS = 10_000
 
@@ -56,6 +56,7 @@ class TuneResult:
     study_name: str
     storage: str  # masked URL
     base_hash: str
+    base_values: dict[str, Any] = field(default_factory=dict)  # the knobs' values before
     trials: list[TrialResult] = field(default_factory=list)
     failed: list[str] = field(default_factory=list)
 
@@ -139,7 +140,8 @@ def run_tune(
     url = study_db or st.default_storage(results_dir)
     storage = st.open_storage(url)
     study = st.open_study(name, storage, obj.DIRECTIONS[req.objective], attrs)
-    result = TuneResult(req, name, mask_url(url), base.config_hash)
+    before = {k: _value_of(base, k) for k in req.space.knobs}
+    result = TuneResult(req, name, mask_url(url), base.config_hash, before)
     say(f"tune: study {name} in {mask_url(url)}")
 
     constrained = req.objective == "safe-return"
@@ -221,6 +223,10 @@ def _train_and_score(batch, req, db_url, results_dir, jobs, quiet, say, result) 
     finally:
         engine.dispose()
     return bool(result.failed)
+
+
+def _value_of(spec: RunSpec, knob: str) -> Any:
+    return getattr(spec.train if knob in TRAIN_KNOBS else spec.algo_settings, knob)
 
 
 def _attrs(spec: RunSpec, score: obj.Score, trained: list[int]) -> dict[str, Any]:
