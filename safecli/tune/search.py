@@ -159,7 +159,7 @@ def run_tune(
             trial = slot_study.ask()
             trial.set_user_attr(st.SLOT, slot)
             params = suggest(trial, req.space)
-            where = f"space {req.space.name}, trial {slot}"
+            where = f"space {req.space.name}, trial {slot + 1}"
             try:
                 spec = apply(base, params, where)
             except ConfigError:
