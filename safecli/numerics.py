@@ -158,6 +158,7 @@ def provenance() -> dict[str, str | None]:
         "mkl_cbwr_effective": None,
         "mkl_cpu_branch": None,
         "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "adam_kernel": "fused" if hasattr(torch, "_fused_adam_") else "plain",
         "cpu": _cpu_model(),
     }
     service = _mkl_service()

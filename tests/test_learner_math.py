@@ -94,6 +94,26 @@ def test_stacked_adam_equals_torch_fused_adam():
     assert torch.equal(ours_p, again.param) and not torch.equal(ours_p, p_before)
 
 
+def test_the_public_adam_fallback_is_torchs_single_tensor_adam():
+    """Where torch lacks the private fused kernel, StackedAdam runs torch's own public
+    formula: bit for bit ``torch.optim.Adam(foreach=False)``, and close to the fused one."""
+    torch.manual_seed(1)
+    start = torch.randn(3, 128)
+    plain_p, fused_p = start.clone(), start.clone()
+    plain, fused = StackedAdam(plain_p, lr=1e-3), StackedAdam(fused_p, lr=1e-3)
+    plain.kernel = "plain"
+    ref_p = torch.nn.Parameter(start.clone())
+    ref = torch.optim.Adam([ref_p], lr=1e-3, foreach=False, fused=False)
+    for _ in range(5):
+        grad = torch.randn(3, 128)
+        plain.step(grad)
+        fused.step(grad)
+        ref_p.grad = grad.clone()
+        ref.step()
+    assert torch.equal(plain_p, ref_p.detach())
+    torch.testing.assert_close(plain_p, fused_p, rtol=1e-6, atol=1e-7)
+
+
 def test_twin_has_its_own_parameters():
     net = StackedMLP(2, 3, (4,), 2, seeds=[0, 1])
     twin = net.twin()

@@ -6,11 +6,28 @@ Python around that kernel (parameter groups, hooks, profiler scopes): ≈ 30 µs
 few percent of a whole training step at these network sizes. Elementwise over
 ``[N, P]`` with ``P`` padded to 64 floats (see `safecli.agents.networks`), so each seed's
 row is updated exactly as it would be alone.
+
+``torch._fused_adam_`` is a private kernel: where a torch build lacks it, `step` runs
+torch's public single-tensor Adam formula instead (`plain_adam_step`, the numbers of
+``torch.optim.Adam(foreach=False)``, which differ from the fused kernel's in the last
+bits). `KERNEL` says which one this process uses; every run records it.
 """
 
 from __future__ import annotations
 
 import torch
+
+KERNEL = "fused" if hasattr(torch, "_fused_adam_") else "plain"
+
+
+def plain_adam_step(param, grad, exp_avg, exp_avg_sq, step: float, lr, beta1, beta2, eps):
+    """One Adam update as ``torch.optim.Adam(foreach=False, fused=False)`` computes it."""
+    exp_avg.lerp_(grad, 1 - beta1)
+    exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+    bias_correction1 = 1 - beta1**step
+    bias_correction2_sqrt = (1 - beta2**step) ** 0.5
+    denom = (exp_avg_sq.sqrt() / bias_correction2_sqrt).add_(eps)
+    param.addcdiv_(exp_avg, denom, value=-lr / bias_correction1)
 
 
 class StackedAdam:
@@ -27,10 +44,18 @@ class StackedAdam:
         self.exp_avg = torch.zeros_like(param)
         self.exp_avg_sq = torch.zeros_like(param)
         self.steps = torch.zeros((), dtype=torch.float32)  # a tensor, as the kernel wants
+        self.kernel = KERNEL
 
     def step(self, grad: torch.Tensor) -> None:
         """One Adam update of ``param`` (in place) with gradient ``grad``."""
         torch._foreach_add_([self.steps], 1)
+        if self.kernel == "plain":
+            b1, b2 = self.betas
+            step = float(self.steps)
+            plain_adam_step(
+                self.param, grad, self.exp_avg, self.exp_avg_sq, step, self.lr, b1, b2, self.eps
+            )
+            return
         torch._fused_adam_(
             [self.param],
             [grad],
