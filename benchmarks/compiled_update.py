@@ -176,7 +176,11 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3000, help="training steps of each run")
     ap.add_argument("--reps", type=int, default=500, help="timed calls of the micro benchmark")
     ap.add_argument("--rounds", type=int, default=2, help="interleaved eager/compiled pairs")
+    ap.add_argument(
+        "--numerics", default=None, help="fast (default) or reproducible (safecli.numerics)"
+    )
     args = ap.parse_args()
+    numerics.apply(args.numerics)  # before this process's first torch GEMM
     # Inductor writes C++ and builds it with $CXX where set, else a compiler on PATH.
     compilers = [os.environ["CXX"]] if os.environ.get("CXX") else ["g++", "c++", "clang++"]
     if not any(shutil.which(c) for c in compilers):

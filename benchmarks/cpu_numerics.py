@@ -1,11 +1,12 @@
 """Which CPU settings change a run's numbers: train a small cell, print a hash of the
 trained parameters with the MKL / torch settings in effect and the CPU time it took.
 
-Run it under different environments and compare the hashes (docs/NUMERICS.md):
+Run it in both numerics modes, on different CPUs, and compare the hashes
+(docs/NUMERICS.md):
 
     python benchmarks/cpu_numerics.py [--env continuum] [--algo dqn] [--steps 3000]
+    python benchmarks/cpu_numerics.py --numerics reproducible      # one path on every CPU
     MKL_ENABLE_INSTRUCTIONS=AVX2 python benchmarks/cpu_numerics.py   # an AVX2 CPU's MKL
-    MKL_CBWR=AUTO python benchmarks/cpu_numerics.py                   # MKL's per-CPU choice
 
 Never asserts.
 """
@@ -20,8 +21,8 @@ import time
 
 import torch
 
-from safecli import numerics  # first: sets MKL_CBWR before torch runs
-from safecli.agents.registry import TRAINERS
+from safecli import numerics
+from safecli.algorithms import get_algorithm
 from safecli.config import default_config_path, expand_runs, load_experiments
 from safecli.domains import get_domain
 
@@ -32,11 +33,15 @@ def main() -> None:
     ap.add_argument("--algo", default="dqn")
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument(
+        "--numerics", default=None, help="fast (default) or reproducible (safecli.numerics)"
+    )
     args = ap.parse_args()
+    numerics.apply(args.numerics)  # before this process's first torch GEMM
     torch.set_num_threads(1)
     spec = expand_runs(load_experiments(default_config_path()), [args.env], [args.algo], "paper")[0]
     train = dataclasses.replace(spec.train, train_steps=args.steps, checkpoint_every=args.steps)
-    trainer = TRAINERS[args.algo](
+    trainer = get_algorithm(args.algo).trainer_cls(
         get_domain(args.env), train, spec.algo_settings, spec.theta, list(range(args.seeds))
     )
     c0 = time.process_time()

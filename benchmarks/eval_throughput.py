@@ -17,7 +17,8 @@ import time
 import numpy as np
 import torch
 
-from safecli.agents.registry import TRAINERS
+from safecli import numerics
+from safecli.algorithms import get_algorithm
 from safecli.config import AlgoSettings, TrainSettings
 from safecli.domains import get_domain
 from safecli.domains.base import RowRNG
@@ -46,7 +47,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=10_000)
     ap.add_argument("--envs", default="subhunt,continuum,navigation,urban")
+    ap.add_argument(
+        "--numerics", default=None, help="fast (default) or reproducible (safecli.numerics)"
+    )
     args = ap.parse_args()
+    numerics.apply(args.numerics)  # before this process's first torch GEMM
     torch.set_num_threads(1)
     out, bounds = {}, {}
     for env in args.envs.split(","):
@@ -54,7 +59,9 @@ def main() -> None:
             continue
         domain = get_domain(env)
         hidden = (128, 128) if env == "urban" else (64, 64)
-        trainer = TRAINERS["dqn"](domain, TrainSettings(hidden=hidden), AlgoSettings(), None, [0])
+        trainer = get_algorithm("dqn").trainer_cls(
+            domain, TrainSettings(hidden=hidden), AlgoSettings(), None, [0]
+        )
         t0 = time.perf_counter()
         result = evaluate(
             domain,

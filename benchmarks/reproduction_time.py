@@ -33,6 +33,7 @@ from pathlib import Path
 
 import torch
 
+from safecli import numerics
 from safecli.algorithms import get_algorithm
 from safecli.config import default_config_path, expand_runs, load_experiments
 from safecli.domains import get_domain
@@ -136,7 +137,11 @@ def main() -> None:
     ap.add_argument("--reference-db", help="a finished run of the preset (evaluation times)")
     ap.add_argument("--model-dir", type=Path, help="cached value-iteration solutions")
     ap.add_argument("--envs", default="subhunt,continuum,navigation,urban", help="domains")
+    ap.add_argument(
+        "--numerics", default=None, help="fast (default) or reproducible (safecli.numerics)"
+    )
     args = ap.parse_args()
+    numerics.apply(args.numerics)  # before this process's first torch GEMM
     torch.set_num_threads(1)
     exp = load_experiments(default_config_path())
     reference = reference_jobs(args.reference_db)

@@ -26,7 +26,8 @@ import time
 import numpy as np
 import torch
 
-from safecli.agents.registry import TRAINERS
+from safecli import numerics
+from safecli.algorithms import get_algorithm
 from safecli.config import default_config_path, load_experiments
 from safecli.core.seeding import Stream, stream_seed
 from safecli.domains import get_domain
@@ -60,7 +61,7 @@ def run_method(exp, algo, theta, knobs, args):
     algo_s = dataclasses.replace(exp.algo_settings("subhunt", algo, "benchmark"), **knobs)
     seeds = list(range(args.seeds))
     mask = load_or_solve("subhunt", args.cache_dir) if algo == "vi-dqn" else None
-    trainer = TRAINERS[algo](domain, train, algo_s, theta, seeds, mask_source=mask)
+    trainer = get_algorithm(algo).trainer_cls(domain, train, algo_s, theta, seeds, mask_source=mask)
     learn, results = train_and_score(domain, trainer, seeds, args.episodes)
     out = []
     for i, res in enumerate(results):
@@ -105,7 +106,11 @@ def main() -> None:
     parser.add_argument("--only", default="", help="comma-separated algorithms to keep")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a learner setting for every method (repeatable)")  # fmt: skip
+    parser.add_argument(
+        "--numerics", default=None, help="fast (default) or reproducible (safecli.numerics)"
+    )
     args = parser.parse_args()
+    numerics.apply(args.numerics)  # before this process's first torch GEMM
     args.train_set = {k: ast.literal_eval(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     only = set(filter(None, args.only.split(",")))
     torch.set_num_threads(1)

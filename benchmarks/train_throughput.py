@@ -30,7 +30,7 @@ import torch
 
 import safecli.domains  # noqa: F401  (registers the environments)
 from safecli import numerics
-from safecli.agents.registry import TRAINERS
+from safecli.algorithms import get_algorithm
 from safecli.config import AlgoSettings, TrainSettings
 from safecli.domains import get_domain
 
@@ -57,7 +57,7 @@ def settings(steps: int, gamma: float) -> TrainSettings:
 def dqn_trainer(env: str, steps: int, n_seeds: int):
     """Our DQN trainer for this comparison: `settings`, seeds 0..n-1 stacked."""
     domain = get_domain(env)
-    return TRAINERS["dqn"](
+    return get_algorithm("dqn").trainer_cls(
         domain, settings(steps, domain.gamma), AlgoSettings(), None, list(range(n_seeds))
     )
 
@@ -157,7 +157,11 @@ def main() -> None:
     ap.add_argument("--seeds", default="1,8,32", help="comma list of seed counts for ours/JAX")
     ap.add_argument("--no-jax", action="store_true", help="skip the JAX peer")
     ap.add_argument("--threads", type=int, default=1, help="torch threads for ours and SB3")
+    ap.add_argument(
+        "--numerics", default=None, help="fast (default) or reproducible (safecli.numerics)"
+    )
     args = ap.parse_args()
+    numerics.apply(args.numerics)  # before this process's first torch GEMM
     seed_counts = [int(x) for x in args.seeds.split(",")]
     torch.set_num_threads(args.threads)
     summary: dict = {"env": args.env, "steps": args.steps, "torch_threads": args.threads}
