@@ -5,9 +5,12 @@ torch's CPU wheel does its float32 GEMMs (``bmm``/``baddbmm``, every layer of
 give the same numbers for the same command run twice on one machine:
 
 * ``fast`` (the default): ``MKL_CBWR=AUTO``, MKL's conditional numerical reproducibility
-  on the code path it picks for this CPU: run-to-run identical on one machine, different
-  bits on another CPU model. About 2-3x faster GEMMs than ``reproducible`` at the sizes
-  safecli trains (benchmarks/README.md).
+  on the code path it picks for this CPU, and subnormal floats flushed to zero (FTZ/DAZ):
+  run-to-run identical on one machine, different bits on another CPU model. Its GEMMs
+  are about 2-3x faster than ``reproducible``'s at the sizes safecli trains; and Adam's
+  first moment of a dead unit decays into the smallest subnormals and stays there (0.9
+  times one ulp rounds back to one ulp), where arithmetic takes the CPU's slow path: with
+  a third of them subnormal, a fused Adam step took 7x as long (docs/NUMERICS.md).
 * ``reproducible``: ``MKL_CBWR=COMPATIBLE``, one code path on every x86 CPU, so a run made
   on one CPU maker's machine re-trains bit for bit on the other's (docs/NUMERICS.md).
 
@@ -77,6 +80,10 @@ def apply(mode: str | None = None) -> str:
     global _applied
     mode = resolve(mode)
     cbwr = MODES[mode]
+    import torch
+
+    # This thread's FTZ/DAZ bits (one torch thread per job: the thread that computes).
+    torch.set_flush_denormal(mode == "fast")
     os.environ["MKL_CBWR"] = cbwr  # children (spawned job processes) start in it
     service = _mkl_service()
     if service is not None:
@@ -154,6 +161,7 @@ def provenance() -> dict[str, str | None]:
 
     out: dict[str, str | None] = {
         "numerics": _applied,
+        "flush_denormal": None if _applied is None else str(_applied == "fast").lower(),
         "MKL_CBWR": os.environ.get("MKL_CBWR"),
         "mkl_cbwr_effective": None,
         "mkl_cpu_branch": None,

@@ -65,6 +65,17 @@ def test_apply_puts_mkl_in_the_mode_asked_for(asked, env_mode, effective):
     assert got["numerics"] == ("reproducible" if effective == "COMPATIBLE" else "fast")
 
 
+@pytest.mark.parametrize(("mode", "flushed"), [("fast", True), ("reproducible", False)])
+def test_fast_mode_flushes_subnormals_and_reproducible_does_not(mode, flushed):
+    got = _probe(
+        "import json, torch; from safecli import numerics; "
+        f"numerics.apply({mode!r}); x = torch.full((8,), 1e-39) * 1.0; "
+        "print(json.dumps({'zero': bool((x == 0).all()), **numerics.provenance()}))"
+    )
+    assert got["zero"] is flushed
+    assert got["flush_denormal"] == str(flushed).lower()
+
+
 REFUSAL_PROBE = f"""
 import json, torch
 from safecli import numerics
