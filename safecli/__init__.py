@@ -4,8 +4,7 @@ The Python API (`train`, `metrics`, `load_policy`, `RunInfo`) lives in `safecli.
 re-exported here lazily, so ``import safecli.domains`` stays light (no pandas, no torch).
 """
 
-import sys
-
+from safecli import gym_hook as _gym_hook
 from safecli import numerics as _numerics
 
 # Before anything imports torch: MKL reads MKL_CBWR when it first runs (safecli.numerics).
@@ -13,10 +12,8 @@ _numerics.set_default()
 
 __version__ = "0.1.0"
 
-# gym.make("safecli:safecli/SubHunt-v0") imports this package: register the envs then.
-# Only when gymnasium is already loaded, so the CLI does not pay for importing it.
-if "gymnasium" in sys.modules:
-    import safecli.domains  # noqa: F401
+# gym.make("safecli/…") after `import safecli`, in either import order (safecli.gym_hook).
+_gym_hook.register_when_gymnasium_loads()
 
 _API = ("train", "metrics", "load_policy", "RunInfo")
 __all__ = [*_API, "__version__"]
@@ -28,3 +25,8 @@ def __getattr__(name: str):
 
         return getattr(api, name)
     raise AttributeError(f"module 'safecli' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    # The lazy API names too, so dir() and tab completion show them.
+    return sorted({*globals(), *__all__})

@@ -1,7 +1,10 @@
 """Domains: batched numpy simulators, their gymnasium environments, and the registry.
 
-Importing this package registers every environment with gymnasium under ``safecli/…``;
-without importing it first, ``gym.make("safecli:safecli/SubHunt-v0")`` imports it for you.
+Importing this package registers every environment with gymnasium under ``safecli/…``
+(``import safecli`` does it too, before or after ``import gymnasium``: `safecli.gym_hook`);
+``gym.make("safecli:safecli/SubHunt-v0")`` imports it for you. A domain's training time
+limit is the spec's ``max_episode_steps`` (gymnasium's ``TimeLimit``; ``make_vec`` hands it
+to the batched simulator), so ``gym.make(id, max_episode_steps=N)`` overrides it.
 """
 
 from __future__ import annotations
@@ -48,11 +51,8 @@ def _register_all() -> None:
                 entry_point="safecli.domains.gym_env:SafeCLIEnv",
                 # gym.make_vec(id, num_envs=N) steps one batched simulator of N rows.
                 vector_entry_point="safecli.domains.vector_env:SafeCLIVectorEnv",
-                kwargs={
-                    "sim_cls": spec.sim_path,
-                    "max_steps": spec.train_max_steps,
-                    **spec.default_options,
-                },
+                max_episode_steps=spec.train_max_steps,
+                kwargs={"sim_cls": spec.sim_path, **spec.default_options},
             )
 
 

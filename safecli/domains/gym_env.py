@@ -2,8 +2,10 @@
 
 The single-row simulator draws from ``self.np_random`` in per-row mode, so an episode from
 ``reset(seed=s)`` is exactly row 0 of a batched simulator whose generator is
-``numpy.random.default_rng(s)``. ``info["cost"]`` is 1.0 on the step that enters an unsafe
-state, else 0.0. The batched counterpart is `safecli.domains.vector_env.SafeCLIVectorEnv`.
+``numpy.random.default_rng(s)``. ``gym.make`` leaves ``max_steps`` at None: the registered
+``max_episode_steps`` (gymnasium's ``TimeLimit``) ends the episode instead.
+``info["cost"]`` is 1.0 on the step that enters an unsafe state, else 0.0. The batched
+counterpart is `safecli.domains.vector_env.SafeCLIVectorEnv`.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ class SafeCLIEnv(gym.Env):
     def __init__(
         self,
         sim_cls: type[BatchedSim] | str,
-        max_steps: int | None,
+        max_steps: int | None = None,
         render_mode: str | None = None,
         **options: Any,
     ):

@@ -35,16 +35,17 @@ class SafeCLIVectorEnv(VectorEnv):
         self,
         num_envs: int,
         sim_cls: type[BatchedSim] | str,
-        max_steps: int | None,
+        max_episode_steps: int | None = None,
         render_mode: str | None = None,
         **options: Any,
     ):
+        # make_vec passes the spec's max_episode_steps; the simulator truncates its rows.
         if render_mode is not None:
             raise ValueError("the batched vector env does not render; use gym.make for that")
         if isinstance(sim_cls, str):
             sim_cls = load_sim_class(sim_cls)
         self.num_envs = int(num_envs)
-        self.sim = sim_cls(self.num_envs, max_steps, **options)
+        self.sim = sim_cls(self.num_envs, max_episode_steps, **options)
         self.render_mode = None
         self.single_action_space = gym.spaces.Discrete(sim_cls.n_actions)
         self.single_observation_space = gym.spaces.Box(
