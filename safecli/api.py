@@ -19,9 +19,12 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pandas as pd
+
+if TYPE_CHECKING:
+    from safecli.runner.policies import Policy
 
 __all__ = ["RunInfo", "train", "metrics", "load_policy"]
 
@@ -210,7 +213,7 @@ def metrics(db: str | Path | None = None, **filters: Any) -> pd.DataFrame:
     return df.reset_index(drop=True)
 
 
-def load_policy(run_id: int, db: str | Path | None = None):
+def load_policy(run_id: int, db: str | Path | None = None) -> Policy:
     """The kept policy of finished run ``run_id``: a `safecli.runner.policies.Policy`.
 
     ``policy(obs)`` → ``(actions, info)`` is the deployed rule (argmax Q over the safe set

@@ -75,3 +75,34 @@ def test_import_keeps_the_callers_matplotlib_backend():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "svg"
+
+
+def test_dir_lists_the_lazy_api():
+    assert {"train", "metrics", "load_policy", "RunInfo"} <= set(dir(safecli))
+
+
+def test_load_policy_declares_its_return_type():
+    import typing
+
+    from safecli import api
+    from safecli.runner.policies import Policy
+
+    # api imports Policy only for type checkers (it would pull in torch): supply it here.
+    hints = typing.get_type_hints(api.load_policy, {**vars(api), "Policy": Policy})
+    assert hints["return"] is Policy
+
+
+def test_package_ships_py_typed():
+    from importlib.resources import files
+
+    assert files("safecli").joinpath("py.typed").is_file()
+
+
+def test_progress_in_jupyter_without_ipywidgets_prints_plain_text(monkeypatch):
+    from rich.console import Console
+
+    from safecli.runner.executor import without_widgets_if_missing
+
+    monkeypatch.setitem(sys.modules, "ipywidgets", None)  # import fails
+    console = without_widgets_if_missing(Console(force_jupyter=True))
+    assert not console.is_jupyter and not console.is_terminal

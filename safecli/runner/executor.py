@@ -68,10 +68,22 @@ def progress_columns() -> tuple:
     )
 
 
+def without_widgets_if_missing(console: Console) -> Console:
+    """In Jupyter rich draws its live display with ipywidgets, which safecli does not
+    require: without it, print plain text instead (the bars as they stand at the end)."""
+    if not console.is_jupyter:
+        return console
+    try:
+        import ipywidgets  # noqa: F401
+    except ImportError:
+        return Console(stderr=console.stderr, force_jupyter=False, force_terminal=False)
+    return console
+
+
 def _with_progress(jobs, engine, console, show, body: Callable[[], list[JobOutcome]]):
     if not show:
         return body()
-    console = console or Console(stderr=True)
+    console = without_widgets_if_missing(console or Console(stderr=True))
     progress = Progress(
         *progress_columns(),
         console=console,
