@@ -70,6 +70,9 @@ class AlgorithmSpec:
     # A column of Table 1 (a competitor); False: shown in a note beside it (tabular-safety
     # checks Theorem 1 on Sub Hunt, it is not a deep-RL competitor).
     in_table1: bool = True
+    # `--algo` groups (`ALGO_GROUPS`): "paper" (the paper's experiment), "benchmark" (the
+    # baselines added beside it), "check" (diagnostics such as the tabular Theorem-1 check).
+    group: str = "paper"
     description: str = ""
 
     @property
@@ -161,6 +164,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             needs_model=True,  # the exact P_safe, to measure the table's error
             domains=("subhunt",),
             in_table1=False,
+            group="check",
             description="tabular Q-learning of P_safe on the safety MDP (Sub Hunt, Theorem 1)",
         ),
         # Issue 20's benchmark baselines (docs/BENCHMARK_METHODS.md).
@@ -173,6 +177,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             plot_order=5,
             masked=False,
             knobs=("penalty",),
+            group="benchmark",
             description="Penalty DQN: DQN on the reward minus `penalty` at an unsafe outcome",
         ),
         AlgorithmSpec(
@@ -184,6 +189,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             plot_order=6,
             masked=False,
             knobs=("budget", "lagrange_lr"),
+            group="benchmark",
             description="Lagrangian DQN: cost critic, act on Q_r − λQ_c, λ by dual ascent "
             "on P(unsafe) − `budget`",
         ),
@@ -198,6 +204,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             knobs=_STAGE1,  # Two-DQN's stage 1 and the mask rule used at test; no masked target
             shares_stage1=True,
             layers_from="two-dqn",
+            group="benchmark",
             description="DQN trained unmasked, Two-DQN's learned mask applied at test time only",
         ),
     ]
@@ -214,6 +221,20 @@ def get_algorithm(name: str) -> AlgorithmSpec:
     except KeyError:
         known = ", ".join(ALGORITHMS)
         raise UnknownAlgorithmError(f"unknown algorithm {name!r} (known: {known})") from None
+
+
+# `--algo` group names → the algorithm groups they take. `all` is the paper's experiment.
+ALGO_GROUPS: dict[str, tuple[str, ...]] = {
+    "all": ("paper",),
+    "paper": ("paper",),
+    "benchmark": ("paper", "benchmark"),
+    "every": ("paper", "benchmark", "check"),
+}
+
+
+def algorithms_in_group(group: str) -> tuple[str, ...]:
+    """The algorithms an `--algo` group name stands for, in the table's order."""
+    return tuple(a for a, s in ALGORITHMS.items() if s.group in ALGO_GROUPS[group])
 
 
 def algorithm_names() -> tuple[str, ...]:

@@ -127,13 +127,20 @@ def _resolve_algos(names: list[str], envs: list[str]) -> list[tuple[str, list[st
     def possible(algo: str, env: str) -> bool:
         return ALGORITHMS[algo].applies_to(env)
 
-    if not names or names == ["all"]:
-        chosen = list(ALGORITHMS)
-        return [(a, [e for e in envs if possible(a, e)]) for a in chosen]
+    from safecli.algorithms import ALGO_GROUPS, algorithms_in_group
+
+    names = names or ["all"]
+    if len(names) == 1 and names[0] in ALGO_GROUPS:
+        # A group (all = the paper's algorithms): each where it can run, silently.
+        chosen = algorithms_in_group(names[0])
+        return [(a, ok) for a in chosen if (ok := [e for e in envs if possible(a, e)])]
     out = []
     for a in names:
         if a not in ALGORITHMS:
-            raise UsageError(f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)})")
+            groups = ", ".join(ALGO_GROUPS)
+            raise UsageError(
+                f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)}; groups: {groups})"
+            )
         ok = [e for e in envs if possible(a, e)]
         if not ok:
             raise UsageError(f"algorithm {a!r} cannot run on {', '.join(envs)}")
@@ -249,7 +256,7 @@ def _train(
 @app.command()
 @_guard
 def run(
-    env: EnvsOption = ["all"],  # noqa: B006
+    env: EnvsOption = None,
     algo: AlgosOption = None,
     theta: ThetasOption = None,
     seeds: SeedsOption = None,
@@ -266,8 +273,26 @@ def run(
     config: ConfigOption = None,
 ) -> None:
     """Train and evaluate every domain × algorithm × θ × seed asked for; resume or skip
-    what the database already holds."""
+    what the database already holds.
+
+    Examples:
+      safecli run --env continuum --algo dqn,two-dqn --preset quick
+      safecli run --env all --algo all --dry-run   (the paper's study: the plan and its time)
+      safecli run --env subhunt --algo benchmark --seeds 3
+    """
+    if not env:
+        env = _ask_for_all_domains(dry_run or as_json)
     _train(**locals(), env_option="--env")
+
+
+def _ask_for_all_domains(no_prompt: bool) -> list[str]:
+    """No --env: the whole study is hours of training, so never start it unasked."""
+    hint = "--env is required: name domain(s), or --env all for the paper's study (hours)"
+    if no_prompt or not (sys.stdin.isatty() and sys.stderr.isatty()):
+        raise UsageError(hint)
+    if typer.confirm("No --env given: run every domain (--env all)?", default=False, err=True):
+        return ["all"]
+    raise UsageError(hint)
 
 
 @app.command()
@@ -521,8 +546,8 @@ def envs(as_json: JsonOption = False) -> None:
 @app.command()
 @_guard
 def algos(as_json: JsonOption = False) -> None:
-    """The algorithms and what each does."""
-    from safecli.algorithms import ALGORITHMS
+    """The algorithms, their group, and what each does; then the --algo group names."""
+    from safecli.algorithms import ALGO_GROUPS, ALGORITHMS, algorithms_in_group
 
     rows = [
         {"name": k, "masked": s.masked, "description": s.description} for k, s in ALGORITHMS.items()
@@ -531,7 +556,11 @@ def algos(as_json: JsonOption = False) -> None:
         typer.echo(json.dumps(rows, indent=2))
         return
     for r in rows:
-        typer.echo(f"{r['name']:<15} {r['description']}")
+        group = ALGORITHMS[r["name"]].group
+        typer.echo(f"{r['name']:<15} {group:<10} {r['description']}")
+    typer.echo("\n--algo groups:")
+    for group in ALGO_GROUPS:
+        typer.echo(f"  {group:<10} {','.join(algorithms_in_group(group))}")
 
 
 @app.command()
@@ -621,7 +650,7 @@ def sweep(
     )  # fmt: skip
     parsed = parse_values(param, values)
     exp = _load_config(config)
-    pairs = _resolve_algos(given.algos or ["all"], _resolve_envs(given.envs))
+    pairs = _resolve_algos(given.algos or ["every"], _resolve_envs(given.envs))
     # By default the algorithms that read the knob, and DQN as the reference.
     pairs = [(a, e) for a, e in pairs if e and (given.algos or reads(a, param) or a == "dqn")]
     specs = sweep_specs(exp, pairs, preset, param, parsed)

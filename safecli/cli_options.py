@@ -56,15 +56,21 @@ KeptNetworkOption = Annotated[
 
 # ---- the training option set of `run` and `sweep-theta` ----------------------------------
 EnvsOption = Annotated[
-    list[str],
-    typer.Option("--env", help="Domain(s), comma-separated, or 'all'."),
+    list[str] | None,
+    typer.Option(
+        "--env",
+        help="Domain(s), comma-separated, or all (subhunt, continuum, navigation, urban).",
+        show_default=False,
+    ),
 ]
 AlgosOption = Annotated[
     list[str] | None,
     typer.Option(
         "--algo",
         "--algos",
-        help="Algorithm(s), comma-separated, or 'all' (run: all; sweep-theta: dqn,vi-dqn,two-dqn).",
+        help="Algorithm(s), comma-separated, or a group: all (the paper's: dqn, two-dqn, "
+        "joint-dqn, vi-dqn where the domain has a model), benchmark (adds the baselines), "
+        "every (adds tabular-safety). Default: run all; sweep-theta dqn,vi-dqn,two-dqn.",
         show_default=False,
     ),
 ]

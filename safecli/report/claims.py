@@ -29,7 +29,7 @@ from safecli.report.select import latest_config, pick_preset
 from safecli.report.unsafe_rates import learning_unsafe_rates, seed_unsafe_rates
 from safecli.store.queries import metrics_frame
 
-MASKED = ("two-dqn", "joint-dqn")
+MASKED = ("two-dqn", "joint-dqn")  # the learned-mask methods the claims are about
 NONINFERIORITY = 0.05  # claim 3: "comparable" = not worse than DQN by > 5 % of its return
 SWEEP_ENV = "urban"
 MAE_TARGET = 0.05
@@ -101,7 +101,8 @@ def _learning_claims(engine, preset: str) -> list[dict]:
     rates = learning_unsafe_rates(engine, preset)
     rows = []
     for (env, algo), x in sorted(rates.items(), key=lambda kv: (domain_key(kv[0][0]), kv[0])):
-        if algo == "dqn" or (env, "dqn") not in rates:
+        # The claim is about the learned masks: the baselines are not "masked methods".
+        if algo not in MASKED or (env, "dqn") not in rates:
             continue
         c = paired_comparison(x, rates[(env, "dqn")], higher_is_better=False)
         rows.append(_row(2, env, f"{algo} < dqn", "unsafe % of training episodes", c, "pp"))
