@@ -30,6 +30,7 @@ from safecli.cli_options import (
     JsonOption,
     KeptNetwork,
     KeptNetworkOption,
+    LogOption,
     PresetOption,
     QuietOption,
     SeedOption,
@@ -207,6 +208,7 @@ def _train(
     quiet: bool,
     as_json: bool,
     sets: list[str] | None,
+    log: list[str] | None,
     db: str | None,
     config: Path | None,
     default_algos: list[str] | None = None,
@@ -224,6 +226,7 @@ def _train(
         env_option=env_option,
     )
     validation.choice(executor, "--executor", ("local", "ray"))
+    trackers = _trackers(log)
     exp = _load_config(config, sets)
     envs = _resolve_envs(given.envs)
     pairs = _resolve_algos(given.algos or default_algos or [], envs)
@@ -245,6 +248,7 @@ def _train(
         dry_run=dry_run,
         quiet=quiet,  # progress goes to stderr: --json keeps stdout clean anyway
         with_run_ids=as_json,
+        log=trackers,
     )
     if as_json:
         _echo_json(result.summary())
@@ -269,6 +273,7 @@ def run(
     quiet: QuietOption = False,
     as_json: JsonOption = False,
     sets: SetOption = None,
+    log: LogOption = None,
     db: DbOption = None,
     config: ConfigOption = None,
 ) -> None:
@@ -293,6 +298,21 @@ def _ask_for_all_domains(no_prompt: bool) -> list[str]:
     if typer.confirm("No --env given: run every domain (--env all)?", default=False, err=True):
         return ["all"]
     raise UsageError(hint)
+
+
+def _trackers(names: list[str] | None) -> tuple[str, ...]:
+    """``--log`` names, each a known tracker whose package is installed."""
+    import importlib.util
+
+    from safecli.tracking import LOGGERS, NEEDS
+
+    chosen = tuple(dict.fromkeys(validation.names(names, "--log")))
+    for name in chosen:
+        validation.choice(name, "--log", tuple(LOGGERS))
+        package = NEEDS.get(name)
+        if package and importlib.util.find_spec(package) is None:
+            raise UsageError(f"--log {name} needs the {package} package: pip install {package}")
+    return chosen
 
 
 @app.command()
@@ -601,6 +621,7 @@ def sweep_theta(
     quiet: QuietOption = False,
     as_json: JsonOption = False,
     sets: SetOption = None,
+    log: LogOption = None,
     db: DbOption = None,
     config: ConfigOption = None,
 ) -> None:

@@ -106,6 +106,16 @@ AddressOption = Annotated[
 DryRunOption = Annotated[
     bool, typer.Option("--dry-run", help="List the runs and the projected time; train nothing.")
 ]
+LogOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--log",
+        help="Stream each run's metrics to a tracker while it trains: tensorboard (event "
+        "files under the results folder's tensorboard/, the tags of export --format "
+        "tensorboard); repeatable.",
+        show_default=False,
+    ),
+]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars.")]
 SetOption = Annotated[
     list[str] | None,

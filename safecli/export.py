@@ -5,7 +5,10 @@
   status, config hash and its stored settings (``config_json``);
 - ``tensorboard``: one event-file directory per run, ``<env>/<algo>[-theta<θ>]/seed<S>-run<ID>``
   (so TensorBoard's run selector groups seeds of one cell), scalars ``<phase>/<metric>``
-  at the env step, with the unsafe and goal shares as percentages of decided episodes.
+  at the env step, with the unsafe and goal shares as percentages of decided episodes —
+  the tags ``safecli run --log tensorboard`` writes live (`safecli.tracking`). Each event
+  carries its training wall time (the run's start plus the row's seconds of training),
+  and each run its HParams (labels and scalar settings) with its final metrics.
 """
 
 from __future__ import annotations
@@ -16,9 +19,9 @@ from pathlib import Path
 
 import pandas as pd
 
+from safecli.tracking import RunLabels, hparams, scalar_tags
+
 FORMATS = ("csv", "parquet", "tensorboard")
-# Scalars written to TensorBoard per metric row (besides the derived percentages).
-SCALARS = ("return_mean", "return_std", "steps_mean", "mask_fallback_rate", "episodes")
 # The optional packages each format needs (the `export` extra), checked before writing.
 NEEDS = {"parquet": "pyarrow", "tensorboard": "tensorboard"}
 
@@ -64,32 +67,72 @@ def export(engine, fmt: str, out: Path) -> list[Path]:
         path = out / "metrics.parquet"
         df.to_parquet(path, index=False)
         return [path]
-    return _tensorboard(df, out)
+    return _tensorboard(df, out, _run_starts(engine))
 
 
-def run_dir(row) -> str:
-    cell = row.algo if pd.isna(row.theta) else f"{row.algo}-theta{row.theta:g}"
-    return f"{row.env}/{cell}/seed{int(row.seed)}-run{int(row.run_id)}"
+def _run_starts(engine) -> dict[int, float]:
+    """Each run's training start, seconds since the epoch (UTC, as the store keeps it)."""
+    from safecli.store.queries import runs_frame
+
+    runs = runs_frame(engine)
+    if runs.empty:
+        return {}
+    starts = pd.to_datetime(runs["started_at"]).dt.tz_localize("UTC")
+    return {
+        int(i): t.timestamp() for i, t in zip(runs["run_id"], starts, strict=True) if pd.notna(t)
+    }
 
 
-def _tensorboard(df: pd.DataFrame, out: Path) -> list[Path]:
+def _tensorboard(df: pd.DataFrame, out: Path, starts: dict[int, float]) -> list[Path]:
     from torch.utils.tensorboard import SummaryWriter
 
     dirs = []
-    for _, g in df.groupby("run_id", sort=True):
+    for run_id, g in df.groupby("run_id", sort=True):
         first = g.iloc[0]
-        path = out / run_dir(first)
+        run = _labels(first)
+        path = out / run.path
         dirs.append(path)
         for old in path.glob("events.out.tfevents.*"):  # a re-export replaces, not appends
             old.unlink()
+        start = starts.get(int(run_id))
         with SummaryWriter(log_dir=str(path)) as w:
-            w.add_text("config", "```\n" + _pretty(first["config_json"]) + "\n```", 0)
+            w.add_text("config", "```\n" + _pretty(first["config_json"]) + "\n```", 0, start)
+            finals: dict[str, float] = {}
             for r in g.sort_values(["phase", "step"]).itertuples():
-                for name in ("unsafe_pct", "goal_pct", *SCALARS):
-                    value = getattr(r, name)
-                    if value is not None and not pd.isna(value):
-                        w.add_scalar(f"{r.phase}/{name}", float(value), int(r.step))
+                # Training wall time; a run never started (no start recorded) gets now's.
+                when = None if start is None else start + float(r.wall_seconds or 0.0)
+                for tag, value in scalar_tags(r):
+                    w.add_scalar(tag, value, int(r.step), walltime=when)
+                    if r.phase == "final":
+                        finals[tag] = value
+            _write_hparams(w, hparams(run, _config(first["config_json"])), finals)
     return dirs
+
+
+def _labels(row) -> RunLabels:
+    theta = None if pd.isna(row.theta) else float(row.theta)
+    return RunLabels(int(row.run_id), row.env, row.algo, theta, int(row.seed))
+
+
+def run_dir(row) -> str:
+    return _labels(row).path
+
+
+def _write_hparams(writer, params: dict, metrics: dict[str, float]) -> None:
+    """HParams in the run's own event file (``add_hparams`` would open a sub-run)."""
+    from torch.utils.tensorboard.summary import hparams as hparams_summary
+
+    if not metrics:  # the HParams dashboard needs a metric; the final ones are the results
+        metrics = {"final/return_mean": float("nan")}
+    for summary in hparams_summary(params, metrics):
+        writer.file_writer.add_summary(summary)
+
+
+def _config(config_json: str | None) -> dict:
+    try:
+        return json.loads(config_json or "{}")
+    except ValueError:
+        return {}
 
 
 def _pretty(config_json: str | None) -> str:

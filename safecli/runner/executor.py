@@ -20,10 +20,14 @@ from safecli.store import runs as store
 
 
 def plan_jobs(
-    specs: list[RunSpec], seeds: list[int], db_url: str, results_dir: str | Path
+    specs: list[RunSpec],
+    seeds: list[int],
+    db_url: str,
+    results_dir: str | Path,
+    log: tuple[str, ...] = (),
 ) -> list[Job]:
     """One job per (domain, algorithm, θ) cell; its seeds train together, stacked."""
-    return [Job(spec, tuple(seeds), db_url, str(results_dir)) for spec in specs]
+    return [Job(spec, tuple(seeds), db_url, str(results_dir), tuple(log)) for spec in specs]
 
 
 def run_local(

@@ -48,6 +48,7 @@ class Job:
     seeds: tuple[int, ...]
     db_url: str
     results_dir: str
+    log: tuple[str, ...] = ()  # live trackers (`safecli.tracking.LOGGERS`), e.g. tensorboard
 
     @property
     def label(self) -> str:
@@ -119,7 +120,11 @@ def _run_job(job: Job) -> JobOutcome:
     beat = _Heartbeat(engine, {i: 0 for i in ids}, owner)
     beat.start()
     try:
-        _train_and_record(job, engine, seeds, ids, beat, db_file)
+        trackers = _trackers(job, seeds, ids)
+        try:
+            _train_and_record(job, engine, seeds, ids, beat, db_file, trackers)
+        finally:
+            trackers.close()
         db_file.check()  # never mark finished what went to a vanished file
         store.finish_runs(engine, ids, time.time() - t0, owner)
     except KeyboardInterrupt:
@@ -188,8 +193,28 @@ def _mask_source(spec: RunSpec, results_dir: str):
     return load_or_solve(spec.env, results_dir)
 
 
+def _trackers(job: Job, seeds: list[int], ids: list[int]):
+    """The job's live trackers (``run --log``), one labelled stream per run."""
+    from safecli.tracking import RunLabels, Trackers
+
+    spec = job.spec
+    runs = [
+        RunLabels(run_id, spec.env, spec.algo, spec.theta, seed)
+        for seed, run_id in zip(seeds, ids, strict=True)
+    ]
+    trackers = Trackers(job.log, job.results_dir, runs)
+    trackers.start({run_id: spec.identity() for run_id in ids})
+    return trackers
+
+
 def _train_and_record(
-    job: Job, engine, seeds: list[int], ids: list[int], beat: _Heartbeat, db_file: DatabaseFile
+    job: Job,
+    engine,
+    seeds: list[int],
+    ids: list[int],
+    beat: _Heartbeat,
+    db_file: DatabaseFile,
+    trackers,
 ):
     spec = job.spec
     domain = get_domain(spec.env)
@@ -255,6 +280,7 @@ def _train_and_record(
             for row, mask_step in zip(train_rows, best_mask.restore(ck.step), strict=True):
                 row["extra_json"] = json.dumps({"stage2_mask_from_step": mask_step})
         store.upsert_metrics(engine, rows)
+        trackers.log(rows)
         full_state = {"trainer": ck.state()}
         if best is not None:
             full_state["best"] = best.state_dict()
@@ -313,6 +339,7 @@ def _train_and_record(
     beat.beat_now()  # still ours: only then drop the state a new owner might resume from
     db_file.check()
     store.upsert_metrics(engine, final_rows)
+    trackers.log(final_rows)
     checkpoints.remove(ckpt_file)
     if (legacy := legacy_file(ckpt_file, job.results_dir)) is not None:
         checkpoints.remove(legacy)

@@ -124,6 +124,7 @@ def run_specs(
     dry_run: bool,
     quiet: bool,
     with_run_ids: bool = False,
+    log: tuple[str, ...] = (),
 ) -> RunResult:
     """Run every spec for its seeds; the result's code is the process exit code (1 if any
     job failed). Everything shown goes to stderr; the caller prints the result."""
@@ -134,7 +135,7 @@ def run_specs(
     planned = []
     for spec in specs:
         seeds = seeds_for(spec, n_seeds, seeds_override)
-        planned.extend(plan_jobs([spec], seeds, url, results_dir))
+        planned.extend(plan_jobs([spec], seeds, url, results_dir, log))
     if dry_run:
         from safecli.runner.estimate import describe_plan, plan
 
