@@ -25,7 +25,9 @@ from safecli.cli_options import (
     DbOption,
     DryRunOption,
     EnvsOption,
+    Executor,
     ExecutorOption,
+    FigureStyle,
     JobsOption,
     JsonOption,
     KeptNetwork,
@@ -38,6 +40,9 @@ from safecli.cli_options import (
     SetOption,
     ThetasOption,
     VersionOption,
+    complete_algorithm,
+    complete_domain,
+    complete_report,
 )
 from safecli.cli_usage import OneLineGroup
 from safecli.store.paths import results_dir_for as _results_dir  # x.db → x.results/
@@ -225,11 +230,13 @@ def _train(
         db=db,
         env_option=env_option,
     )
-    validation.choice(executor, "--executor", ("local", "ray"))
+    executor = validation.choice(str(executor), "--executor", [e.value for e in Executor])
     trackers = _trackers(log)
     exp = _load_config(config, sets)
     envs = _resolve_envs(given.envs)
     pairs = _resolve_algos(given.algos or default_algos or [], envs)
+    if given.thetas:
+        _note_unmasked_theta([a for a, _ in pairs])
     specs = _expand(exp, pairs, preset, given.thetas or default_thetas)
     if not specs:
         raise UsageError("nothing to run for that choice of domains and algorithms")
@@ -267,7 +274,7 @@ def run(
     seed: SeedOption = None,
     preset: PresetOption = "paper",
     jobs: JobsOption = 1,
-    executor: ExecutorOption = "local",
+    executor: ExecutorOption = Executor.local,
     address: AddressOption = None,
     dry_run: DryRunOption = False,
     quiet: QuietOption = False,
@@ -298,6 +305,19 @@ def _ask_for_all_domains(no_prompt: bool) -> list[str]:
     if typer.confirm("No --env given: run every domain (--env all)?", default=False, err=True):
         return ["all"]
     raise UsageError(hint)
+
+
+def _note_unmasked_theta(algos: list[str]) -> None:
+    """A θ is a mask threshold: say so when some chosen algorithm has no mask to apply it to."""
+    from safecli.algorithms import ALGORITHMS
+
+    unmasked = [a for a in algos if not ALGORITHMS[a].masked]
+    if unmasked:
+        typer.echo(
+            f"safecli: note: --theta applies to masked algorithms only; "
+            f"{', '.join(unmasked)} run without one",
+            err=True,
+        )
 
 
 def _trackers(names: list[str] | None) -> tuple[str, ...]:
@@ -405,7 +425,9 @@ def report(
     name: Annotated[
         str,
         typer.Argument(
-            help="table1, fig1 … fig7, aggregate, claims, goals, mask, all or benchmark."
+            metavar="NAME",
+            help="table1, fig1 … fig7, aggregate, claims, goals, mask, all or benchmark.",
+            autocompletion=complete_report,
         ),
     ],
     fmt: Annotated[
@@ -423,8 +445,9 @@ def report(
         ),
     ] = None,
     style: Annotated[
-        str, typer.Option("--style", help="Figure style: screen, or paper (3.3/7 in, 8-9 pt).")
-    ] = "screen",
+        FigureStyle,
+        typer.Option("--style", help="Figure style: screen, or paper (3.3/7 in, 8-9 pt)."),
+    ] = FigureStyle.screen,
     deploy: Annotated[
         Deploy,
         typer.Option(
@@ -450,8 +473,14 @@ def report(
     ] = 20,
     as_json: JsonOption = False,
 ) -> None:
-    """Render a table or figure of the paper from the database, or (``mask``) diagnose the
-    kept policies' safety masks."""
+    """Render a table or figure of the paper from the database, or (mask) diagnose the
+    kept policies' safety masks.
+
+    Examples:
+      safecli report table1 --format csv > table1.csv
+      safecli report all --style paper       (every table and figure, and index.html)
+      safecli report mask --env continuum
+    """
     from safecli.report import REPORTS
     from safecli.report.output import TrackedFileError, write_report
     from safecli.report.plotting import STYLES
@@ -486,8 +515,7 @@ def report(
         raise UsageError("--env applies to 'report mask' only")
     if name not in REPORTS:
         raise UsageError(f"unknown report {name!r} (available: {', '.join(REPORTS)}, mask)")
-    if style not in STYLES:
-        raise UsageError(f"unknown --style {style!r} (available: {', '.join(STYLES)})")
+    style = validation.choice(str(style), "--style", STYLES)
     if config is not None:
         _load_config(config)  # a bad file: one line now, not a silent fallback later
     engine = _engine(db, create=False)
@@ -586,7 +614,12 @@ def algos(as_json: JsonOption = False) -> None:
 @app.command()
 @_guard
 def groundtruth(
-    env: Annotated[str, typer.Argument(help="subhunt, continuum or urban.")],
+    env: Annotated[
+        str,
+        typer.Argument(
+            metavar="ENV", help="subhunt, continuum or urban.", autocompletion=complete_domain
+        ),
+    ],
     as_json: JsonOption = False,
     db: DbOption = None,
 ) -> None:
@@ -608,14 +641,19 @@ def groundtruth(
 @app.command("sweep-theta")
 @_guard
 def sweep_theta(
-    env: Annotated[str, typer.Argument(help="Domain (the paper: urban).")],
+    env: Annotated[
+        str,
+        typer.Argument(
+            metavar="ENV", help="Domain (the paper: urban).", autocompletion=complete_domain
+        ),
+    ],
     algo: AlgosOption = None,
     theta: ThetasOption = None,
     seeds: SeedsOption = None,
     seed: SeedOption = None,
     preset: PresetOption = "paper",
     jobs: JobsOption = 1,
-    executor: ExecutorOption = "local",
+    executor: ExecutorOption = Executor.local,
     address: AddressOption = None,
     dry_run: DryRunOption = False,
     quiet: QuietOption = False,
@@ -628,7 +666,11 @@ def sweep_theta(
     """Schedule exactly the runs of the θ sweep (Figure 7), skipping finished ones; the
     options are run's, with the sweep's algorithms and θs as defaults.
 
-    Two-DQN trains its θ-independent stage 1 once per seed and reuses it for every θ."""
+    Two-DQN trains its θ-independent stage 1 once per seed and reuses it for every θ.
+
+    Example:
+      safecli sweep-theta urban --seeds 5 --jobs 2
+    """
     _train(
         **{**locals(), "env": [env]},
         env_option="ENV",
@@ -640,7 +682,9 @@ def sweep_theta(
 @app.command("sweep")
 @_guard
 def sweep(
-    env: Annotated[str, typer.Argument(help="Domain.")],
+    env: Annotated[
+        str, typer.Argument(metavar="ENV", help="Domain.", autocompletion=complete_domain)
+    ],
     param: Annotated[
         str, typer.Option("--param", help="Knob: theta, a training setting or an algorithm knob.")
     ],
@@ -660,8 +704,12 @@ def sweep(
     config: ConfigOption = None,
 ) -> None:
     """A one-knob sweep (safecli.sweep): every value for each algorithm that reads the knob,
-    once for those that do not (the reference); finished runs are skipped. `--seed` picks
-    exact seeds, as for held-out checks of a setting chosen on others."""
+    once for those that do not (the reference); finished runs are skipped. --seed picks
+    exact seeds, as for held-out checks of a setting chosen on others.
+
+    Example:
+      safecli sweep continuum --param lr --values 3e-4,1e-3 --algos dqn,two-dqn --seeds 3
+    """
     from safecli.runner.scheduling import run_specs
     from safecli.sweep import parse_values, reads, sweep_specs, value_of
 
@@ -702,21 +750,67 @@ def export(
         ExportFormat, typer.Option("--format", help="csv, parquet, or tensorboard event files.")
     ] = ExportFormat.csv,
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("export"),
+    env: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--env",
+            metavar="ENV[,ENV…]",
+            help="Only these domain(s).",
+            show_default=False,
+            autocompletion=complete_domain,
+        ),
+    ] = None,
+    algo: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--algo",
+            metavar="ALGO[,ALGO…]",
+            help="Only these algorithm(s), or a group (all, benchmark, every).",
+            show_default=False,
+            autocompletion=complete_algorithm,
+        ),
+    ] = None,
+    preset: Annotated[
+        list[str] | None,
+        typer.Option("--preset", help="Only these preset(s).", show_default=False),
+    ] = None,
+    as_json: JsonOption = False,
     db: DbOption = None,
 ) -> None:
     """Every metric row with its run's labels (csv/parquet), or TensorBoard event files,
-    one directory per run."""
+    one directory per run.
+
+    Examples:
+      safecli export --format parquet --out exp --env urban --algo all
+      safecli export --format tensorboard --out tb && tensorboard --logdir tb
+    """
+    from safecli.algorithms import ALGO_GROUPS, ALGORITHMS, algorithms_in_group
+    from safecli.domains.registry import DOMAINS
     from safecli.export import export as write_export
 
+    envs = validation.names(env, "--env")
+    for e in envs:
+        if e not in DOMAINS:
+            raise UsageError(f"unknown domain {e!r} (known: {', '.join(DOMAINS)})")
+    algos: list[str] = []
+    for a in validation.names(algo, "--algo"):
+        if a not in ALGORITHMS and a not in ALGO_GROUPS:
+            raise UsageError(f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)})")
+        algos += list(algorithms_in_group(a)) if a in ALGO_GROUPS else [a]
+    presets = validation.names(preset, "--preset")
     engine = _engine(db, create=False)
-    for path in write_export(engine, fmt.value, out):
+    written = write_export(engine, fmt.value, out, env=envs, algo=algos, preset=presets)
+    if as_json:
+        _echo_json({"format": fmt.value, "out": str(out), "files": [str(p) for p in written]})
+        return
+    for path in written:
         typer.echo(f"export: wrote {path}")
 
 
 # ---- kept work: re-evaluate, watch, manage runs, upgrade the schema (issue 15) -----------
 # Logic lives in safecli.runner.{reevaluate,rerun,policies} and safecli.store.{manage,
 # migrations}; these commands only parse, check and print.
-RunIdArg = Annotated[int, typer.Argument(help="Run id (see `safecli runs list`).")]
+RunIdArg = Annotated[int, typer.Argument(metavar="RUN_ID", help="Run id (see safecli runs list).")]
 
 
 def _finished_policy_checks(theta: float | None, episodes: int | None) -> float | None:
@@ -753,7 +847,12 @@ def evaluate(
     db: DbOption = None,
 ) -> None:
     """Re-evaluate a finished run's kept policy; stored as a new evaluation row (the run's
-    final numbers are never overwritten)."""
+    final numbers are never overwritten).
+
+    Examples:
+      safecli evaluate 7 --theta 0.95 --episodes 20000
+      safecli evaluate 7 --eval-seed 1 --json     (fresh episodes, machine-readable)
+    """
     from safecli.agents.mask_rules import DEPLOY_RULES
     from safecli.runner.reevaluate import PolicyUnavailable, reevaluate
 
@@ -799,14 +898,20 @@ def watch(
     ] = None,
     episodes: Annotated[int, typer.Option("--episodes", help="Episodes to play.")] = 1,
     theta: Annotated[float | None, typer.Option("--theta", help="Mask θ.")] = None,
-    eval_seed: Annotated[int, typer.Option("--eval-seed")] = 0,
+    eval_seed: Annotated[
+        int, typer.Option("--eval-seed", help="Evaluation stream; 0, 1, … give fresh episodes.")
+    ] = 0,
     frames: Annotated[
         int, typer.Option("--frames", help="Most frames drawn per episode (every k-th step).")
     ] = 40,
     deploy: KeptNetworkOption = KeptNetwork.last,
     db: DbOption = None,
 ) -> None:
-    """Play episodes of a finished run's kept policy and draw them into a GIF."""
+    """Play episodes of a finished run's kept policy and draw them into a GIF.
+
+    Example:
+      safecli watch 7 --episodes 3 --gif run7.gif
+    """
     from safecli.runner.reevaluate import PolicyUnavailable
     from safecli.runner.reevaluate import watch as play
 
@@ -965,7 +1070,7 @@ app.add_typer(db_app, name="db")
 
 @db_app.command("upgrade")
 @_guard
-def db_upgrade(db: DbOption = None) -> None:
+def db_upgrade(db: DbOption = None, as_json: JsonOption = False) -> None:
     """Migrate the database to this safecli's schema (Alembic); a SQLite file is copied to
     <results>/backups/ first."""
     from safecli.store import migrations
@@ -979,14 +1084,22 @@ def db_upgrade(db: DbOption = None) -> None:
             raise UsageError(str(e)) from None
     shown = mask_url(resolve_url(db))
     if st.current is not None and not st.pending:
-        typer.echo(f"{shown} is at revision {st.current}, the newest")
+        if as_json:
+            _echo_json({"db": shown, "before": st.current, "after": st.current, "backup": None})
+        else:
+            typer.echo(f"{shown} is at revision {st.current}, the newest")
         return
+    backup = None
     if st.current is not None:
         backup = migrations.backup_sqlite(engine, _results_dir(db) / "backups", st.current)
         if backup is not None:
             typer.echo(f"safecli: wrote {backup}", err=True)
     before, after = migrations.upgrade(engine)
-    typer.echo(f"{shown}: revision {before or '(new)'} → {after}")
+    if as_json:
+        payload = {"db": shown, "before": before, "after": after}
+        _echo_json({**payload, "backup": None if backup is None else str(backup)})
+    else:
+        typer.echo(f"{shown}: revision {before or '(new)'} → {after}")
 
 
 config_app = typer.Typer(no_args_is_help=True, help="The experiments file's schema.")
@@ -1004,7 +1117,7 @@ def config_schema(
     ] = None,
 ) -> None:
     """The JSON schema of experiments.toml (every table, key, type, range and default),
-    for editors: taplo / VS Code's Even Better TOML read it from a `#:schema` line."""
+    for editors: taplo / VS Code's Even Better TOML read it from a "#:schema" line."""
     from safecli.config import schema_spec
     from safecli.config_schema import json_schema
 

@@ -19,6 +19,7 @@ DbOption = Annotated[
     str | None,
     typer.Option(
         "--db",
+        metavar="URL",
         envvar="SAFECLI_DB",
         show_envvar=True,
         help="SQLAlchemy URL of the result store (default: sqlite:///results/safecli.db).",
@@ -29,6 +30,7 @@ ConfigOption = Annotated[
     Path | None,
     typer.Option(
         "--config",
+        metavar="FILE",
         help="experiments.toml to use (default: ./experiments.toml, else the packaged one).",
         show_default=False,
     ),
@@ -54,13 +56,60 @@ KeptNetworkOption = Annotated[
     ),
 ]
 
+
+# ---- shell completion: the names a value can take (imported only when completing) ------
+def _last_item(incomplete: str) -> tuple[str, str]:
+    """``"dqn,two"`` → ``("dqn,", "two")``: comma lists complete their last item."""
+    head, sep, tail = incomplete.rpartition(",")
+    return head + sep, tail
+
+
+def _complete(names: list[str], incomplete: str) -> list[str]:
+    head, tail = _last_item(incomplete)
+    return [head + n for n in names if n.startswith(tail)]
+
+
+def complete_domain(incomplete: str) -> list[str]:
+    from safecli.domains.registry import DOMAINS
+
+    return _complete([*DOMAINS, "all"], incomplete)
+
+
+def complete_algorithm(incomplete: str) -> list[str]:
+    from safecli.algorithms import ALGO_GROUPS, ALGORITHMS
+
+    return _complete([*ALGORITHMS, *ALGO_GROUPS], incomplete)
+
+
+def complete_report(incomplete: str) -> list[str]:
+    from safecli.report import REPORTS
+
+    return [n for n in (*REPORTS, "mask") if n.startswith(incomplete)]
+
+
+class Executor(StrEnum):
+    """Where `run`'s jobs execute."""
+
+    local = "local"
+    ray = "ray"
+
+
+class FigureStyle(StrEnum):
+    """`report --style` (safecli.report.plotting.STYLES: a test keeps the two equal)."""
+
+    screen = "screen"
+    paper = "paper"
+
+
 # ---- the training option set of `run` and `sweep-theta` ----------------------------------
 EnvsOption = Annotated[
     list[str] | None,
     typer.Option(
         "--env",
+        metavar="ENV[,ENV…]",
         help="Domain(s), comma-separated, or all (subhunt, continuum, navigation, urban).",
         show_default=False,
+        autocompletion=complete_domain,
     ),
 ]
 AlgosOption = Annotated[
@@ -68,6 +117,8 @@ AlgosOption = Annotated[
     typer.Option(
         "--algo",
         "--algos",
+        metavar="ALGO[,ALGO…]",
+        autocompletion=complete_algorithm,
         help="Algorithm(s), comma-separated, or a group: all (the paper's: dqn, two-dqn, "
         "joint-dqn, vi-dqn where the domain has a model), benchmark (adds the baselines), "
         "every (adds tabular-safety). Default: run all; sweep-theta dqn,vi-dqn,two-dqn.",
@@ -79,6 +130,7 @@ ThetasOption = Annotated[
     typer.Option(
         "--theta",
         "--thetas",
+        metavar="θ[,θ…]",
         help="Safety threshold(s) θ in [0, 1] for masked algorithms, comma-separated or "
         "repeated (run: the config's list; sweep-theta: 0.95,0.96,0.97,0.98,0.99).",
         show_default=False,
@@ -92,12 +144,14 @@ SeedsOption = Annotated[
 ]
 SeedOption = Annotated[
     list[int] | None,
-    typer.Option("--seed", help="Run exactly these seed(s) (repeatable).", show_default=False),
+    typer.Option(
+        "--seed", metavar="SEED", help="Run exactly these seed(s) (repeatable).", show_default=False
+    ),
 ]
 PresetOption = Annotated[str, typer.Option("--preset", help="Preset of experiments.toml.")]
 JobsOption = Annotated[int, typer.Option("--jobs", "-j", help="Jobs in parallel.")]
 ExecutorOption = Annotated[
-    str, typer.Option("--executor", help="Where jobs run: local (processes) or ray.")
+    Executor, typer.Option("--executor", help="Where jobs run: local processes, or ray.")
 ]
 AddressOption = Annotated[
     str | None,
@@ -110,6 +164,7 @@ LogOption = Annotated[
     list[str] | None,
     typer.Option(
         "--log",
+        metavar="TRACKER",
         help="Stream each run's metrics to a tracker while it trains: tensorboard (event "
         "files under the results folder's tensorboard/, the tags of export --format "
         "tensorboard); repeatable.",
@@ -121,6 +176,7 @@ SetOption = Annotated[
     list[str] | None,
     typer.Option(
         "--set",
+        metavar="KEY=VALUE",
         help="Override a setting of experiments.toml, KEY=VALUE with KEY its dotted path "
         "(e.g. domains.urban.lr=5e-4, defaults.train_steps=1000, "
         "presets.quick.algos.two-dqn.stage1_steps=500); repeatable; part of the runs' "

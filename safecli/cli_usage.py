@@ -23,8 +23,19 @@ def one_line(message: str) -> str:
     return " ".join(str(message).split())
 
 
+def _hide_flag_types(command: Any) -> None:
+    """A flag takes no value: show no ``<bool>`` type beside it in help (its --help too)."""
+    helper = command.get_help_option(typer.Context(command))
+    for param in [*command.params, *([helper] if helper is not None else [])]:
+        if getattr(param, "is_flag", False) and param.metavar is None:
+            param.metavar = ""
+    for sub in getattr(command, "commands", {}).values():
+        _hide_flag_types(sub)
+
+
 class OneLineGroup(typer.core.TyperGroup):
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        _hide_flag_types(self)
         try:
             rv: Any = super().main(
                 args=args,

@@ -52,12 +52,16 @@ def export_frame(engine) -> pd.DataFrame:
     return df
 
 
-def export(engine, fmt: str, out: Path) -> list[Path]:
-    """Write the export in ``fmt`` under ``out``; return the files written."""
+def export(engine, fmt: str, out: Path, **only: list[str] | None) -> list[Path]:
+    """Write the export in ``fmt`` under ``out``; return the files written. ``only``:
+    keep the rows whose ``env``, ``algo`` or ``preset`` is among the values given."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r} (available: {', '.join(FORMATS)})")
     require(fmt)
     df = export_frame(engine)
+    for column, values in only.items():
+        if values and not df.empty:
+            df = df[df[column].isin(values)]
     out.mkdir(parents=True, exist_ok=True)
     if fmt == "csv":
         path = out / "metrics.csv"

@@ -146,6 +146,7 @@ def test_malformed_experiments_toml_is_rejected(tmp_path):
 
 
 def test_unreachable_database_is_one_line_exit_2(tiny_config):
+    pytest.importorskip("psycopg")  # without the driver the error is about the driver
     r = run_cli(
         *_tiny_run(tiny_config, "dqn"), "--db", "postgresql+psycopg://u:hunter2@127.0.0.1:9/none"
     )
@@ -168,3 +169,14 @@ def test_envs_and_algos_list_json(cli):
 def test_status_on_missing_database_is_clear(tmp_path, cli):
     r = cli("status", "--db", f"sqlite:///{tmp_path / 'none.db'}")
     assert r.returncode == 2 and "no database" in r.stderr
+
+
+def test_db_upgrade_json_names_the_revisions(tmp_path, cli):
+    import json
+
+    db = _db(tmp_path, "new.db")
+    first = cli("db", "upgrade", "--db", db, "--json")
+    assert first.returncode == 0, first.stderr
+    made = json.loads(first.stdout)
+    again = json.loads(cli("db", "upgrade", "--db", db, "--json").stdout)
+    assert made["after"] == again["before"] == again["after"] and again["backup"] is None

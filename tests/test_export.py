@@ -84,3 +84,30 @@ def test_tensorboard_one_directory_per_run(small_db, tmp_path, cli):
 def test_bad_format_is_one_line_and_writes_nothing(small_db, tmp_path, cli):
     r = cli("export", "--format", "xlsx", "--out", str(tmp_path / "no"), "--db", small_db)
     assert r.returncode == 2 and not (tmp_path / "no").exists()
+
+
+def test_filters_keep_only_the_rows_asked_for(small_db, tmp_path, cli):
+    out = tmp_path / "f"
+    r = cli("export", "--out", str(out), "--db", small_db, "--algo", "two-dqn", "--env", "continuum")
+    assert r.returncode == 0, r.stderr
+    assert set(pd.read_csv(out / "metrics.csv")["algo"]) == {"two-dqn"}
+
+
+def test_a_group_filter_means_its_algorithms(small_db, tmp_path, cli):
+    out = tmp_path / "g"
+    r = cli("export", "--out", str(out), "--db", small_db, "--algo", "all", "--preset", "none")
+    assert r.returncode == 0, r.stderr
+    assert pd.read_csv(out / "metrics.csv").empty  # no run of preset "none"
+
+
+def test_json_lists_the_files_written(small_db, tmp_path, cli):
+    r = cli("export", "--out", str(tmp_path / "j"), "--db", small_db, "--json")
+    assert r.returncode == 0, r.stderr
+    payload = json.loads(r.stdout)
+    assert payload["format"] == "csv" and payload["files"] == [str(tmp_path / "j" / "metrics.csv")]
+
+
+def test_unknown_filter_value_is_one_line_exit_2(small_db, tmp_path, cli):
+    r = cli("export", "--out", str(tmp_path / "no"), "--db", small_db, "--algo", "ppo")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "no").exists()
