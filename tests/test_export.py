@@ -88,7 +88,8 @@ def test_bad_format_is_one_line_and_writes_nothing(small_db, tmp_path, cli):
 
 def test_filters_keep_only_the_rows_asked_for(small_db, tmp_path, cli):
     out = tmp_path / "f"
-    r = cli("export", "--out", str(out), "--db", small_db, "--algo", "two-dqn", "--env", "continuum")
+    only = ("--algo", "two-dqn", "--env", "continuum")
+    r = cli("export", "--out", str(out), "--db", small_db, *only)
     assert r.returncode == 0, r.stderr
     assert set(pd.read_csv(out / "metrics.csv")["algo"]) == {"two-dqn"}
 
