@@ -356,29 +356,33 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
     if df.empty:
         typer.echo(f"no runs in {mask_url(resolve_url(db))}")
         return
+    from rich import box
     from rich.table import Table
 
-    table = Table(title=f"runs in {mask_url(resolve_url(db))}")
-    for col in (
-        "env",
-        "algo",
-        "θ",
-        "preset",
-        "configs",
-        "seeds",
-        "done",
-        "running",
-        "interrupted",
-        "failed",
-        "pending",
-        "steps",
-    ):
-        table.add_column(col, no_wrap=True)
     df["theta_s"] = df["theta"].map(lambda t: "-" if t != t or t is None else f"{t:g}")
-    # "configs" > 1: experiments.toml changed between runs of a cell (reports show the newest).
-    for (env_, algo_, th, preset_), g in df.groupby(
-        ["env", "algo", "theta_s", "preset"], sort=True
-    ):
+    cells = df.groupby(["env", "algo", "theta_s", "preset"], sort=True)
+    # "cfgs" > 1: experiments.toml changed between runs of a cell (reports show the newest);
+    # shown only then, so the usual table fits 80 columns.
+    many_configs = bool((cells["config_hash"].nunique() > 1).any())
+    statuses = ("finished", "running", "interrupted", "failed", "pending")
+    short = {"finished": "done", "running": "run", "interrupted": "intr", "failed": "fail",
+             "pending": "todo"}  # fmt: skip
+    table = Table(
+        title=f"runs in {mask_url(resolve_url(db))}",
+        caption="seeds per status; intr: interrupted (resumable), todo: pending",
+        box=box.SIMPLE_HEAD,
+        show_edge=False,
+        pad_edge=False,
+        padding=(0, 1),
+        collapse_padding=True,
+    )
+    columns = ["env", "algo", "θ", "preset", *(["cfgs"] if many_configs else [])]
+    for col in columns:
+        table.add_column(col, no_wrap=True)
+    for st in statuses:
+        table.add_column(short[st], no_wrap=True, justify="right")
+    table.add_column("steps", no_wrap=True, justify="right")
+    for (env_, algo_, th, preset_), g in cells:
         counts = g["status"].value_counts()
         prog = g["step"].sum() / max(1, g["total_steps"].sum())
         table.add_row(
@@ -386,12 +390,8 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
             algo_,
             th,
             preset_,
-            str(g["config_hash"].nunique()),
-            str(len(g)),
-            *(
-                str(counts.get(s, 0))
-                for s in ("finished", "running", "interrupted", "failed", "pending")
-            ),
+            *([str(g["config_hash"].nunique())] if many_configs else []),
+            *(str(counts.get(st, 0)) for st in statuses),
             f"{100 * prog:.0f} %",
         )
     _stdout_console().print(table)

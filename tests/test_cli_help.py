@@ -98,3 +98,25 @@ def test_theta_for_an_unmasked_algorithm_gets_a_note(tmp_path):
     assert res.exit_code == 0, res.stderr
     assert "--theta applies to masked algorithms only; dqn run without one" in res.stderr
     json.loads(res.stdout)
+
+
+def test_status_fits_80_columns_with_whole_headers(tmp_path):
+    from safecli.store import runs as store
+    from safecli.store.engine import make_engine
+
+    db = f"sqlite:///{tmp_path / 's.db'}"
+    engine = make_engine(db)
+    for env, algo, theta in (("navigation", "lagrangian-dqn", None), ("urban", "two-dqn", 0.99)):
+        store.register_runs(
+            engine, config_hash=f"{env}-{algo}", seeds=[0, 1], env=env, algo=algo, theta=theta,
+            preset="paper", config_json="{}", total_steps=100, provenance={},
+        )  # fmt: skip
+    engine.dispose()
+    res = CliRunner().invoke(app, ["status", "--db", db], env={**ENV, "COLUMNS": "80"})
+    assert res.exit_code == 0, res.output
+    lines = res.stdout.splitlines()
+    assert max(len(line) for line in lines) <= 80 and "…" not in res.stdout
+    header = next(line for line in lines if line.startswith("env"))
+    assert header.split() == ["env", "algo", "θ", "preset", "done", "run", "intr", "fail", "todo",
+                              "steps"]  # fmt: skip
+    assert "lagrangian-dqn" in res.stdout

@@ -17,6 +17,7 @@ from sqlalchemy import Engine
 from safecli.config import RunSpec
 from safecli.runner.job import Job, JobOutcome, run_job
 from safecli.store import runs as store
+from safecli.store.schema import RUNNING
 
 
 def plan_jobs(
@@ -54,13 +55,7 @@ def run_local(
 
 def progress_columns() -> tuple:
     """The progress bar's columns: label, bar, count, elapsed, and the time remaining."""
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
     return (
         TextColumn("{task.description}"),
@@ -68,8 +63,30 @@ def progress_columns() -> tuple:
         MofNCompleteColumn(),
         TimeElapsedColumn(),
         TextColumn("eta"),
-        TimeRemainingColumn(),
+        average_rate_eta_column(),
     )
+
+
+def average_rate_eta_column():
+    """Time remaining at the task's average rate since it started.
+
+    rich's own estimate uses only the last 30 s of updates; progress here arrives once per
+    checkpoint, often rarer than that, so rich's column stays blank for most of a run."""
+    from datetime import timedelta
+
+    from rich.progress import TimeRemainingColumn
+    from rich.text import Text
+
+    class AverageRateETA(TimeRemainingColumn):
+        def render(self, task) -> Text:
+            elapsed, total = task.elapsed, task.total
+            done = task.completed - task.fields.get("steps_at_start", 0)
+            if task.finished or not elapsed or done <= 0 or not total:
+                return super().render(task)
+            left = max(0.0, elapsed * (total - task.completed) / done)
+            return Text(str(timedelta(seconds=round(left))), style="progress.remaining")
+
+    return AverageRateETA()
 
 
 def without_widgets_if_missing(console: Console) -> Console:
@@ -97,7 +114,8 @@ def _with_progress(jobs, engine, console, show, body: Callable[[], list[JobOutco
     with progress:
         for job in jobs:
             total = job.spec.total_steps * len(job.seeds)
-            tasks[len(tasks)] = (job, progress.add_task(job.label, total=total))
+            # Not started: each clock runs from its job's first progress, not from now.
+            tasks[len(tasks)] = (job, progress.add_task(job.label, total=total, start=False))
         stop = threading.Event()
 
         def poll() -> None:
@@ -115,10 +133,20 @@ def _with_progress(jobs, engine, console, show, body: Callable[[], list[JobOutco
     return result
 
 
+def _started(progress: Progress, task_id) -> bool:
+    return any(t.id == task_id and t.started for t in progress.tasks)
+
+
 def _refresh(progress: Progress, tasks: dict, engine: Engine) -> None:
     try:
         for job, task in tasks.values():
-            steps = store.steps_done(engine, job.spec.config_hash, job.seeds)
+            runs = store.runs_of(engine, job.spec.config_hash, job.seeds).values()
+            steps = sum(r.step for r in runs)
+            if not _started(progress, task) and any(r.status == RUNNING for r in runs):
+                # The job's clock starts when a worker takes it; its ETA counts only the
+                # steps done since (a resumed run starts part-way).
+                progress.start_task(task)
+                progress.update(task, steps_at_start=steps)
             progress.update(task, completed=steps)
     except Exception:  # the display must never break a run
         pass
