@@ -875,6 +875,7 @@ def evaluate(
         raise UsageError(str(e)) from None
     if as_json:
         typer.echo(json.dumps(row, indent=2, default=float))
+        _flag_evaluation(engine, run_id, row)
         return
     decided = row["episodes"] - row["started_terminal"]
     unsafe = 100 * row["unsafe"] / decided if decided else float("nan")
@@ -886,6 +887,21 @@ def evaluate(
         f"goal {row['goal']}, unsafe {row['unsafe']} ({unsafe:.2f} %), timeout {row['timeout']}"
     )
     typer.echo(f"safecli: stored as evaluation {row['evaluation_id']}", err=True)
+    _flag_evaluation(engine, run_id, row)
+
+
+def _flag_evaluation(engine, run_id: int, row: dict) -> None:
+    """Notes on numbers that are not results: a smoke-test preset, a mask that falls back."""
+    from safecli.result_flags import fallback_note, mask_falls_back, smoke_note
+    from safecli.store.runs import get_run
+
+    run = get_run(engine, run_id)
+    notes = [smoke_note(run.preset if run is not None else None)]
+    rate = row.get("mask_fallback_rate")
+    if mask_falls_back(rate):
+        notes.append(fallback_note([f"run {run_id} ({100 * rate:.0f} %)"]))
+    for note in filter(None, notes):
+        typer.echo(f"safecli: note: {note}", err=True)
 
 
 @app.command()

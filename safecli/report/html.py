@@ -19,6 +19,7 @@ import pandas as pd
 from safecli.algorithms import table_key
 from safecli.report.plotting import ALGO_LABEL, ENV_TITLE, FigureResult
 from safecli.report.stats import MEAN_CI_LABEL, MIN_SEEDS, TOO_FEW
+from safecli.report.table1 import flag_notes
 from safecli.store.engine import mask_url
 from safecli.store.queries import runs_frame
 
@@ -84,6 +85,7 @@ def table1_html(df: pd.DataFrame) -> str:
     parts = []
     for preset, p in df.groupby("preset", sort=False):
         parts.append(f"<h3>preset <code>{escape(str(preset))}</code></h3>")
+        parts += [f"<p class='note'><b>{escape(n)}</b></p>" for n in flag_notes(preset, p)]
         rows = [
             "<table><tr><th class='l'>domain</th><th class='l'>algorithm</th>"
             "<th>θ</th><th>return [95 % t CI]</th><th>unsafe %, mean of seeds [95 % t CI]</th>"

@@ -122,6 +122,7 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
                     zip(cell["seed"].astype(int), (100 * rates).tolist(), strict=True)
                 ),
                 "failed_other_config": [int(i) for i in hidden["run_id"]],
+                "mask_fallback_rate": _mean_or_none(cell["mask_fallback_rate"]),
                 "deploy": deploy,
             }
         )
@@ -132,6 +133,23 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
     df["_e"] = df["env"].map(domain_key)
     df["_a"] = df["algo"].map(table_key)
     return df.sort_values(["preset", "_e", "_a"]).drop(columns=["_e", "_a"]).reset_index(drop=True)
+
+
+def _mean_or_none(values: pd.Series) -> float | None:
+    values = pd.to_numeric(values, errors="coerce").dropna()
+    return float(values.mean()) if len(values) else None
+
+
+def flag_notes(preset: str, p: pd.DataFrame) -> list[str]:
+    """The notes a preset's table carries: a smoke-test preset, masks that fall back."""
+    from safecli.result_flags import fallback_note, mask_falls_back, smoke_note
+
+    falling = [
+        f"{r.env}/{r.algo} ({100 * r.mask_fallback_rate:.0f} %)"
+        for r in p.itertuples()
+        if mask_falls_back(getattr(r, "mask_fallback_rate", None))
+    ]
+    return [n for n in (smoke_note(preset), fallback_note(falling)) if n]
 
 
 def _scaled(ci, factor: float):
@@ -202,6 +220,7 @@ def to_markdown(df: pd.DataFrame) -> str:
         algos = table_order(p["algo"])
         best = DEPLOY_TITLE.get(p["deploy"].iloc[0], "")
         out.append(f"### Table 1 — preset `{preset}`{best}\n")
+        out += [f"**{note}**\n" for note in flag_notes(preset, p)]
         header = ["domain"] + [f"return: {a}" for a in algos] + [f"unsafe %: {a}" for a in algos]
         out.append("| " + " | ".join(header) + " |")
         out.append("|" + "---|" * len(header))

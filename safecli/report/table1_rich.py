@@ -51,6 +51,7 @@ def rich_tables(df: pd.DataFrame) -> list[Table | str]:
                     end_section=k == len(g) - 1,
                 )
         out.append(table)
+        out += [f"[bold]{note}[/]" for note in t1.flag_notes(preset, p)]
         if not aside.empty:
             out.append(t1.aside_note(aside))
     out.append(
