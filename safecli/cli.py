@@ -307,6 +307,27 @@ def _ask_for_all_domains(no_prompt: bool) -> list[str]:
     raise UsageError(hint)
 
 
+def _report_algorithms(names: list[str]) -> list[str]:
+    """The algorithms a report shows: names and groups; by default the paper's, with the
+    algorithms shown beside Table 1 rather than in it (the tabular Theorem-1 check)."""
+    from safecli.algorithms import ALGO_GROUPS, ALGORITHMS, algorithms_in_group, in_table1
+
+    if not names:
+        return [*algorithms_in_group("all"), *(a for a in ALGORITHMS if not in_table1(a))]
+    out: list[str] = []
+    for a in names:
+        if a in ALGO_GROUPS:
+            out += algorithms_in_group(a)
+        elif a in ALGORITHMS:
+            out.append(a)
+        else:
+            groups = ", ".join(ALGO_GROUPS)
+            raise UsageError(
+                f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)}; groups: {groups})"
+            )
+    return out
+
+
 def _note_unmasked_theta(algos: list[str]) -> None:
     """A θ is a mask threshold: say so when some chosen algorithm has no mask to apply it to."""
     from safecli.algorithms import ALGORITHMS
@@ -471,6 +492,18 @@ def report(
     rollouts: Annotated[
         int, typer.Option("--rollouts", help="mask: Monte-Carlo rollouts per pair.")
     ] = 20,
+    algo: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--algo",
+            metavar="ALGO[,ALGO…]",
+            help="Table 1 and the reports on it (aggregate, claims, goals, index.html): "
+            "these algorithm(s) or a group. Default: all, the paper's (with the tabular "
+            "check beside it); benchmark or every adds the baselines.",
+            show_default=False,
+            autocompletion=complete_algorithm,
+        ),
+    ] = None,
     as_json: JsonOption = False,
 ) -> None:
     """Render a table or figure of the paper from the database, or (mask) diagnose the
@@ -518,10 +551,13 @@ def report(
     style = validation.choice(str(style), "--style", STYLES)
     if config is not None:
         _load_config(config)  # a bad file: one line now, not a silent fallback later
+    shown = _report_algorithms(validation.names(algo, "--algo"))
     engine = _engine(db, create=False)
     formats = [f.value for f in fmt] if fmt else None
+    from safecli.report.table1 import showing
+
     try:
-        with figure_style(style):
+        with figure_style(style), showing(None if name == "benchmark" else shown):
             printed, files = write_report(
                 name,
                 engine,
@@ -544,7 +580,8 @@ def report(
     if name == "table1" and formats is None and _stdout_console().is_terminal:
         from safecli.report.table1_rich import print_table1
 
-        print_table1(engine, _stdout_console(), deploy.value)  # md when piped or asked for
+        with showing(shown):
+            print_table1(engine, _stdout_console(), deploy.value)  # md when piped or asked
     elif printed:
         # A table's text is the output (`--format csv > t.csv`); the lines naming what was
         # written, and a figure's lines, are notes.

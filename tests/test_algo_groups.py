@@ -67,3 +67,36 @@ def test_algos_lists_the_groups():
     assert res.exit_code == 0
     assert "all        dqn,two-dqn,joint-dqn,vi-dqn" in res.stdout
     assert "penalty-dqn     benchmark" in res.stdout
+
+
+def _two_cell_db(tmp_path):
+    from safecli.store import runs as store
+    from safecli.store.engine import make_engine
+
+    db = f"sqlite:///{tmp_path / 'r.db'}"
+    engine = make_engine(db)
+    for algo in ("dqn", "penalty-dqn"):
+        ids = store.register_runs(
+            engine, config_hash=f"h-{algo}", seeds=[0], env="continuum", algo=algo, theta=None,
+            preset="paper", config_json=json.dumps({"algo": algo}), total_steps=10, provenance={},
+        )  # fmt: skip
+        store.claim_runs(engine, list(ids.values()), "me:1")
+        store.upsert_metrics(engine, [dict(
+            run_id=i, step=10, phase="final", stage=1, episodes=20, goal=10, unsafe=2, timeout=8,
+            started_terminal=0, return_mean=0.5,
+        ) for i in ids.values()])  # fmt: skip
+        store.finish_runs(engine, list(ids.values()), 1.0, "me:1")
+    engine.dispose()
+    return db
+
+
+def test_table1_shows_the_papers_algorithms_unless_asked(tmp_path):
+    db = _two_cell_db(tmp_path)
+    out = str(tmp_path / "rep")
+    paper = invoke("report", "table1", "--format", "json", "--db", db, "--out", out)
+    assert paper.exit_code == 0, paper.stderr
+    assert {r["algo"] for r in json.loads(paper.stdout)} == {"dqn"}
+    asked = invoke(
+        "report", "table1", "--format", "json", "--algo", "benchmark", "--db", db, "--out", out
+    )
+    assert {r["algo"] for r in json.loads(asked.stdout)} == {"dqn", "penalty-dqn"}

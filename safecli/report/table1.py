@@ -21,11 +21,14 @@ at its best checkpoint.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 
 import numpy as np
 import pandas as pd
 
-from safecli.algorithms import in_table1, table_key, table_order
+from safecli.algorithms import ALGORITHMS, in_table1, table_key, table_order
 from safecli.domains.registry import domain_key
 from safecli.report.paired import paired_comparison
 from safecli.report.select import pick_theta
@@ -70,10 +73,28 @@ def deployed_finals(engine, deploy: str) -> pd.DataFrame:
     return finals
 
 
+# The algorithms Table 1 (and the reports built on it) show; None: every one stored.
+_SHOWN: ContextVar[frozenset[str] | None] = ContextVar("table1_algorithms", default=None)
+
+
+@contextmanager
+def showing(algos: Iterable[str] | None) -> Iterator[None]:
+    """Within the block, Table 1 keeps only ``algos`` (None: all). Algorithms the table
+    does not know (stored runs of a removed one) are always kept: nothing vanishes."""
+    token = _SHOWN.set(None if algos is None else frozenset(algos))
+    try:
+        yield
+    finally:
+        _SHOWN.reset(token)
+
+
 def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
     """Long table: one row per (preset, env, algo) with means, intervals and counts."""
     finals = deployed_finals(engine, deploy)
     runs = runs_frame(engine, with_config=True)
+    shown = _SHOWN.get()
+    if shown is not None and not runs.empty:
+        runs = runs[runs["algo"].isin(shown) | ~runs["algo"].isin(list(ALGORITHMS))]
     if runs.empty:
         return pd.DataFrame()
     rows = []
