@@ -25,12 +25,15 @@ from safecli.cli_options import (
     DbOption,
     DryRunOption,
     EnvsOption,
+    Executor,
     ExecutorOption,
+    FigureStyle,
     JobsOption,
     JsonOption,
     KeptNetwork,
     KeptNetworkOption,
     NumericsOption,
+    LogOption,
     PresetOption,
     QuietOption,
     SeedOption,
@@ -38,6 +41,9 @@ from safecli.cli_options import (
     SetOption,
     ThetasOption,
     VersionOption,
+    complete_algorithm,
+    complete_domain,
+    complete_report,
 )
 from safecli.cli_usage import OneLineGroup
 from safecli.store.paths import results_dir_for as _results_dir  # x.db → x.results/
@@ -129,13 +135,20 @@ def _resolve_algos(names: list[str], envs: list[str]) -> list[tuple[str, list[st
     def possible(algo: str, env: str) -> bool:
         return ALGORITHMS[algo].applies_to(env)
 
-    if not names or names == ["all"]:
-        chosen = list(ALGORITHMS)
-        return [(a, [e for e in envs if possible(a, e)]) for a in chosen]
+    from safecli.algorithms import ALGO_GROUPS, algorithms_in_group
+
+    names = names or ["all"]
+    if len(names) == 1 and names[0] in ALGO_GROUPS:
+        # A group (all = the paper's algorithms): each where it can run, silently.
+        chosen = algorithms_in_group(names[0])
+        return [(a, ok) for a in chosen if (ok := [e for e in envs if possible(a, e)])]
     out = []
     for a in names:
         if a not in ALGORITHMS:
-            raise UsageError(f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)})")
+            groups = ", ".join(ALGO_GROUPS)
+            raise UsageError(
+                f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)}; groups: {groups})"
+            )
         ok = [e for e in envs if possible(a, e)]
         if not ok:
             raise UsageError(f"algorithm {a!r} cannot run on {', '.join(envs)}")
@@ -202,6 +215,7 @@ def _train(
     quiet: bool,
     as_json: bool,
     sets: list[str] | None,
+    log: list[str] | None,
     db: str | None,
     config: Path | None,
     numerics_mode: str | None = None,
@@ -220,10 +234,13 @@ def _train(
         db=db,
         env_option=env_option,
     )
-    validation.choice(executor, "--executor", ("local", "ray"))
+    executor = validation.choice(str(executor), "--executor", [e.value for e in Executor])
+    trackers = _trackers(log)
     exp = _load_config(config, sets)
     envs = _resolve_envs(given.envs)
     pairs = _resolve_algos(given.algos or default_algos or [], envs)
+    if given.thetas:
+        _note_unmasked_theta([a for a, _ in pairs])
     specs = _expand(exp, pairs, preset, given.thetas or default_thetas)
     if not specs:
         raise UsageError("nothing to run for that choice of domains and algorithms")
@@ -244,6 +261,7 @@ def _train(
         dry_run=dry_run,
         quiet=quiet,  # progress goes to stderr: --json keeps stdout clean anyway
         with_run_ids=as_json,
+        log=trackers,
     )
     if as_json:
         _echo_json(result.summary())
@@ -255,26 +273,94 @@ def _train(
 @app.command()
 @_guard
 def run(
-    env: EnvsOption = ["all"],  # noqa: B006
+    env: EnvsOption = None,
     algo: AlgosOption = None,
     theta: ThetasOption = None,
     seeds: SeedsOption = None,
     seed: SeedOption = None,
     preset: PresetOption = "paper",
     jobs: JobsOption = 1,
-    executor: ExecutorOption = "local",
+    executor: ExecutorOption = Executor.local,
     address: AddressOption = None,
     dry_run: DryRunOption = False,
     quiet: QuietOption = False,
     numerics_mode: NumericsOption = None,
     as_json: JsonOption = False,
     sets: SetOption = None,
+    log: LogOption = None,
     db: DbOption = None,
     config: ConfigOption = None,
 ) -> None:
     """Train and evaluate every domain × algorithm × θ × seed asked for; resume or skip
-    what the database already holds."""
+    what the database already holds.
+
+    Examples:
+      safecli run --env continuum --algo dqn,two-dqn --preset quick
+      safecli run --env all --algo all --dry-run   (the paper's study: the plan and its time)
+      safecli run --env subhunt --algo benchmark --seeds 3
+    """
+    if not env:
+        env = _ask_for_all_domains(dry_run or as_json)
     _train(**locals(), env_option="--env")
+
+
+def _ask_for_all_domains(no_prompt: bool) -> list[str]:
+    """No --env: the whole study is hours of training, so never start it unasked."""
+    hint = "--env is required: name domain(s), or --env all for the paper's study (hours)"
+    if no_prompt or not (sys.stdin.isatty() and sys.stderr.isatty()):
+        raise UsageError(hint)
+    if typer.confirm("No --env given: run every domain (--env all)?", default=False, err=True):
+        return ["all"]
+    raise UsageError(hint)
+
+
+def _report_algorithms(names: list[str]) -> list[str]:
+    """The algorithms a report shows: names and groups; by default the paper's, with the
+    algorithms shown beside Table 1 rather than in it (the tabular Theorem-1 check)."""
+    from safecli.algorithms import ALGO_GROUPS, ALGORITHMS, algorithms_in_group, in_table1
+
+    if not names:
+        return [*algorithms_in_group("all"), *(a for a in ALGORITHMS if not in_table1(a))]
+    out: list[str] = []
+    for a in names:
+        if a in ALGO_GROUPS:
+            out += algorithms_in_group(a)
+        elif a in ALGORITHMS:
+            out.append(a)
+        else:
+            groups = ", ".join(ALGO_GROUPS)
+            raise UsageError(
+                f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)}; groups: {groups})"
+            )
+    return out
+
+
+def _note_unmasked_theta(algos: list[str]) -> None:
+    """A θ is a mask threshold: say so when some chosen algorithm has no mask to apply it to."""
+    from safecli.algorithms import ALGORITHMS
+
+    unmasked = [a for a in algos if not ALGORITHMS[a].masked]
+    if unmasked:
+        typer.echo(
+            f"safecli: note: --theta applies to masked algorithms only; "
+            f"{', '.join(unmasked)} run without one",
+            err=True,
+        )
+
+
+def _trackers(names: list[str] | None) -> tuple[str, ...]:
+    """``--log`` names, each a known tracker whose package is installed."""
+    import importlib.util
+
+    from safecli.tracking import LOGGERS, NEEDS
+
+    chosen = tuple(dict.fromkeys(validation.names(names, "--log")))
+    for name in chosen:
+        validation.choice(name, "--log", tuple(LOGGERS))
+        package = NEEDS.get(name)
+        if package and importlib.util.find_spec(package) is None:
+            raise UsageError(f"--log {name} needs the {package} package: pip install {package}")
+    return chosen
 
 
 @app.command()
@@ -298,29 +384,33 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
     if df.empty:
         typer.echo(f"no runs in {mask_url(resolve_url(db))}")
         return
+    from rich import box
     from rich.table import Table
 
-    table = Table(title=f"runs in {mask_url(resolve_url(db))}")
-    for col in (
-        "env",
-        "algo",
-        "θ",
-        "preset",
-        "configs",
-        "seeds",
-        "done",
-        "running",
-        "interrupted",
-        "failed",
-        "pending",
-        "steps",
-    ):
-        table.add_column(col, no_wrap=True)
     df["theta_s"] = df["theta"].map(lambda t: "-" if t != t or t is None else f"{t:g}")
-    # "configs" > 1: experiments.toml changed between runs of a cell (reports show the newest).
-    for (env_, algo_, th, preset_), g in df.groupby(
-        ["env", "algo", "theta_s", "preset"], sort=True
-    ):
+    cells = df.groupby(["env", "algo", "theta_s", "preset"], sort=True)
+    # "cfgs" > 1: experiments.toml changed between runs of a cell (reports show the newest);
+    # shown only then, so the usual table fits 80 columns.
+    many_configs = bool((cells["config_hash"].nunique() > 1).any())
+    statuses = ("finished", "running", "interrupted", "failed", "pending")
+    short = {"finished": "done", "running": "run", "interrupted": "intr", "failed": "fail",
+             "pending": "todo"}  # fmt: skip
+    table = Table(
+        title=f"runs in {mask_url(resolve_url(db))}",
+        caption="seeds per status; intr: interrupted (resumable), todo: pending",
+        box=box.SIMPLE_HEAD,
+        show_edge=False,
+        pad_edge=False,
+        padding=(0, 1),
+        collapse_padding=True,
+    )
+    columns = ["env", "algo", "θ", "preset", *(["cfgs"] if many_configs else [])]
+    for col in columns:
+        table.add_column(col, no_wrap=True)
+    for st in statuses:
+        table.add_column(short[st], no_wrap=True, justify="right")
+    table.add_column("steps", no_wrap=True, justify="right")
+    for (env_, algo_, th, preset_), g in cells:
         counts = g["status"].value_counts()
         prog = g["step"].sum() / max(1, g["total_steps"].sum())
         table.add_row(
@@ -328,12 +418,8 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
             algo_,
             th,
             preset_,
-            str(g["config_hash"].nunique()),
-            str(len(g)),
-            *(
-                str(counts.get(s, 0))
-                for s in ("finished", "running", "interrupted", "failed", "pending")
-            ),
+            *([str(g["config_hash"].nunique())] if many_configs else []),
+            *(str(counts.get(st, 0)) for st in statuses),
             f"{100 * prog:.0f} %",
         )
     _stdout_console().print(table)
@@ -373,7 +459,9 @@ def report(
     name: Annotated[
         str,
         typer.Argument(
-            help="table1, fig1 … fig7, aggregate, claims, goals, mask, all or benchmark."
+            metavar="NAME",
+            help="table1, fig1 … fig7, aggregate, claims, goals, mask, all or benchmark.",
+            autocompletion=complete_report,
         ),
     ],
     fmt: Annotated[
@@ -391,8 +479,9 @@ def report(
         ),
     ] = None,
     style: Annotated[
-        str, typer.Option("--style", help="Figure style: screen, or paper (3.3/7 in, 8-9 pt).")
-    ] = "screen",
+        FigureStyle,
+        typer.Option("--style", help="Figure style: screen, or paper (3.3/7 in, 8-9 pt)."),
+    ] = FigureStyle.screen,
     deploy: Annotated[
         Deploy,
         typer.Option(
@@ -416,10 +505,28 @@ def report(
     rollouts: Annotated[
         int, typer.Option("--rollouts", help="mask: Monte-Carlo rollouts per pair.")
     ] = 20,
+    algo: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--algo",
+            metavar="ALGO[,ALGO…]",
+            help="Table 1 and the reports on it (aggregate, claims, goals, index.html): "
+            "these algorithm(s) or a group. Default: all, the paper's (with the tabular "
+            "check beside it); benchmark or every adds the baselines.",
+            show_default=False,
+            autocompletion=complete_algorithm,
+        ),
+    ] = None,
     as_json: JsonOption = False,
 ) -> None:
-    """Render a table or figure of the paper from the database, or (``mask``) diagnose the
-    kept policies' safety masks."""
+    """Render a table or figure of the paper from the database, or (mask) diagnose the
+    kept policies' safety masks.
+
+    Examples:
+      safecli report table1 --format csv > table1.csv
+      safecli report all --style paper       (every table and figure, and index.html)
+      safecli report mask --env continuum
+    """
     from safecli.report import REPORTS
     from safecli.report.output import TrackedFileError, write_report
     from safecli.report.plotting import STYLES
@@ -454,14 +561,16 @@ def report(
         raise UsageError("--env applies to 'report mask' only")
     if name not in REPORTS:
         raise UsageError(f"unknown report {name!r} (available: {', '.join(REPORTS)}, mask)")
-    if style not in STYLES:
-        raise UsageError(f"unknown --style {style!r} (available: {', '.join(STYLES)})")
+    style = validation.choice(str(style), "--style", STYLES)
     if config is not None:
         _load_config(config)  # a bad file: one line now, not a silent fallback later
+    shown = _report_algorithms(validation.names(algo, "--algo"))
     engine = _engine(db, create=False)
     formats = [f.value for f in fmt] if fmt else None
+    from safecli.report.table1 import showing
+
     try:
-        with figure_style(style):
+        with figure_style(style), showing(None if name == "benchmark" else shown):
             printed, files = write_report(
                 name,
                 engine,
@@ -484,7 +593,8 @@ def report(
     if name == "table1" and formats is None and _stdout_console().is_terminal:
         from safecli.report.table1_rich import print_table1
 
-        print_table1(engine, _stdout_console(), deploy.value)  # md when piped or asked for
+        with showing(shown):
+            print_table1(engine, _stdout_console(), deploy.value)  # md when piped or asked
     elif printed:
         # A table's text is the output (`--format csv > t.csv`); the lines naming what was
         # written, and a figure's lines, are notes.
@@ -534,8 +644,8 @@ def envs(as_json: JsonOption = False) -> None:
 @app.command()
 @_guard
 def algos(as_json: JsonOption = False) -> None:
-    """The algorithms and what each does."""
-    from safecli.algorithms import ALGORITHMS
+    """The algorithms, their group, and what each does; then the --algo group names."""
+    from safecli.algorithms import ALGO_GROUPS, ALGORITHMS, algorithms_in_group
 
     rows = [
         {"name": k, "masked": s.masked, "description": s.description} for k, s in ALGORITHMS.items()
@@ -544,13 +654,22 @@ def algos(as_json: JsonOption = False) -> None:
         typer.echo(json.dumps(rows, indent=2))
         return
     for r in rows:
-        typer.echo(f"{r['name']:<15} {r['description']}")
+        group = ALGORITHMS[r["name"]].group
+        typer.echo(f"{r['name']:<15} {group:<10} {r['description']}")
+    typer.echo("\n--algo groups:")
+    for group in ALGO_GROUPS:
+        typer.echo(f"  {group:<10} {','.join(algorithms_in_group(group))}")
 
 
 @app.command()
 @_guard
 def groundtruth(
-    env: Annotated[str, typer.Argument(help="subhunt, continuum or urban.")],
+    env: Annotated[
+        str,
+        typer.Argument(
+            metavar="ENV", help="subhunt, continuum or urban.", autocompletion=complete_domain
+        ),
+    ],
     as_json: JsonOption = False,
     db: DbOption = None,
 ) -> None:
@@ -572,27 +691,37 @@ def groundtruth(
 @app.command("sweep-theta")
 @_guard
 def sweep_theta(
-    env: Annotated[str, typer.Argument(help="Domain (the paper: urban).")],
+    env: Annotated[
+        str,
+        typer.Argument(
+            metavar="ENV", help="Domain (the paper: urban).", autocompletion=complete_domain
+        ),
+    ],
     algo: AlgosOption = None,
     theta: ThetasOption = None,
     seeds: SeedsOption = None,
     seed: SeedOption = None,
     preset: PresetOption = "paper",
     jobs: JobsOption = 1,
-    executor: ExecutorOption = "local",
+    executor: ExecutorOption = Executor.local,
     address: AddressOption = None,
     dry_run: DryRunOption = False,
     quiet: QuietOption = False,
     numerics_mode: NumericsOption = None,
     as_json: JsonOption = False,
     sets: SetOption = None,
+    log: LogOption = None,
     db: DbOption = None,
     config: ConfigOption = None,
 ) -> None:
     """Schedule exactly the runs of the θ sweep (Figure 7), skipping finished ones; the
     options are run's, with the sweep's algorithms and θs as defaults.
 
-    Two-DQN trains its θ-independent stage 1 once per seed and reuses it for every θ."""
+    Two-DQN trains its θ-independent stage 1 once per seed and reuses it for every θ.
+
+    Example:
+      safecli sweep-theta urban --seeds 5 --jobs 2
+    """
     _train(
         **{**locals(), "env": [env]},
         env_option="ENV",
@@ -604,7 +733,9 @@ def sweep_theta(
 @app.command("sweep")
 @_guard
 def sweep(
-    env: Annotated[str, typer.Argument(help="Domain.")],
+    env: Annotated[
+        str, typer.Argument(metavar="ENV", help="Domain.", autocompletion=complete_domain)
+    ],
     param: Annotated[
         str, typer.Option("--param", help="Knob: theta, a training setting or an algorithm knob.")
     ],
@@ -625,8 +756,12 @@ def sweep(
     config: ConfigOption = None,
 ) -> None:
     """A one-knob sweep (safecli.sweep): every value for each algorithm that reads the knob,
-    once for those that do not (the reference); finished runs are skipped. `--seed` picks
-    exact seeds, as for held-out checks of a setting chosen on others."""
+    once for those that do not (the reference); finished runs are skipped. --seed picks
+    exact seeds, as for held-out checks of a setting chosen on others.
+
+    Example:
+      safecli sweep continuum --param lr --values 3e-4,1e-3 --algos dqn,two-dqn --seeds 3
+    """
     from safecli.runner.scheduling import run_specs
     from safecli.sweep import parse_values, reads, sweep_specs, value_of
 
@@ -637,7 +772,7 @@ def sweep(
     mode = numerics.resolve(numerics_mode)
     parsed = parse_values(param, values)
     exp = _load_config(config)
-    pairs = _resolve_algos(given.algos or ["all"], _resolve_envs(given.envs))
+    pairs = _resolve_algos(given.algos or ["every"], _resolve_envs(given.envs))
     # By default the algorithms that read the knob, and DQN as the reference.
     pairs = [(a, e) for a, e in pairs if e and (given.algos or reads(a, param) or a == "dqn")]
     specs = sweep_specs(exp, pairs, preset, param, parsed)
@@ -762,21 +897,67 @@ def export(
         ExportFormat, typer.Option("--format", help="csv, parquet, or tensorboard event files.")
     ] = ExportFormat.csv,
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("export"),
+    env: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--env",
+            metavar="ENV[,ENV…]",
+            help="Only these domain(s).",
+            show_default=False,
+            autocompletion=complete_domain,
+        ),
+    ] = None,
+    algo: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--algo",
+            metavar="ALGO[,ALGO…]",
+            help="Only these algorithm(s), or a group (all, benchmark, every).",
+            show_default=False,
+            autocompletion=complete_algorithm,
+        ),
+    ] = None,
+    preset: Annotated[
+        list[str] | None,
+        typer.Option("--preset", help="Only these preset(s).", show_default=False),
+    ] = None,
+    as_json: JsonOption = False,
     db: DbOption = None,
 ) -> None:
     """Every metric row with its run's labels (csv/parquet), or TensorBoard event files,
-    one directory per run."""
+    one directory per run.
+
+    Examples:
+      safecli export --format parquet --out exp --env urban --algo all
+      safecli export --format tensorboard --out tb && tensorboard --logdir tb
+    """
+    from safecli.algorithms import ALGO_GROUPS, ALGORITHMS, algorithms_in_group
+    from safecli.domains.registry import DOMAINS
     from safecli.export import export as write_export
 
+    envs = validation.names(env, "--env")
+    for e in envs:
+        if e not in DOMAINS:
+            raise UsageError(f"unknown domain {e!r} (known: {', '.join(DOMAINS)})")
+    algos: list[str] = []
+    for a in validation.names(algo, "--algo"):
+        if a not in ALGORITHMS and a not in ALGO_GROUPS:
+            raise UsageError(f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)})")
+        algos += list(algorithms_in_group(a)) if a in ALGO_GROUPS else [a]
+    presets = validation.names(preset, "--preset")
     engine = _engine(db, create=False)
-    for path in write_export(engine, fmt.value, out):
+    written = write_export(engine, fmt.value, out, env=envs, algo=algos, preset=presets)
+    if as_json:
+        _echo_json({"format": fmt.value, "out": str(out), "files": [str(p) for p in written]})
+        return
+    for path in written:
         typer.echo(f"export: wrote {path}")
 
 
 # ---- kept work: re-evaluate, watch, manage runs, upgrade the schema ----------------------
 # Logic lives in safecli.runner.{reevaluate,rerun,policies} and safecli.store.{manage,
 # migrations}; these commands only parse, check and print.
-RunIdArg = Annotated[int, typer.Argument(help="Run id (see `safecli runs list`).")]
+RunIdArg = Annotated[int, typer.Argument(metavar="RUN_ID", help="Run id (see safecli runs list).")]
 
 
 def _finished_policy_checks(theta: float | None, episodes: int | None) -> float | None:
@@ -814,7 +995,12 @@ def evaluate(
     db: DbOption = None,
 ) -> None:
     """Re-evaluate a finished run's kept policy; stored as a new evaluation row (the run's
-    final numbers are never overwritten)."""
+    final numbers are never overwritten).
+
+    Examples:
+      safecli evaluate 7 --theta 0.95 --episodes 20000
+      safecli evaluate 7 --eval-seed 1 --json     (fresh episodes, machine-readable)
+    """
     from safecli.agents.mask_rules import DEPLOY_RULES
     from safecli.runner.reevaluate import PolicyUnavailable, reevaluate
 
@@ -839,6 +1025,7 @@ def evaluate(
         raise UsageError(str(e)) from None
     if as_json:
         typer.echo(json.dumps(row, indent=2, default=float))
+        _flag_evaluation(engine, run_id, row)
         return
     decided = row["episodes"] - row["started_terminal"]
     unsafe = 100 * row["unsafe"] / decided if decided else float("nan")
@@ -850,6 +1037,21 @@ def evaluate(
         f"goal {row['goal']}, unsafe {row['unsafe']} ({unsafe:.2f} %), timeout {row['timeout']}"
     )
     typer.echo(f"safecli: stored as evaluation {row['evaluation_id']}", err=True)
+    _flag_evaluation(engine, run_id, row)
+
+
+def _flag_evaluation(engine, run_id: int, row: dict) -> None:
+    """Notes on numbers that are not results: a smoke-test preset, a mask that falls back."""
+    from safecli.result_flags import fallback_note, mask_falls_back, smoke_note
+    from safecli.store.runs import get_run
+
+    run = get_run(engine, run_id)
+    notes = [smoke_note(run.preset if run is not None else None)]
+    rate = row.get("mask_fallback_rate")
+    if mask_falls_back(rate):
+        notes.append(fallback_note([f"run {run_id} ({100 * rate:.0f} %)"]))
+    for note in filter(None, notes):
+        typer.echo(f"safecli: note: {note}", err=True)
 
 
 @app.command()
@@ -862,7 +1064,9 @@ def watch(
     ] = None,
     episodes: Annotated[int, typer.Option("--episodes", help="Episodes to play.")] = 1,
     theta: Annotated[float | None, typer.Option("--theta", help="Mask θ.")] = None,
-    eval_seed: Annotated[int, typer.Option("--eval-seed")] = 0,
+    eval_seed: Annotated[
+        int, typer.Option("--eval-seed", help="Evaluation stream; 0, 1, … give fresh episodes.")
+    ] = 0,
     frames: Annotated[
         int, typer.Option("--frames", help="Most frames drawn per episode (every k-th step).")
     ] = 40,
@@ -870,7 +1074,11 @@ def watch(
     numerics_mode: NumericsOption = None,
     db: DbOption = None,
 ) -> None:
-    """Play episodes of a finished run's kept policy and draw them into a GIF."""
+    """Play episodes of a finished run's kept policy and draw them into a GIF.
+
+    Example:
+      safecli watch 7 --episodes 3 --gif run7.gif
+    """
     from safecli.runner.reevaluate import PolicyUnavailable
     from safecli.runner.reevaluate import watch as play
 
@@ -1031,7 +1239,7 @@ app.add_typer(db_app, name="db")
 
 @db_app.command("upgrade")
 @_guard
-def db_upgrade(db: DbOption = None) -> None:
+def db_upgrade(db: DbOption = None, as_json: JsonOption = False) -> None:
     """Migrate the database to this safecli's schema (Alembic); a SQLite file is copied to
     <results>/backups/ first."""
     from safecli.store import migrations
@@ -1045,14 +1253,22 @@ def db_upgrade(db: DbOption = None) -> None:
             raise UsageError(str(e)) from None
     shown = mask_url(resolve_url(db))
     if st.current is not None and not st.pending:
-        typer.echo(f"{shown} is at revision {st.current}, the newest")
+        if as_json:
+            _echo_json({"db": shown, "before": st.current, "after": st.current, "backup": None})
+        else:
+            typer.echo(f"{shown} is at revision {st.current}, the newest")
         return
+    backup = None
     if st.current is not None:
         backup = migrations.backup_sqlite(engine, _results_dir(db) / "backups", st.current)
         if backup is not None:
             typer.echo(f"safecli: wrote {backup}", err=True)
     before, after = migrations.upgrade(engine)
-    typer.echo(f"{shown}: revision {before or '(new)'} → {after}")
+    if as_json:
+        payload = {"db": shown, "before": before, "after": after}
+        _echo_json({**payload, "backup": None if backup is None else str(backup)})
+    else:
+        typer.echo(f"{shown}: revision {before or '(new)'} → {after}")
 
 
 config_app = typer.Typer(no_args_is_help=True, help="The experiments file's schema.")
@@ -1070,7 +1286,7 @@ def config_schema(
     ] = None,
 ) -> None:
     """The JSON schema of experiments.toml (every table, key, type, range and default),
-    for editors: taplo / VS Code's Even Better TOML read it from a `#:schema` line."""
+    for editors: taplo / VS Code's Even Better TOML read it from a "#:schema" line."""
     from safecli.config import schema_spec
     from safecli.config_schema import json_schema
 

@@ -21,11 +21,14 @@ at its best checkpoint.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 
 import numpy as np
 import pandas as pd
 
-from safecli.algorithms import in_table1, table_key, table_order
+from safecli.algorithms import ALGORITHMS, in_table1, table_key, table_order
 from safecli.domains.registry import domain_key
 from safecli.report.paired import paired_comparison
 from safecli.report.select import pick_theta
@@ -70,10 +73,28 @@ def deployed_finals(engine, deploy: str) -> pd.DataFrame:
     return finals
 
 
+# The algorithms Table 1 (and the reports built on it) show; None: every one stored.
+_SHOWN: ContextVar[frozenset[str] | None] = ContextVar("table1_algorithms", default=None)
+
+
+@contextmanager
+def showing(algos: Iterable[str] | None) -> Iterator[None]:
+    """Within the block, Table 1 keeps only ``algos`` (None: all). Algorithms the table
+    does not know (stored runs of a removed one) are always kept: nothing vanishes."""
+    token = _SHOWN.set(None if algos is None else frozenset(algos))
+    try:
+        yield
+    finally:
+        _SHOWN.reset(token)
+
+
 def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
     """Long table: one row per (preset, env, algo) with means, intervals and counts."""
     finals = deployed_finals(engine, deploy)
     runs = runs_frame(engine, with_config=True)
+    shown = _SHOWN.get()
+    if shown is not None and not runs.empty:
+        runs = runs[runs["algo"].isin(shown) | ~runs["algo"].isin(list(ALGORITHMS))]
     if runs.empty:
         return pd.DataFrame()
     rows = []
@@ -122,6 +143,7 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
                     zip(cell["seed"].astype(int), (100 * rates).tolist(), strict=True)
                 ),
                 "failed_other_config": [int(i) for i in hidden["run_id"]],
+                "mask_fallback_rate": _mean_or_none(cell["mask_fallback_rate"]),
                 "deploy": deploy,
             }
         )
@@ -132,6 +154,23 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
     df["_e"] = df["env"].map(domain_key)
     df["_a"] = df["algo"].map(table_key)
     return df.sort_values(["preset", "_e", "_a"]).drop(columns=["_e", "_a"]).reset_index(drop=True)
+
+
+def _mean_or_none(values: pd.Series) -> float | None:
+    values = pd.to_numeric(values, errors="coerce").dropna()
+    return float(values.mean()) if len(values) else None
+
+
+def flag_notes(preset: str, p: pd.DataFrame) -> list[str]:
+    """The notes a preset's table carries: a smoke-test preset, masks that fall back."""
+    from safecli.result_flags import fallback_note, mask_falls_back, smoke_note
+
+    falling = [
+        f"{r.env}/{r.algo} ({100 * r.mask_fallback_rate:.0f} %)"
+        for r in p.itertuples()
+        if mask_falls_back(getattr(r, "mask_fallback_rate", None))
+    ]
+    return [n for n in (smoke_note(preset), fallback_note(falling)) if n]
 
 
 def _scaled(ci, factor: float):
@@ -202,6 +241,7 @@ def to_markdown(df: pd.DataFrame) -> str:
         algos = table_order(p["algo"])
         best = DEPLOY_TITLE.get(p["deploy"].iloc[0], "")
         out.append(f"### Table 1 — preset `{preset}`{best}\n")
+        out += [f"**{note}**\n" for note in flag_notes(preset, p)]
         header = ["domain"] + [f"return: {a}" for a in algos] + [f"unsafe %: {a}" for a in algos]
         out.append("| " + " | ".join(header) + " |")
         out.append("|" + "---|" * len(header))
