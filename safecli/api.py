@@ -63,14 +63,14 @@ def _seed_list(seeds: int | Sequence[int] | None) -> tuple[int | None, list[int]
     """``seeds=3`` means seeds 0, 1, 2; a sequence means exactly those seeds."""
     if seeds is None:
         return None, None
+    from safecli import validation
+
     if isinstance(seeds, int):
-        if seeds < 1:
-            raise ValueError(f"seeds must be >= 1, got {seeds}")
-        return seeds, None
+        return validation.count(seeds, "seeds", 1, validation.MAX_SEEDS), None
     explicit = sorted({int(s) for s in seeds})
     if not explicit:
         raise ValueError("seeds is an empty sequence")
-    return None, explicit
+    return None, validation.seed_values(explicit, "seeds")
 
 
 def train(
@@ -93,6 +93,7 @@ def train(
     `RunInfo` per run, in the order of the plan; a failed run has ``status == "failed"``
     and its ``error`` (the call does not raise for it, so the other runs' results survive).
     """
+    from safecli import validation
     from safecli.algorithms import ALGORITHMS
     from safecli.config import check_theta, default_config_path, expand_runs, load_experiments
     from safecli.domains.registry import available_domains, get_domain
@@ -113,11 +114,11 @@ def train(
             raise ValueError(f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)})")
         if ALGORITHMS[a].needs_model and not all(has_ground_truth(e) for e in envs):
             raise ValueError(f"{a} needs a value-iteration model: " + ", ".join(envs))
-    if jobs < 1:
-        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    validation.count(jobs, "jobs", 1, validation.MAX_JOBS)
     thetas = None
     if theta is not None:
-        thetas = [check_theta(float(t)) for t in ([theta] if _is_number(theta) else theta)]
+        given = [theta] if _is_number(theta) else list(theta)
+        thetas = list(dict.fromkeys(check_theta(t, "theta") for t in given))
     n_seeds, explicit = _seed_list(seeds)
 
     exp = load_experiments(config or default_config_path())

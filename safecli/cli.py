@@ -669,12 +669,16 @@ def export(
 RunIdArg = Annotated[int, typer.Argument(help="Run id (see `safecli runs list`).")]
 
 
-def _finished_policy_checks(theta: float | None, episodes: int | None) -> float | None:
+def _finished_policy_checks(
+    run_id: int, theta: float | None, episodes: int | None, eval_seed: int, most: int
+) -> float | None:
+    """The options of `evaluate` and `watch`, checked before anything is read or played."""
     from safecli.config import check_theta
 
-    if episodes is not None and episodes < 1:
-        raise UsageError("--episodes must be >= 1")
-    return None if theta is None else check_theta(theta)
+    validation.run_ids([run_id])
+    validation.episodes(episodes, high=most)
+    validation.eval_seed(eval_seed)
+    return None if theta is None else check_theta(theta, "--theta")
 
 
 @app.command()
@@ -707,7 +711,7 @@ def evaluate(
     from safecli.agents.mask_rules import DEPLOY_RULES
     from safecli.runner.reevaluate import PolicyUnavailable, reevaluate
 
-    theta = _finished_policy_checks(theta, episodes)
+    theta = _finished_policy_checks(run_id, theta, episodes, eval_seed, validation.MAX_EPISODES)
     if mask_rule is not None and mask_rule not in DEPLOY_RULES:
         raise UsageError(f"--mask-rule {mask_rule!r}: expected one of {', '.join(DEPLOY_RULES)}")
     engine = _engine(db)
@@ -760,7 +764,9 @@ def watch(
     from safecli.runner.reevaluate import PolicyUnavailable
     from safecli.runner.reevaluate import watch as play
 
-    theta = _finished_policy_checks(theta, episodes)
+    theta = _finished_policy_checks(
+        run_id, theta, episodes, eval_seed, validation.MAX_WATCH_EPISODES
+    )
     if frames < 1:
         raise UsageError("--frames must be >= 1")
     if gif is not None and gif.suffix.lower() != ".gif":
@@ -851,6 +857,7 @@ def runs_retry(
 
     if jobs < 1:
         raise UsageError("--jobs must be >= 1")
+    validation.run_ids(run_ids)
     engine = _engine(db)
     try:
         df = select_runs(engine, run_ids)
@@ -891,6 +898,7 @@ def runs_rm(
     """Remove runs with their metrics, arrays, evaluations, kept policies and checkpoints."""
     from safecli.store.manage import RunSelectionError, refuse_live, remove_runs, select_runs
 
+    validation.run_ids(run_ids)
     engine = _engine(db)
     try:
         df = select_runs(engine, run_ids)

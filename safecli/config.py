@@ -17,7 +17,7 @@ import hashlib
 import json
 import types
 import typing
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,19 @@ from safecli.algorithms import (
     layers_from,
     masked_algorithms,
     staged_algorithms,
+)
+from safecli.bounds import (
+    MAX_EPISODES,
+    MAX_SEEDS,
+    MAX_STEPS,
+    MAX_THETAS,
+    THETA,
+    UNIT,
+    Bound,
+    bounds,
+    later_fields,
+    normal_theta,
+    setting,
 )
 from safecli.validation import BadInput, finite, read_config
 
@@ -40,55 +53,51 @@ class ConfigError(BadInput):
 
 @dataclass(frozen=True)
 class TrainSettings:
-    """Everything a learner of one domain needs (the merged domain layer)."""
+    """Everything a learner of one domain needs (the merged domain layer). Each field
+    declares its bound (safecli.bounds): the checks, the schema and the docs read it."""
 
-    hidden: tuple[int, ...] = (64, 64)
-    lr: float = 1e-3
-    batch_size: int = 64
-    buffer_size: int = 50000
-    learning_starts: int = 1000
-    train_freq: int = 1
-    target_update: int = 500
-    grad_clip: float = 10.0
-    eps_start: float = 1.0
-    eps_end: float = 0.01
-    eps_fraction: float = 0.5
-    train_steps: int = 50000
-    checkpoint_every: int = 2500
-    eval_episodes: int = 100
-    final_episodes: int = 10000
-    seeds: int = 5
-    thetas: tuple[float, ...] = (0.99,)
-    gamma: float | None = None  # None: the domain's own γ
+    hidden: tuple[int, ...] = setting(
+        (64, 64), items=Bound(ge=1, le=65536), min_items=1, max_items=16
+    )
+    lr: float = setting(1e-3, gt=0.0, le=1.0)
+    batch_size: int = setting(64, ge=1, le=65536)
+    buffer_size: int = setting(50000, ge=1, le=10**8)
+    learning_starts: int = setting(1000, ge=0, le=MAX_STEPS)
+    train_freq: int = setting(1, ge=1, le=10**6)
+    target_update: int = setting(500, ge=1, le=MAX_STEPS)
+    grad_clip: float = setting(10.0, gt=0.0)
+    eps_start: float = setting(1.0, bound=UNIT)
+    eps_end: float = setting(0.01, bound=UNIT)
+    eps_fraction: float = setting(0.5, bound=UNIT)
+    train_steps: int = setting(50000, ge=1, le=MAX_STEPS)
+    checkpoint_every: int = setting(2500, ge=1, le=MAX_STEPS)
+    eval_episodes: int = setting(100, ge=1, le=MAX_EPISODES)
+    final_episodes: int = setting(10000, ge=1, le=MAX_EPISODES)
+    seeds: int = setting(5, ge=1, le=MAX_SEEDS)
+    thetas: tuple[float, ...] = setting((0.99,), items=THETA, min_items=1, max_items=MAX_THETAS)
+    gamma: float | None = setting(None, gt=0.0, le=1.0)  # None: the domain's own γ
     # Rewards are multiplied by this for learning only (returns are reported unscaled):
     # ±100 rewards under a Huber loss learn slowly, as DQN's reward clipping knew.
-    reward_scale: float = 1.0
-    options: dict[str, Any] = field(default_factory=dict)  # domain simulator options
-    # The reward learner's DQN variants (off = the paper's plain DQN; LATER_TRAIN_FIELDS):
-    double_q: bool = False  # target action chosen by the online network (van Hasselt 2016)
-    dueling: bool = False  # Q = V + A - mean(A) from a split output layer (Wang 2016)
-    prioritized: bool = False  # proportional prioritised replay, per seed (Schaul 2016)
-    per_alpha: float = 0.6  # priority exponent
-    per_beta: float = 0.4  # importance-weight exponent at the start, rising linearly to 1
-    n_step: int = 1  # the reward learner's n-step returns (1: one-step TD, the paper's)
+    reward_scale: float = setting(1.0, gt=0.0)
+    options: dict[str, Any] = setting(factory=dict)  # domain simulator options
+    # The reward learner's DQN variants (off = the paper's plain DQN):
+    # target action chosen by the online network (van Hasselt 2016)
+    double_q: bool = setting(False, later=True)
+    # Q = V + A - mean(A) from a split output layer (Wang 2016)
+    dueling: bool = setting(False, later=True)
+    # proportional prioritised replay, per seed (Schaul 2016)
+    prioritized: bool = setting(False, later=True)
+    per_alpha: float = setting(0.6, ge=0.0, le=1.0, later=True)  # priority exponent
+    # importance-weight exponent at the start, rising linearly to 1
+    per_beta: float = setting(0.4, ge=0.0, le=1.0, later=True)
+    # the reward learner's n-step returns (1: one-step TD, the paper's)
+    n_step: int = setting(1, ge=1, le=1000, later=True)
     # Also deploy the best checkpoint (highest checkpoint-evaluation return), scored on the
     # final episodes as phase "final_best" beside the last iterate's "final".
-    deploy_best: bool = False
+    deploy_best: bool = setting(False, later=True)
 
     def validate(self, where: str) -> None:
-        positive = ["lr", "batch_size", "buffer_size", "train_freq", "target_update"]
-        positive += ["train_steps", "checkpoint_every", "eval_episodes", "final_episodes"]
-        positive += ["seeds", "grad_clip", "reward_scale", "n_step"]
-        for name in positive:
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"{where}.{name} must be > 0, got {getattr(self, name)}")
-        if not self.hidden or any(h <= 0 for h in self.hidden):
-            raise ConfigError(f"{where}.hidden must be a non-empty list of positive widths")
-        for name in ("eps_start", "eps_end", "eps_fraction"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ConfigError(f"{where}.{name} must be in [0, 1]")
-        if self.learning_starts < 0:
-            raise ConfigError(f"{where}.learning_starts must be >= 0")
+        check_bounds(self, where)
         if self.learning_starts >= self.train_steps:
             raise ConfigError(
                 f"{where}.learning_starts ({self.learning_starts}) must be < train_steps "
@@ -99,127 +108,109 @@ class TrainSettings:
                 f"{where}.batch_size ({self.batch_size}) must be <= buffer_size "
                 f"({self.buffer_size})"
             )
-        if self.gamma is not None and not 0.0 < self.gamma <= 1.0:
-            raise ConfigError(f"{where}.gamma must be in (0, 1]")
-        for name in ("per_alpha", "per_beta"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ConfigError(f"{where}.{name} must be in [0, 1]")
-        for t in self.thetas:
-            check_theta(t, f"{where}.thetas")
+
+
+SAFETY_LOSSES = ("squared", "cross-entropy")
+STAGE1_BEHAVIOURS = ("greedy-p", "allowed-progress", "allowed-uniform", "allowed-reward")
+SAFETY_HORIZONS = ("eventually", "within")
+MASK_RULES = ("absolute", "relative")  # training's; deployment adds "budget"
+DEPLOY_RULES = (*MASK_RULES, "budget")  # at deployment; "budget" is `agents.mask_rules.RiskBudget`
 
 
 @dataclass(frozen=True)
 class AlgoSettings:
     """Knobs of the algorithms; each algorithm reads the ones that concern it."""
 
-    safety_eps_end: float = 0.05
-    safety_eps_fraction: float = 0.5
+    safety_eps_end: float = setting(0.05, bound=UNIT)
+    safety_eps_fraction: float = setting(0.5, bound=UNIT)
     anneal_gamma_safe: bool = True
-    gamma_safe_fraction: float = 1.0  # share of the budget over which γ_safe rises to 1
+    # share of the budget over which γ_safe rises to 1
+    gamma_safe_fraction: float = setting(1.0, bound=UNIT)
     sigmoid: bool = True
-    stage1_steps: int = 0
+    stage1_steps: int = setting(0, ge=0, le=MAX_STEPS)
     mask_bellman: bool = False
-    lambda_safe: float = 1.0
-    beta_fraction: float = 0.5
-    omega: float = 0.6
-    n_envs: int = 64
+    lambda_safe: float = setting(1.0, ge=0.0)
+    beta_fraction: float = setting(0.5, bound=UNIT)
+    omega: float = setting(0.6, gt=0.5, le=1.0)  # Robbins–Monro step-size exponent
+    n_envs: int = setting(64, ge=1, le=4096)
     # The P_safe learner's loss: "squared" (the paper's; Huber, which equals half the
     # squared error for P's errors in [-1, 1]) or "cross-entropy" (against the bootstrapped
     # target; its gradient does not vanish as the sigmoid saturates near 0 or 1).
-    safety_loss: str = "squared"
-    # Issue 13's switches (Urban Driving first); each default is the paper's behaviour.
+    safety_loss: str = setting("squared", choices=SAFETY_LOSSES, later=True)
+    # Each default below is the paper's behaviour.
     # Two-DQN stage 1's behaviour policy: "greedy-p" (ε-greedy on P_safe, the paper's
     # reading), "allowed-progress" (ε-greedy with the domain's most progressive action the
     # current mask allows at `stage1_theta`), "allowed-uniform" (a uniform allowed action),
     # "allowed-reward" (ε-greedy on a reward Q trained in stage 1 only, among the allowed
     # actions, or all of them where none is allowed; see agents/behaviour.py).
-    stage1_behaviour: str = "greedy-p"
-    stage1_theta: float = 0.99  # fixed, so stage 1 stays shared by every θ's stage 2
+    stage1_behaviour: str = setting("greedy-p", choices=STAGE1_BEHAVIOURS, later=True)
+    # fixed, so stage 1 stays shared by every θ's stage 2
+    stage1_theta: float = setting(0.99, bound=dataclasses.replace(THETA, later=True))
     # P_safe's meaning: "eventually" reach the goal (the paper), or reach it "within" the
     # episode's remaining horizon (time remaining as an extra input; a time-limit cut is a
     # failure for P_safe, not bootstrapped).
-    safety_horizon: str = "eventually"
-    safety_double_q: bool = False  # P_safe target P_target(s', argmax_a' P_online(s', a'))
+    safety_horizon: str = setting("eventually", choices=SAFETY_HORIZONS, later=True)
+    # P_safe target P_target(s', argmax_a' P_online(s', a'))
+    safety_double_q: bool = setting(False, later=True)
     # The safe set: "absolute" P ≥ θ (paper, argmax fallback) or "relative" P ≥ θ·max P.
-    mask_rule: str = "absolute"
-    # Benchmark baselines (issue 20). Penalty DQN: subtracted from the reward at an unsafe
-    # outcome, in the domain's reward units (before reward_scale).
-    penalty: float = 1.0
+    mask_rule: str = setting("absolute", choices=MASK_RULES, later=True)
+    # Penalty DQN: subtracted from the reward at an unsafe outcome, in the domain's reward
+    # units (before reward_scale).
+    penalty: float = setting(1.0, ge=0.0)
     # Lagrangian DQN: the constraint P(unsafe per episode) <= budget, and the step size of
     # λ's dual ascent per finished episode (λ in the domain's reward units, like penalty).
-    budget: float = 0.05
-    lagrange_lr: float = 0.05
+    budget: float = setting(0.05, bound=UNIT)
+    lagrange_lr: float = setting(0.05, ge=0.0)
     # The P_safe learner's n-step returns (1: the paper's). Uncorrected off-policy n-step
     # targets value the behaviour's next n - 1 actions, so P_safe errs low: a more cautious
     # mask (agents/nstep.py).
-    safety_n_step: int = 1
+    safety_n_step: int = setting(1, ge=1, le=1000, later=True)
     # Per seed, P_safe keeps one-step targets until that seed's training has reached the
     # goal this many times, then takes `safety_n_step` (0: n-step from the first update).
     # Why: n-step targets pull P_safe down before any goal is seen, and a mask that is
-    # closed everywhere may never let the behaviour find the goal (issue 13, Navigation).
-    safety_n_step_after_goals: int = 0
+    # closed everywhere may never let the behaviour find the goal (Navigation).
+    safety_n_step_after_goals: int = setting(0, ge=0, le=MAX_STEPS, later=True)
     # Two-DQN: freeze, for stage 2, the P_safe of the stage-1 checkpoint whose evaluation
     # (argmax P_safe on its own episodes) reached the goal most often, a later one winning
     # ties, instead of stage 1's last iterate. Why: on Navigation the last stage-1 update
-    # can break a mask that was right for 35 k steps (issue 13, session 11).
-    stage1_best_mask: bool = False
+    # can break a mask that was right for 35 k steps.
+    stage1_best_mask: bool = setting(False, later=True)
     # Joint-DQN: per seed, act without the mask (as with β = 1) until that seed's training
     # has reached the goal this many times (0: the paper's β schedule alone). Why: before
     # the first goal every P_safe target is 0, so once β has decayed a seed that has not
-    # found the goal is held to argmax P_safe and may never find it (issue 13, session 13:
-    # 5 of Navigation's seeds 43-59 never reached it, one ending 100 % unsafe).
-    mask_after_goals: int = 0
+    # found the goal is held to argmax P_safe and may never find it (on Navigation 5 of
+    # seeds 43-59 never reached it, one ending 100 % unsafe).
+    mask_after_goals: int = setting(0, ge=0, le=MAX_STEPS, later=True)
     # A second final evaluation of the last iterate under another mask rule (phase
     # "final_rule", on the same episodes as "final"; Table 1 with `--deploy rule`), and
     # with `deploy_best` of the best checkpoint too ("final_best_rule"). Training never
     # reads them. "" = none; else one of DEPLOY_RULES, such as
     # "budget" (a risk budget per episode), at `deploy_theta` (None: the run's θ).
-    deploy_rule: str = ""
-    deploy_theta: float | None = None
+    deploy_rule: str = setting("", choices=("", *DEPLOY_RULES), later=True)
+    deploy_theta: float | None = setting(None, bound=dataclasses.replace(THETA, later=True))
 
     def validate(self, where: str) -> None:
-        for name in (
-            "safety_eps_end",
-            "safety_eps_fraction",
-            "beta_fraction",
-            "gamma_safe_fraction",
-        ):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ConfigError(f"{where}.{name} must be in [0, 1]")
-        if self.stage1_steps < 0 or self.n_envs <= 0 or self.lambda_safe < 0:
-            raise ConfigError(f"{where}: stage1_steps/lambda_safe >= 0 and n_envs > 0")
-        if not 0.5 < self.omega <= 1.0:
-            raise ConfigError(f"{where}.omega must be in (0.5, 1] (Robbins–Monro)")
-        if self.safety_loss not in SAFETY_LOSSES:
-            raise ConfigError(f"{where}.safety_loss must be one of {', '.join(SAFETY_LOSSES)}")
+        check_bounds(self, where)
         if self.safety_loss == "cross-entropy" and not self.sigmoid:
             raise ConfigError(f"{where}: safety_loss = 'cross-entropy' needs sigmoid = true")
-        for name, allowed in (
-            ("stage1_behaviour", STAGE1_BEHAVIOURS),
-            ("safety_horizon", SAFETY_HORIZONS),
-            ("mask_rule", MASK_RULES),
-        ):
-            if getattr(self, name) not in allowed:
-                raise ConfigError(f"{where}.{name} must be one of {', '.join(allowed)}")
-        check_theta(self.stage1_theta, f"{where}.stage1_theta")
-        if self.deploy_rule and self.deploy_rule not in DEPLOY_RULES:
-            raise ConfigError(f"{where}.deploy_rule must be one of {', '.join(DEPLOY_RULES)}")
-        if self.deploy_theta is not None:
-            check_theta(self.deploy_theta, f"{where}.deploy_theta")
-        if self.safety_n_step < 1:
-            raise ConfigError(f"{where}.safety_n_step must be >= 1")
-        if self.safety_n_step_after_goals < 0:
-            raise ConfigError(f"{where}.safety_n_step_after_goals must be >= 0")
-        if self.mask_after_goals < 0:
-            raise ConfigError(f"{where}.mask_after_goals must be >= 0")
-        if self.penalty < 0 or self.lagrange_lr < 0 or not 0.0 <= self.budget <= 1.0:
-            raise ConfigError(f"{where}: penalty, lagrange_lr >= 0 and budget in [0, 1]")
+
+
+def check_bounds(settings: Any, where: str) -> None:
+    """Every field of ``settings`` within its declared bound, or a ConfigError naming it."""
+    for name, bound in bounds(type(settings)).items():
+        found = bound.problem(getattr(settings, name))
+        if found:
+            raise ConfigError(f"{where}.{name} {found}")
 
 
 def check_theta(theta: float, where: str = "theta") -> float:
-    if not isinstance(theta, int | float) or not 0.0 <= float(theta) <= 1.0:
-        raise ConfigError(f"{where}: θ must be in [0, 1], got {theta}")
-    return float(theta)
+    """θ checked against its one bound, as a float with -0.0 made 0.0."""
+    if isinstance(theta, bool) or not isinstance(theta, int | float):
+        raise ConfigError(f"{where}: θ must be a number in [0, 1], got {theta!r}")
+    found = THETA.problem(float(theta))
+    if found:
+        raise ConfigError(f"{where}: {found}")
+    return normal_theta(theta)
 
 
 def stage1_budget(train: TrainSettings, algo: AlgoSettings) -> int:
@@ -293,32 +284,10 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-# Knobs added after runs were already stored: they enter a hash only when set away from
-# their default, so adding one does not invalidate finished runs.
-LATER_FIELDS = (
-    "safety_loss",
-    "stage1_behaviour",
-    "stage1_theta",
-    "safety_horizon",
-    "safety_double_q",
-    "mask_rule",
-    "safety_n_step",
-    "safety_n_step_after_goals",
-    "stage1_best_mask",
-    "mask_after_goals",
-    "deploy_rule",
-    "deploy_theta",
-)
-SAFETY_LOSSES = ("squared", "cross-entropy")
-STAGE1_BEHAVIOURS = ("greedy-p", "allowed-progress", "allowed-uniform", "allowed-reward")
-SAFETY_HORIZONS = ("eventually", "within")
-MASK_RULES = ("absolute", "relative")  # training's; deployment adds "budget"
-DEPLOY_RULES = (*MASK_RULES, "budget")  # at deployment; "budget" is `agents.mask_rules.RiskBudget`
-
-
-# The same rule for training settings added after runs were stored.
-LATER_TRAIN_FIELDS = ("double_q", "dueling", "prioritized", "per_alpha", "per_beta", "deploy_best")
-LATER_TRAIN_FIELDS += ("n_step",)
+# Knobs added after runs were already stored (declared ``later``): they enter a hash only
+# when set away from their default, so adding one does not invalidate finished runs.
+LATER_FIELDS = later_fields(AlgoSettings)
+LATER_TRAIN_FIELDS = later_fields(TrainSettings)
 
 
 def relevant_algo_settings(algo: str, settings: AlgoSettings) -> dict[str, Any]:
@@ -452,9 +421,9 @@ def _build(cls, values: dict[str, Any], where: str):
         except BadInput as e:
             raise ConfigError(str(e)) from None
         if typing.get_origin(hints[key]) is tuple:
-            value = tuple(float(v) if key == "thetas" else v for v in value)
+            value = tuple(normal_theta(v) if key == "thetas" else v for v in value)
         elif hints[key] is float or hints[key] == float | None:
-            value = None if value is None else float(value)
+            value = None if value is None else float(value) + 0.0  # -0.0 is 0.0
         kwargs[key] = value
     return cls(**kwargs)
 
@@ -467,13 +436,6 @@ def schema_spec():
     return SchemaSpec(
         train=TrainSettings,
         algo=AlgoSettings,
-        choices=(
-            ("safety_loss", SAFETY_LOSSES),
-            ("stage1_behaviour", STAGE1_BEHAVIOURS),
-            ("safety_horizon", SAFETY_HORIZONS),
-            ("mask_rule", MASK_RULES),
-            ("deploy_rule", ("", *DEPLOY_RULES)),
-        ),
         algorithms=algorithm_names(),
         domains=tuple(DOMAINS),
     )
@@ -554,7 +516,8 @@ def expand_runs(
         train = exp.train_settings(env, preset)
         for algo in algos:
             algo_settings = exp.algo_settings(env, algo, preset)
-            cell_thetas = list(thetas) if thetas else list(train.thetas)
+            # -0.0 and 0.0 are one θ: one cell, one hash
+            cell_thetas = list(dict.fromkeys(map(normal_theta, thetas or train.thetas)))
             for t in cell_thetas if algo in masked_algorithms() else [None]:
                 specs.append(RunSpec(env, algo, t, train, algo_settings, preset))
     return specs

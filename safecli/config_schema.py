@@ -2,9 +2,10 @@
 
 Every table of the file — ``[defaults]``, ``[domains.D]``, ``[algos.A]``,
 ``[presets.P.…]`` — is a partial layer of `TrainSettings` or `AlgoSettings`: the same
-fields, each optional, with its type, range and choices. Validating the raw file against
-`file_model()` finds every problem at once and names the table it really is in (not the
-merged layer it ends up in); `check_file` turns pydantic's errors into one line. The same
+fields, each optional, with its type and the bound its field declares (safecli.bounds).
+Validating the raw file against `file_model()` finds every problem at once and names the
+table it really is in (not the merged layer it ends up in); `problems` and `one_line` turn
+pydantic's errors into one line, each bound said in the words of `Bound.message`. The same
 models give the JSON schema editors use to complete the file (`json_schema`, committed as
 ``experiments.schema.json``). Validation only checks: the raw values are what the
 dataclasses are built from, so run identities do not change.
@@ -20,89 +21,48 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
-STRICT = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
+from safecli.bounds import Bound, bound_of, bounds
 
-_POSITIVE = {"gt": 0}
-_UNIT = {"ge": 0.0, "le": 1.0}
-# Ranges of single fields (what the dataclasses' validate() also checks on merged layers).
-RANGES: dict[str, dict[str, float]] = {
-    **dict.fromkeys(
-        (
-            "lr",
-            "batch_size",
-            "buffer_size",
-            "train_freq",
-            "target_update",
-            "train_steps",
-            "checkpoint_every",
-            "eval_episodes",
-            "final_episodes",
-            "seeds",
-            "grad_clip",
-            "reward_scale",
-            "n_envs",
-        ),
-        _POSITIVE,
-    ),
-    **dict.fromkeys(
-        (
-            "eps_start",
-            "eps_end",
-            "eps_fraction",
-            "per_alpha",
-            "per_beta",
-            "safety_eps_end",
-            "safety_eps_fraction",
-            "beta_fraction",
-            "gamma_safe_fraction",
-            "stage1_theta",
-        ),
-        _UNIT,
-    ),
-    "learning_starts": {"ge": 0},
-    "stage1_steps": {"ge": 0},
-    "lambda_safe": {"ge": 0},
-    "gamma": {"gt": 0.0, "le": 1.0},
-    "omega": {"gt": 0.5, "le": 1.0},
-}
-ITEM_RANGES = {"hidden": _POSITIVE, "thetas": _UNIT}
-NON_EMPTY = ("hidden",)
-THETA_FIELDS = ("thetas", "stage1_theta")
+STRICT = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
 
 
 @dataclasses.dataclass(frozen=True)
 class SchemaSpec:
     """What the file's model is built from, handed in by `safecli.config` (which imports
-    this module, not the other way round): its two settings dataclasses, the knobs with a
-    fixed set of values, and the algorithm and domain names as they are now."""
+    this module, not the other way round): its two settings dataclasses, whose fields
+    declare their bounds (safecli.bounds), and the algorithm and domain names as they are
+    now."""
 
     train: type
     algo: type
-    choices: tuple[tuple[str, tuple[str, ...]], ...]
     algorithms: tuple[str, ...]
     domains: tuple[str, ...]
 
+    def bounds(self) -> dict[str, Bound]:
+        return {**bounds(self.train), **bounds(self.algo)}
 
-def _field_type(name: str, annotation: Any, choices: dict[str, tuple[str, ...]]) -> Any:
-    """A dataclass field's annotation as the file writes it (lists, not tuples)."""
-    if name in choices:
-        return Literal[tuple(choices[name])]
+
+def _field_type(annotation: Any, bound: Bound) -> Any:
+    """A dataclass field's annotation as the file writes it (lists, not tuples), with its
+    declared bound."""
+    if bound.choices is not None:
+        return Literal[tuple(bound.choices)]
     args = typing.get_args(annotation)
     if typing.get_origin(annotation) in (typing.Union, types.UnionType):
         annotation = next(a for a in args if a is not type(None))  # TOML has no null
         args = typing.get_args(annotation)
     if typing.get_origin(annotation) is tuple:
-        item = Annotated[args[0], Field(**ITEM_RANGES.get(name, {}))]
-        length = {"min_length": 1} if name in NON_EMPTY else {}
+        item = Annotated[args[0], Field(**(bound.items or Bound()).pydantic())]
+        length = {"min_length": bound.min_items} if bound.min_items else {}
+        if bound.max_items is not None:
+            length["max_length"] = bound.max_items
         return Annotated[list[item], Field(**length)]
-    if name in RANGES:
-        return Annotated[annotation, Field(**RANGES[name])]
+    if bound.pydantic():
+        return Annotated[annotation, Field(**bound.pydantic())]
     return annotation
 
 
-def layer_model(
-    cls: type, title: str, choices: dict[str, tuple[str, ...]], **extra: Any
-) -> type[BaseModel]:
+def layer_model(cls: type, title: str, **extra: Any) -> type[BaseModel]:
     """A partial layer of dataclass ``cls``: every field optional, its default shown."""
     hints = typing.get_type_hints(cls)
     fields: dict[str, Any] = {}
@@ -111,7 +71,7 @@ def layer_model(
         shown = list(default) if isinstance(default, tuple) else default
         extra_schema = {} if shown is None else {"default": shown}
         fields[f.name] = (
-            _field_type(f.name, hints[f.name], choices),
+            _field_type(hints[f.name], bound_of(f)),
             Field(None, json_schema_extra=extra_schema),
         )
     return create_model(title, __config__=STRICT, **fields, **extra)
@@ -127,11 +87,10 @@ def _named_table(title: str, names: typing.Iterable[str], model: type[BaseModel]
 def file_model(spec: SchemaSpec) -> type[BaseModel]:
     """The file's model for ``spec`` (a row added to the algorithm table at run time — a
     plugin, a test's toy algorithm — makes a new spec, so a model that knows it)."""
-    choices = dict(spec.choices)
-    train = layer_model(spec.train, "TrainLayer", choices)
-    algo = layer_model(spec.algo, "AlgoLayer", choices)
+    train = layer_model(spec.train, "TrainLayer")
+    algo = layer_model(spec.algo, "AlgoLayer")
     algos = _named_table("Algorithms", spec.algorithms, algo)
-    domain = layer_model(spec.train, "DomainLayer", choices, algos=(algos, None))
+    domain = layer_model(spec.train, "DomainLayer", algos=(algos, None))
     domains = _named_table("Domains", spec.domains, domain)
     preset = create_model(
         "Preset",
@@ -173,6 +132,16 @@ _EXPECTED = {
     "model_type": "a table",
     "model_attributes_type": "a table",
 }
+_RANGE_ERRORS = (
+    "greater_than",
+    "greater_than_equal",
+    "less_than",
+    "less_than_equal",
+    "finite_number",
+    "literal_error",
+    "too_short",
+    "too_long",
+)
 _BOUNDS = {
     "greater_than": (">", "gt"),
     "greater_than_equal": (">=", "ge"),
@@ -193,7 +162,7 @@ def _split(loc: tuple, raw: dict) -> tuple[str, str]:
     return ".".join(table), key
 
 
-def _message(err: dict, raw: dict, choices: dict[str, tuple[str, ...]]) -> str:
+def _message(err: dict, raw: dict, declared: dict[str, Bound]) -> str:
     table, key = _split(err["loc"], raw)
     name = key.split("[")[0]
     where = f"[{table}] {key}" if table else key
@@ -209,15 +178,17 @@ def _message(err: dict, raw: dict, choices: dict[str, tuple[str, ...]]) -> str:
         return f"[{table}]: unknown key {key!r}"
     if kind == "missing":
         return f"no [{key}.*] table"
-    if name in THETA_FIELDS and kind in _BOUNDS | {"finite_number": 0}:
-        return f"{where}: θ must be in [0, 1], got {value}"
+    bound = declared.get(name)
+    if bound is not None and kind in _RANGE_ERRORS:
+        target = (bound.items or Bound()) if "[" in key else bound
+        said = target.message(where, value)
+        if said:
+            return said  # the declared bound in words, as every other check says it
     if kind in _BOUNDS:
         op, ctx_key = _BOUNDS[kind]
         return f"{where} must be {op} {err['ctx'][ctx_key]}, got {value}"
     if kind == "finite_number":
         return f"{where} must be a finite number, got {value}"
-    if kind == "literal_error":
-        return f"{where} must be one of {', '.join(choices.get(name, ()))}, got {value!r}"
     if kind == "too_short":
         if table and not name:
             return f"{where} must not be empty"
@@ -232,7 +203,7 @@ def problems(raw: dict, spec: SchemaSpec) -> list[str]:
     try:
         file_model(spec).model_validate(raw)
     except ValidationError as e:
-        return list(dict.fromkeys(_message(err, raw, dict(spec.choices)) for err in e.errors()))
+        return list(dict.fromkeys(_message(err, raw, spec.bounds()) for err in e.errors()))
     return []
 
 

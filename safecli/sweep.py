@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import typing
 
+from safecli.bounds import bounds
 from safecli.config import (
     ALGO_FIELDS,
     MASKED_ALGORITHMS,
@@ -56,8 +57,12 @@ def parse_values(param: str, texts: list[str]) -> list:
         except ValueError:
             raise ConfigError(f"--values: {v!r} is not a {kind.__name__} ({param})") from None
     if param == "theta":
-        for v in out:
-            check_theta(v, "--values")
+        return [check_theta(v, "--values") for v in out]
+    bound = {**bounds(TrainSettings), **bounds(AlgoSettings)}[param]
+    for v in out:
+        found = bound.message(f"--values: {param}", v)  # its one declared bound
+        if found:
+            raise ConfigError(found)
     return out
 
 

@@ -18,10 +18,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from safecli.bounds import MAX_EPISODES, MAX_SEEDS, MAX_THETAS, THETA, normal_theta
+
 MAX_JOBS = 256
-MAX_SEEDS = 1000  # seeds train stacked in one job: far beyond this is a typo, not a study
 MAX_SEED_VALUE = 2**32 - 1  # numpy's SeedSequence entropy per word
-MAX_THETAS = 100
+MAX_RUN_ID = 2**63 - 1  # the store's integer key (int64)
+MAX_WATCH_EPISODES = 100  # each one is drawn into the GIF
 MAX_CONFIG_BYTES = 1 << 20
 MAX_CONFIG_DEPTH = 8  # presets.P.domains.D.algos.A.key is 6 deep
 
@@ -68,9 +70,31 @@ def thetas(values: Sequence[float] | None, option: str) -> list[float] | None:
     if len(values) > MAX_THETAS:
         raise BadInput(f"{option}: at most {MAX_THETAS} values, got {len(values)}")
     for t in values:
-        if not (isinstance(t, int | float) and math.isfinite(t) and 0.0 <= t <= 1.0):
-            raise BadInput(f"{option}: θ must be in [0, 1], got {t}")
-    return [float(t) for t in values]
+        if isinstance(t, bool) or not isinstance(t, int | float):
+            raise BadInput(f"{option}: θ must be a number in [0, 1], got {t!r}")
+        found = THETA.message(option, float(t))
+        if found:
+            raise BadInput(found)
+    return list(dict.fromkeys(normal_theta(t) for t in values))  # -0.0 and 0.0 are one θ
+
+
+def eval_seed(value: int, option: str = "--eval-seed") -> int:
+    """An evaluation stream's number: one word of numpy's seed entropy."""
+    if not 0 <= value <= MAX_SEED_VALUE:
+        raise BadInput(f"{option} must be between 0 and {MAX_SEED_VALUE}, got {value}")
+    return value
+
+
+def episodes(value: int | None, option: str = "--episodes", high: int = MAX_EPISODES):
+    return count(value, option, 1, high)
+
+
+def run_ids(values: Sequence[int], option: str = "run id") -> list[int]:
+    """Run ids as the store keys them (positive int64)."""
+    for v in values:
+        if not 1 <= v <= MAX_RUN_ID:
+            raise BadInput(f"{option} must be between 1 and {MAX_RUN_ID}, got {v}")
+    return list(values)
 
 
 def theta_list(values: Sequence[str] | None, option: str) -> list[float] | None:

@@ -6,9 +6,11 @@ python scripts/hyperparams_table.py > docs/HYPERPARAMETERS.md
 from __future__ import annotations
 
 import dataclasses
+import typing
 
 from safecli.algorithms import algo_fields
-from safecli.config import default_config_path, load_experiments
+from safecli.bounds import bounds
+from safecli.config import AlgoSettings, TrainSettings, default_config_path, load_experiments
 
 DOMAINS = ["subhunt", "continuum", "navigation", "urban"]
 
@@ -48,6 +50,31 @@ def main() -> None:
             if changed:
                 text = ", ".join(f"`{f}` = {getattr(s, f)}" for f in changed)
                 print(f"| {d} | {algo} | {text} |")
+    print_bounds()
+
+
+def print_bounds() -> None:
+    """Every setting's declared bound (safecli.bounds), the one every check reads."""
+    print("\n## What each setting may hold\n")
+    print("Declared once per field in `safecli/config.py`; experiments.toml, `--set`,")
+    print("`sweep --param` and the Python API are all checked against it. Every number must")
+    print("be finite. A list's bound applies to each of its items.\n")
+    print("| setting | bound | list length |")
+    print("|---|---|---|")
+    for cls in (TrainSettings, AlgoSettings):
+        hints = typing.get_type_hints(cls)
+        for name, b in bounds(cls).items():
+            each = b.items.text() if b.items else b.text()
+            if hints[name] is bool:
+                each = "true or false"
+            elif typing.get_origin(hints[name]) is dict:
+                each = "a table of the domain simulator's parameters"
+            elif type(None) in typing.get_args(hints[name]):
+                each += " (or unset)"
+            length = ""
+            if b.items:
+                length = f"{b.min_items} to {b.max_items}" if b.max_items else f">= {b.min_items}"
+            print(f"| `{name}` | {each} | {length} |")
 
 
 if __name__ == "__main__":

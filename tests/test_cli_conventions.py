@@ -146,7 +146,7 @@ def test_set_enters_the_identity_only_when_it_changes_a_value(config, tmp_path):
             "defaults.batch_size=big",
             "[defaults] batch_size has the wrong type: expected an integer",
         ),
-        ("defaults.lr=-1", "[defaults] lr must be > 0"),
+        ("defaults.lr=-1", "[defaults] lr must be in (0, 1], got -1"),
         ("lr", "expected KEY=VALUE"),
     ],
 )
@@ -211,7 +211,7 @@ def test_schema_rejects_what_the_loader_rejects(tmp_path):
     good = load_experiments(REPO / "experiments.toml")
     assert good.presets and problems({"presets": {"a": {}}}) == []
     assert problems({"presets": {"a": {"defaults": {"eps_end": 2.0}}}}) == [
-        "[presets.a.defaults] eps_end must be <= 1.0, got 2.0"
+        "[presets.a.defaults] eps_end must be in [0, 1], got 2.0"
     ]
 
 

@@ -87,8 +87,8 @@ def test_a_later_knob_at_its_default_leaves_hashes_alone(tmp_path):
     [
         ('safety_loss = "log"', "safety_loss must be one of"),
         ('safety_loss = "cross-entropy"\nsigmoid = false', "needs sigmoid"),
-        ("safety_n_step = 0", "safety_n_step must be >= 1"),
-        ("safety_n_step_after_goals = -1", "safety_n_step_after_goals must be >= 0"),
+        ("safety_n_step = 0", r"safety_n_step must be in \[1, 1000\]"),
+        ("safety_n_step_after_goals = -1", r"safety_n_step_after_goals must be in \[0, 10\^9\]"),
     ],
 )
 def test_bad_safety_loss_rejected(tmp_path, body, match):
