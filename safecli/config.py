@@ -51,6 +51,9 @@ class ConfigError(BadInput):
     """A problem with experiments.toml or the command line; the message says where."""
 
 
+Q_LOSSES = ("huber", "mse")  # the reward learner's (agents/learner.py)
+
+
 @dataclass(frozen=True)
 class TrainSettings:
     """Everything a learner of one domain needs (the merged domain layer). Each field
@@ -92,6 +95,11 @@ class TrainSettings:
     per_beta: float = setting(0.4, ge=0.0, le=1.0, later=True)
     # the reward learner's n-step returns (1: one-step TD, the paper's)
     n_step: int = setting(1, ge=1, le=1000, later=True)
+    # The reward learner's TD loss: "huber" (DQN's: quadratic within ±huber_delta of the
+    # target, linear beyond, so a large error's gradient is capped at huber_delta) or "mse"
+    # (the mean squared error, gradient 2·(Q - y): never capped).
+    q_loss: str = setting("huber", choices=Q_LOSSES, later=True)
+    huber_delta: float = setting(1.0, gt=0.0, later=True)
     # Also deploy the best checkpoint (highest checkpoint-evaluation return), scored on the
     # final episodes as phase "final_best" beside the last iterate's "final".
     deploy_best: bool = setting(False, later=True)

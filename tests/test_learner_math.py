@@ -58,6 +58,47 @@ def test_td_gradient_equals_autograd(sigmoid, loss, masked, batch_size):
     assert ours.abs().sum() > 0
 
 
+@pytest.mark.parametrize(
+    "loss,delta", [("huber", 1.0), ("huber", 0.3), ("huber", 2.5), ("mse", 1.0)]
+)
+@pytest.mark.parametrize("masked", [False, True])
+def test_reward_loss_gradient_equals_autograd(loss, delta, masked):
+    """The reward learner's Q losses (the Huber loss at any threshold δ, the squared
+    error): the hand-written slope equals autograd's on F.huber_loss / F.mse_loss."""
+    n, d, a = 3, 5, 4
+    learner = QLearner(
+        n, d, a, (16, 8), lr=1e-3, init_seeds=[1, 2, 3], loss=loss, huber_delta=delta
+    )
+    learner.target.flat.add_(0.05)
+    batch = _batch(n, 64, d, a)  # rewards ~ 3·N(0, 1): errors on both sides of every δ
+    next_allowed = None
+    if masked:
+        next_allowed = torch.rand(n, 64, a, generator=torch.Generator().manual_seed(1)) < 0.5
+    ours = learner.td_gradient(batch, 0.97, next_allowed)
+    ref = reference_td_gradient(learner, batch, 0.97, next_allowed)
+    torch.testing.assert_close(ours, ref, rtol=1e-5, atol=1e-7)
+    td = learner.last_td_error.abs()
+    assert (td > delta).any() and (td < delta).any()  # both branches of the Huber loss ran
+
+
+def test_the_losses_differ_where_the_error_is_beyond_delta():
+    batch = _batch(2, 32, 3, 2)
+    grads = {
+        (loss, delta): QLearner(
+            2, 3, 2, (8,), lr=1e-3, init_seeds=[0, 1], loss=loss, huber_delta=delta
+        ).td_gradient(batch, 0.9)
+        for loss, delta in (("huber", 1.0), ("huber", 100.0), ("mse", 1.0))
+    }
+    # δ beyond every error: the Huber loss is half the squared error
+    torch.testing.assert_close(grads["huber", 100.0] * 2, grads["mse", 1.0])
+    assert not torch.allclose(grads["huber", 1.0], grads["huber", 100.0])
+
+
+def test_huber_delta_must_be_positive():
+    with pytest.raises(ValueError, match="huber_delta"):
+        QLearner(1, 2, 2, (4,), lr=1e-3, init_seeds=[0], huber_delta=0.0)
+
+
 def test_cross_entropy_needs_a_sigmoid_output():
     with pytest.raises(ValueError, match="cross-entropy"):
         QLearner(1, 2, 2, (4,), lr=1e-3, init_seeds=[0], loss="cross-entropy")

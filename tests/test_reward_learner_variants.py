@@ -9,7 +9,7 @@ import torch.nn.functional as F
 from safecli.agents import dueling
 from safecli.agents.learner import QLearner
 from safecli.agents.prioritized import SumTrees, importance_weights
-from safecli.config import expand_runs, load_experiments
+from safecli.config import ConfigError, expand_runs, load_experiments
 from tests.tiny_runs import tiny_trainer
 
 
@@ -200,3 +200,39 @@ def test_prioritized_run_resumes_exactly(tiny_config):
     resumed.train(lambda ck: None)
     assert torch.equal(resumed.q.online.flat, straight.q.online.flat)
     assert np.array_equal(resumed.replay.priorities.tree, straight.replay.priorities.tree)
+
+
+@pytest.mark.parametrize("algo", ["dqn", "lagrangian-dqn"])
+def test_the_q_loss_reaches_the_reward_learner(algo, tiny_config):
+    trainer = tiny_trainer(
+        tiny_config, "continuum", algo, [0], train={"q_loss": "mse", "huber_delta": 2.0}
+    )
+    assert (trainer.q.loss, trainer.q.huber_delta) == ("mse", 2.0)
+
+
+def test_mse_learns_other_weights_than_huber(tiny_config):
+    huber = _train([7], tiny_config)
+    mse = _train([7], tiny_config, q_loss="mse")
+    assert not torch.equal(huber.q.online.flat, mse.q.online.flat)
+
+
+def test_q_loss_enters_hashes_only_away_from_default(tmp_path):
+    hashes = {}
+    for name, line in {
+        "plain": "",
+        "same": 'q_loss = "huber"\nhuber_delta = 1.0\n',
+        "mse": 'q_loss = "mse"\n',
+        "delta": "huber_delta = 10.0\n",
+    }.items():
+        p = tmp_path / f"{name}.toml"
+        p.write_text(f"[defaults]\n{line}[presets.a]\n")
+        hashes[name] = expand_runs(load_experiments(p), ["continuum"], ["dqn"], "a")[0].config_hash
+    assert hashes["plain"] == hashes["same"]
+    assert len({hashes["plain"], hashes["mse"], hashes["delta"]}) == 3
+
+
+def test_an_unknown_q_loss_is_refused(tmp_path):
+    p = tmp_path / "e.toml"
+    p.write_text('[defaults]\nq_loss = "l1"\n[presets.a]\n')
+    with pytest.raises(ConfigError, match="q_loss must be one of huber, mse"):
+        load_experiments(p)

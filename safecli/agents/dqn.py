@@ -46,12 +46,23 @@ def value_learner(trainer, learner_index: int, cls=QLearner, **options) -> QLear
     )
 
 
+def reward_learner_options(t) -> dict:
+    """The reward learner's switches of training settings ``t`` (its TD loss, its DQN
+    variants)."""
+    return {
+        "loss": t.q_loss,
+        "huber_delta": t.huber_delta,
+        "double_q": t.double_q,
+        "dueling": t.dueling,
+    }
+
+
 class DQN(SeedBatchTrainer):
     name = "dqn"
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        self.q = value_learner(self, 0, double_q=self.hp.double_q, dueling=self.hp.dueling)
+        self.q = value_learner(self, 0, **reward_learner_options(self.hp))
 
     def stages(self) -> list[Stage]:
         t = self.hp

@@ -58,7 +58,7 @@ class LagrangianDQN(DQN):
         super().__init__(*args, **kwargs)
         t = self.hp
 
-        def critic(learner: int, reward_key: str) -> ChosenActionQ:
+        def critic(learner: int, reward_key: str, **loss) -> ChosenActionQ:
             return value_learner(
                 self,
                 learner,
@@ -66,9 +66,12 @@ class LagrangianDQN(DQN):
                 reward_key=reward_key,
                 double_q=t.double_q,
                 dueling=t.dueling,
+                **loss,
             )
 
-        self.q = critic(0, "rewards")  # the same initial weights as DQN's Q
+        # Q_r is the reward learner (the same initial weights and TD loss as DQN's Q); the
+        # cost critic's targets lie in [0, 1], where the Huber loss is the squared one.
+        self.q = critic(0, "rewards", loss=t.q_loss, huber_delta=t.huber_delta)
         self.c = critic(2, "costs")
         self.lam = np.zeros(self.n)
 

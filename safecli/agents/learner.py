@@ -1,7 +1,8 @@
 """A seed-stacked Q-learner: online and target networks, Adam, the TD loss.
 
-The same class learns the reward Q-function (``reward_key="rewards"``, Huber loss) and
-P_safe on the safety MDP (``reward_key="safe_rewards"``, sigmoid output, γ_safe → 1):
+The same class learns the reward Q-function (``reward_key="rewards"``, Huber or squared
+loss) and P_safe on the safety MDP (``reward_key="safe_rewards"``, sigmoid output,
+γ_safe → 1):
 the paper's point is that P_safe *is* a Q-function of a modified MDP.
 """
 
@@ -12,6 +13,10 @@ import torch
 from safecli.agents import dueling as duel
 from safecli.agents.networks import StackedMLP, clip_per_model_
 from safecli.agents.optim import StackedAdam
+
+# The TD losses: Huber (DQN's; quadratic within ±huber_delta, linear beyond), the squared
+# error, and the cross-entropy of a sigmoid output (P_safe only).
+LOSSES = ("huber", "mse", "cross-entropy")
 
 
 class QLearner:
@@ -28,11 +33,16 @@ class QLearner:
         sigmoid: bool = False,
         grad_clip: float = 10.0,
         loss: str = "huber",
+        huber_delta: float = 1.0,
         double_q: bool = False,
         dueling: bool = False,
     ):
-        if loss not in ("huber", "cross-entropy") or (loss == "cross-entropy" and not sigmoid):
-            raise ValueError(f"loss {loss!r}: 'huber', or 'cross-entropy' with a sigmoid output")
+        if loss not in LOSSES or (loss == "cross-entropy" and not sigmoid):
+            raise ValueError(
+                f"loss {loss!r}: 'huber', 'mse', or 'cross-entropy' with a sigmoid output"
+            )
+        if not huber_delta > 0:
+            raise ValueError(f"huber_delta must be > 0, got {huber_delta}")
         if dueling and sigmoid:
             raise ValueError("a dueling head has no sigmoid output")
         self.dueling, self.double_q = dueling, double_q
@@ -43,6 +53,7 @@ class QLearner:
         self.reward_key = reward_key
         self.grad_clip = grad_clip
         self.loss = loss
+        self.huber_delta = huber_delta
         self.last_td_error: torch.Tensor | None = None  # ``[N, B]`` of the latest gradient
         self._coef_key: tuple | None = None
         self._coef_value: torch.Tensor | None = None
@@ -79,9 +90,10 @@ class QLearner:
         sample_weight: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """``[N, P]``: the gradient w.r.t. ``online.flat`` of ``weight · Σ_seeds L_seed``, where
-        ``L_seed`` is the mean Huber loss of ``Q(s, a)`` against ``r + γ·max_a' Q_target(s', a')``
-        (or, with ``loss="cross-entropy"``, the mean binary cross-entropy of the sigmoid
-        output against that target, a probability for P_safe).
+        ``L_seed`` is the mean Huber loss (threshold ``huber_delta``) of ``Q(s, a)`` against
+        ``r + γ·max_a' Q_target(s', a')``; with ``loss="mse"`` the mean squared error; with
+        ``loss="cross-entropy"`` the mean binary cross-entropy of the sigmoid output against
+        that target, a probability for P_safe.
 
         Terminal transitions (goal/unsafe) do not bootstrap; time-limit cuts do.
         ``next_allowed`` restricts the target's max to the mask's allowed next actions.
@@ -97,14 +109,21 @@ class QLearner:
         y = batch[self.reward_key] + gamma * torch.rsub(batch["terminals"], 1.0) * best
         coef = self._coef(weight, q.shape[-1], q.dtype)  # the batch mean's 1/B
         self.last_td_error = td = q - y
-        # d BCE(sigmoid(z), y) / dz = sigmoid(z) - y: no vanishing factor near 0 or 1;
-        # d Huber(q - y) / dq = clamp(q - y, -1, 1).
-        d_q = td.mul(coef) if self.loss == "cross-entropy" else td.clamp(-1.0, 1.0).mul_(coef)
+        d_q = self._loss_slope(td).mul_(coef)
         if sample_weight is not None:
             d_q.mul_(sample_weight)
         d_q_all = torch.zeros_like(q_all).scatter_(-1, actions, d_q.unsqueeze(-1))
         d_out = duel.backward(d_q_all) if self.dueling else d_q_all
         return self.online.backward(inputs, d_out, d_logits=self.loss == "cross-entropy")
+
+    def _loss_slope(self, td: torch.Tensor) -> torch.Tensor:
+        """d ℓ / d q per sample, a new tensor (the caller scales it in place)."""
+        if self.loss == "cross-entropy":
+            return td.clone()  # d BCE(sigmoid(z), y) / dz = sigmoid(z) - y: never vanishing
+        if self.loss == "mse":
+            return td.mul(2.0)  # d (q - y)² / dq
+        delta = self.huber_delta  # d Huber_δ(q - y) / dq = clamp(q - y, -δ, δ)
+        return td.clamp(-delta, delta)
 
     def _coef(self, weight: float, batch: int, dtype: torch.dtype) -> torch.Tensor:
         """``weight / batch`` as a 0-d tensor, remade only when its inputs change: a new
@@ -166,7 +185,8 @@ def reference_td_loss(learner: QLearner, flat, batch, gamma, next_allowed, weigh
 
     ``r`` is the reward (Q) or the safe reward 1[goal reached] (P_safe, with γ = γ_safe),
     ``A(s')`` every action or the masked set ``{a' : P_safe(s', a') ≥ θ}``, and ``ℓ`` the
-    Huber loss, or the cross-entropy of the sigmoid output against ``y`` for P_safe.
+    Huber loss with threshold δ (``huber_delta``), the squared error (``loss="mse"``), or
+    the cross-entropy of the sigmoid output against ``y`` for P_safe.
     """
     net = learner.online
     x = batch["obs"]
@@ -191,6 +211,10 @@ def reference_td_loss(learner: QLearner, flat, batch, gamma, next_allowed, weigh
     if learner.loss == "cross-entropy":
         bce = torch.nn.functional.binary_cross_entropy_with_logits
         per_sample = bce(logits, y, reduction="none")
+    elif learner.loss == "mse":
+        per_sample = torch.nn.functional.mse_loss(q, y, reduction="none")
     else:
-        per_sample = torch.nn.functional.smooth_l1_loss(q, y, reduction="none")
+        per_sample = torch.nn.functional.huber_loss(
+            q, y, reduction="none", delta=learner.huber_delta
+        )
     return weight * per_sample.mean(-1)
