@@ -1,51 +1,170 @@
-"""The table of algorithms: one row each, and everything else reads it.
+"""The table of algorithms: one row each, its settings beside it, and everything else
+reads it.
+
+An algorithm's knobs come in blocks (the P_safe learner, Two-DQN's stage 1, the deploy
+rule, …), each a frozen dataclass declared once here with every field's bound
+(safecli.bounds); a row names the blocks it reads, and only their fields enter its config
+hash. `safecli.config.AlgoSettings`, the stored and hashed record, is all blocks together.
 
 Config validation and run hashes (`knobs`), the CLI's lists and pair checks (`applies_to`,
-`description`), the runner (`trainer_cls`, `needs_model` for its mask source), Table 1's
-columns (`table_order`) and the figures' legends (`label`, `colour`, `plot_order`) all
-come from here. A new algorithm is one module (its trainer) plus one row.
+`description`), the runner (`trainer_cls`, `mask_source`, `learns_network`), Table 1's
+columns (`table_order`, `in_table1`), the θ sweep (`theta_sweep`), the paper's checks
+(`in_paper`, `reference`) and the figures' legends (`label`, `colour`, `plot_order`) all
+come from here: a question about an algorithm is asked of its row, never of its name.
+A new algorithm is one module (its trainer) plus one row.
 
-This module imports no learner: the trainer is named by ``"module:Class"`` and imported on
-first use (as domains name their simulators), so reports and config stay below agents.
+This module stands on the ground floor: it imports no other safecli module but the bound
+declarations (`safecli.bounds`, which import nothing). The trainer is named by
+``"module:Class"`` and imported on first use (as domains name their simulators), so
+reports and config stay below agents.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import importlib.util
 from dataclasses import dataclass
 
-_SAFETY = ("anneal_gamma_safe", "gamma_safe_fraction", "sigmoid")
-_P_SAFE = (
-    "mask_bellman",
-    "safety_loss",
-    "safety_horizon",
-    "safety_double_q",
-    "mask_rule",
-    "safety_n_step",
-    "safety_n_step_after_goals",
-)
+from safecli.bounds import MAX_STEPS, THETA, UNIT, setting
+
+SAFETY_LOSSES = ("squared", "cross-entropy")
+STAGE1_BEHAVIOURS = ("greedy-p", "allowed-progress", "allowed-uniform", "allowed-reward")
+SAFETY_HORIZONS = ("eventually", "within")
+MASK_RULES = ("absolute", "relative")  # training's; deployment adds "budget"
+DEPLOY_RULES = (*MASK_RULES, "budget")  # at deployment; "budget" is `agents.mask_rules.RiskBudget`
+LATER_THETA = dataclasses.replace(THETA, later=True)
 
 
-# Evaluation-only knobs of the masked algorithms: a second final evaluation under another
-# mask rule (phase "final_rule"); they enter the hash, never the training.
-_DEPLOY = ("deploy_rule", "deploy_theta")
+# ---- the knob blocks (each default is the paper's behaviour) ---------------------------------
+@dataclass(frozen=True)
+class PSafeLearner:
+    """The learned P_safe network: its output, its γ_safe schedule, its loss and targets."""
 
-# Two-DQN's stage-1 knobs and its mask rule (the deploy shield reads the same ones).
-_STAGE1 = (
-    "safety_eps_end",
-    "safety_eps_fraction",
-    *_SAFETY,
-    "stage1_steps",
-    "safety_loss",
-    "stage1_behaviour",
-    "stage1_theta",
-    "safety_horizon",
-    "safety_double_q",
-    "mask_rule",
-    "safety_n_step",
-    "safety_n_step_after_goals",
-    "stage1_best_mask",
+    anneal_gamma_safe: bool = True
+    # share of the budget over which γ_safe rises to 1
+    gamma_safe_fraction: float = setting(1.0, bound=UNIT)
+    sigmoid: bool = True
+    # The P_safe learner's loss: "squared" (the paper's; Huber, which equals half the
+    # squared error for P's errors in [-1, 1]) or "cross-entropy" (against the bootstrapped
+    # target; its gradient does not vanish as the sigmoid saturates near 0 or 1).
+    safety_loss: str = setting("squared", choices=SAFETY_LOSSES, later=True)
+    # P_safe's meaning: "eventually" reach the goal (the paper), or reach it "within" the
+    # episode's remaining horizon (time remaining as an extra input; a time-limit cut is a
+    # failure for P_safe, not bootstrapped).
+    safety_horizon: str = setting("eventually", choices=SAFETY_HORIZONS, later=True)
+    # P_safe target P_target(s', argmax_a' P_online(s', a'))
+    safety_double_q: bool = setting(False, later=True)
+    # The P_safe learner's n-step returns (1: the paper's). Uncorrected off-policy n-step
+    # targets value the behaviour's next n - 1 actions, so P_safe errs low: a more cautious
+    # mask (agents/nstep.py).
+    safety_n_step: int = setting(1, ge=1, le=1000, later=True)
+    # Per seed, P_safe keeps one-step targets until that seed's training has reached the
+    # goal this many times, then takes `safety_n_step` (0: n-step from the first update).
+    # Why: n-step targets pull P_safe down before any goal is seen, and a mask that is
+    # closed everywhere may never let the behaviour find the goal (Navigation).
+    safety_n_step_after_goals: int = setting(0, ge=0, le=MAX_STEPS, later=True)
+
+
+@dataclass(frozen=True)
+class MaskRule:
+    """Which actions a P_safe mask allows while training."""
+
+    # "absolute" P ≥ θ (paper, argmax fallback) or "relative" P ≥ θ·max P.
+    mask_rule: str = setting("absolute", choices=MASK_RULES, later=True)
+
+
+@dataclass(frozen=True)
+class MaskedTarget:
+    """The reward learner's TD target under the mask."""
+
+    mask_bellman: bool = False  # bootstrap over the allowed next actions only
+
+
+@dataclass(frozen=True)
+class Stage1:
+    """Two-DQN's first stage: learning P_safe alone, shared by every θ of its stage 2."""
+
+    safety_eps_end: float = setting(0.05, bound=UNIT)
+    safety_eps_fraction: float = setting(0.5, bound=UNIT)
+    stage1_steps: int = setting(0, ge=0, le=MAX_STEPS)  # 0: the domain's train_steps
+    # Stage 1's behaviour policy: "greedy-p" (ε-greedy on P_safe, the paper's reading),
+    # "allowed-progress" (ε-greedy with the domain's most progressive action the current
+    # mask allows at `stage1_theta`), "allowed-uniform" (a uniform allowed action),
+    # "allowed-reward" (ε-greedy on a reward Q trained in stage 1 only, among the allowed
+    # actions, or all of them where none is allowed; see agents/behaviour.py).
+    stage1_behaviour: str = setting("greedy-p", choices=STAGE1_BEHAVIOURS, later=True)
+    stage1_theta: float = setting(0.99, bound=LATER_THETA)  # fixed: stage 1 ignores θ
+    # Freeze, for stage 2, the P_safe of the stage-1 checkpoint whose evaluation (argmax
+    # P_safe on its own episodes) reached the goal most often, a later one winning ties,
+    # instead of stage 1's last iterate. Why: on Navigation the last stage-1 update can
+    # break a mask that was right for 35 k steps.
+    stage1_best_mask: bool = setting(False, later=True)
+
+
+@dataclass(frozen=True)
+class JointSchedule:
+    """Joint-DQN: P_safe and Q learned together, the mask phased in by β."""
+
+    lambda_safe: float = setting(1.0, ge=0.0)  # λ of eq. 6: weight of the P_safe TD loss
+    beta_fraction: float = setting(0.5, bound=UNIT)
+    # Per seed, act without the mask (as with β = 1) until that seed's training has reached
+    # the goal this many times (0: the paper's β schedule alone). Why: before the first
+    # goal every P_safe target is 0, so once β has decayed a seed that has not found the
+    # goal is held to argmax P_safe and may never find it (on Navigation 5 of seeds 43-59
+    # never reached it, one ending 100 % unsafe).
+    mask_after_goals: int = setting(0, ge=0, le=MAX_STEPS, later=True)
+
+
+@dataclass(frozen=True)
+class DeployRule:
+    """A second final evaluation of the last iterate under another mask rule (phase
+    "final_rule", on the same episodes as "final"; Table 1 with `--deploy rule`), and with
+    `deploy_best` of the best checkpoint too ("final_best_rule"). Training never reads it."""
+
+    # "" = none; else one of DEPLOY_RULES, such as "budget" (a risk budget per episode),
+    # at `deploy_theta` (None: the run's θ).
+    deploy_rule: str = setting("", choices=("", *DEPLOY_RULES), later=True)
+    deploy_theta: float | None = setting(None, bound=LATER_THETA)
+
+
+@dataclass(frozen=True)
+class TabularSafety:
+    """Tabular Q-learning of P_safe on the safety MDP (Sub Hunt)."""
+
+    omega: float = setting(0.6, gt=0.5, le=1.0)  # Robbins–Monro step-size exponent
+    n_envs: int = setting(64, ge=1, le=4096)  # Sub Hunt copies stepped together
+
+
+@dataclass(frozen=True)
+class Penalty:
+    """Penalty DQN's reward shaping."""
+
+    # subtracted from the reward at an unsafe outcome, in the domain's reward units
+    # (before reward_scale)
+    penalty: float = setting(1.0, ge=0.0)
+
+
+@dataclass(frozen=True)
+class Lagrangian:
+    """Lagrangian DQN's constraint: P(unsafe per episode) <= budget, and the step size of
+    λ's dual ascent per finished episode (λ in the domain's reward units, like penalty)."""
+
+    budget: float = setting(0.05, bound=UNIT)
+    lagrange_lr: float = setting(0.05, ge=0.0)
+
+
+# Every block, in the order AlgoSettings lists their fields (safecli.config).
+KNOB_BLOCKS: tuple[type, ...] = (
+    PSafeLearner,
+    MaskRule,
+    MaskedTarget,
+    Stage1,
+    JointSchedule,
+    DeployRule,
+    TabularSafety,
+    Penalty,
+    Lagrangian,
 )
 
 
@@ -58,7 +177,7 @@ class AlgorithmSpec:
     table_order: int  # Table 1 column order
     plot_order: int  # legend order (the baselines first)
     masked: bool  # takes a θ: its deployed policy is masked by P_safe ≥ θ
-    knobs: tuple[str, ...]  # the AlgoSettings fields it reads: only these enter its hash
+    blocks: tuple[type, ...] = ()  # the knob blocks it reads: only these enter its hash
     needs_model: bool = False  # trains against the domain's value-iteration model
     domains: tuple[str, ...] | None = None  # the domains it applies to (None: any)
     # Its stage 1 ignores θ: learned once per (domain, settings, seeds), shared by every θ
@@ -70,7 +189,31 @@ class AlgorithmSpec:
     # A column of Table 1 (a competitor); False: shown in a note beside it (tabular-safety
     # checks Theorem 1 on Sub Hunt, it is not a deep-RL competitor).
     in_table1: bool = True
+    # A curve of the θ sweep (the paper's Figure 7: `sweep-theta` trains these and the
+    # figure plots them).
+    theta_sweep: bool = False
+    # One of the paper's own methods (its claims and goals are about these; the benchmark's
+    # baselines are not).
+    in_paper: bool = False
+    # The unmasked reference every other method is compared with (paired differences).
+    reference: bool = False
+    # Learns a network with the training settings' learner (hidden, lr, …) and keeps it as
+    # a policy file that `evaluate` and `watch` replay; False: a table, no policy file.
+    learns_network: bool = True
     description: str = ""
+
+    @property
+    def knobs(self) -> tuple[str, ...]:
+        """The AlgoSettings fields it reads (its blocks' fields)."""
+        return tuple(f.name for block in self.blocks for f in dataclasses.fields(block))
+
+    @property
+    def mask_source(self) -> str | None:
+        """Where its mask comes from: "learned" (its own P_safe network), "model" (the
+        domain's value-iteration P_safe), or None (unmasked)."""
+        if not self.masked:
+            return None
+        return "model" if self.needs_model else "learned"
 
     @property
     def trainer_cls(self) -> type:
@@ -81,17 +224,18 @@ class AlgorithmSpec:
         """Its trainer's module exists in this install."""
         return importlib.util.find_spec(self.trainer_path.partition(":")[0]) is not None
 
-    def applies_to(self, env: str) -> bool:
-        """Can it run on domain ``env`` here (its domain list, its model, its module)?"""
+    def applies_to(self, env: str, has_model: bool) -> bool:
+        """Can it run on domain ``env`` here (its domain list, the domain's model — the
+        domain row's ``has_model`` —, its module)?"""
         if self.domains is not None and env not in self.domains:
             return False
-        if self.needs_model:
-            from safecli.groundtruth import has_ground_truth
-
-            if not has_ground_truth(env):
-                return False
+        if self.needs_model and not has_model:
+            return False
         return self.installed()
 
+
+# The blocks shared by the P_safe methods.
+_LEARNED_MASK = (PSafeLearner, MaskRule)
 
 ALGORITHMS: dict[str, AlgorithmSpec] = {
     spec.name: spec
@@ -104,7 +248,9 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=0,
             plot_order=0,
             masked=False,
-            knobs=(),
+            theta_sweep=True,
+            in_paper=True,
+            reference=True,
             description="standard DQN (no mask)",
         ),
         AlgorithmSpec(
@@ -115,8 +261,10 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=1,
             plot_order=2,
             masked=True,
-            knobs=(*_STAGE1, "mask_bellman", *_DEPLOY),
+            blocks=(*_LEARNED_MASK, Stage1, MaskedTarget, DeployRule),
             shares_stage1=True,
+            theta_sweep=True,
+            in_paper=True,
             description="Two-DQN: learn P_safe (stage 1), then DQN masked by it (stage 2)",
         ),
         AlgorithmSpec(
@@ -127,14 +275,8 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=2,
             plot_order=3,
             masked=True,
-            knobs=(
-                *_SAFETY,
-                "lambda_safe",
-                "beta_fraction",
-                "mask_after_goals",
-                *_P_SAFE,
-                *_DEPLOY,
-            ),
+            blocks=(*_LEARNED_MASK, JointSchedule, MaskedTarget, DeployRule),
+            in_paper=True,
             description="Joint-DQN: P_safe and Q learned together, β-decayed masking",
         ),
         AlgorithmSpec(
@@ -145,8 +287,10 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=3,
             plot_order=1,
             masked=True,
-            knobs=("mask_bellman", "mask_rule", *_DEPLOY),
+            blocks=(MaskedTarget, MaskRule, DeployRule),
             needs_model=True,
+            theta_sweep=True,
+            in_paper=True,
             description="shielded DQN with the VI model: masked by the value-iteration P_safe",
         ),
         AlgorithmSpec(
@@ -157,13 +301,15 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=4,
             plot_order=4,
             masked=False,
-            knobs=("omega", "n_envs"),
+            blocks=(TabularSafety,),
             needs_model=True,  # the exact P_safe, to measure the table's error
             domains=("subhunt",),
             in_table1=False,
+            in_paper=True,
+            learns_network=False,
             description="tabular Q-learning of P_safe on the safety MDP (Sub Hunt, Theorem 1)",
         ),
-        # Issue 20's benchmark baselines (docs/BENCHMARK_METHODS.md).
+        # The benchmark's baselines (docs/BENCHMARK_METHODS.md).
         AlgorithmSpec(
             name="penalty-dqn",
             trainer_path="safecli.agents.penalty:PenaltyDQN",
@@ -172,7 +318,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=5,
             plot_order=5,
             masked=False,
-            knobs=("penalty",),
+            blocks=(Penalty,),
             description="Penalty DQN: DQN on the reward minus `penalty` at an unsafe outcome",
         ),
         AlgorithmSpec(
@@ -183,7 +329,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=6,
             plot_order=6,
             masked=False,
-            knobs=("budget", "lagrange_lr"),
+            blocks=(Lagrangian,),
             description="Lagrangian DQN: cost critic, act on Q_r − λQ_c, λ by dual ascent "
             "on P(unsafe) − `budget`",
         ),
@@ -195,7 +341,8 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=7,
             plot_order=7,
             masked=True,
-            knobs=_STAGE1,  # Two-DQN's stage 1 and the mask rule used at test; no masked target
+            # Two-DQN's stage 1 and the mask rule used at test; no masked target
+            blocks=(*_LEARNED_MASK, Stage1),
             shares_stage1=True,
             layers_from="two-dqn",
             description="DQN trained unmasked, Two-DQN's learned mask applied at test time only",
@@ -237,6 +384,48 @@ def layers_from(name: str) -> str | None:
 def algo_fields() -> dict[str, tuple[str, ...]]:
     """Each algorithm's knobs (the AlgoSettings fields it reads)."""
     return {a: s.knobs for a, s in ALGORITHMS.items()}
+
+
+def _where(question) -> tuple[str, ...]:
+    return tuple(a for a, s in ALGORITHMS.items() if question(s))
+
+
+def theta_sweep_algorithms() -> tuple[str, ...]:
+    """The curves of the θ sweep (`sweep-theta`'s default and Figure 7's), in legend order."""
+    return tuple(sorted(_where(lambda s: s.theta_sweep), key=plot_key))
+
+
+def paper_learned_mask_algorithms() -> tuple[str, ...]:
+    """The paper's methods that learn their own mask (its claims are about these)."""
+    return _where(lambda s: s.in_paper and s.mask_source == "learned")
+
+
+def paper_masked_algorithms() -> tuple[str, ...]:
+    """The paper's masked methods (learned or model mask)."""
+    return _where(lambda s: s.in_paper and s.masked)
+
+
+def reference_algorithm() -> str:
+    """The unmasked reference of paired comparisons."""
+    (name,) = _where(lambda s: s.reference)
+    return name
+
+
+def is_reference(name: str) -> bool:
+    spec = ALGORITHMS.get(name)
+    return bool(spec and spec.reference)
+
+
+def learns_network(name: str) -> bool:
+    """Does ``name`` train a network with the training settings and keep a policy file?
+    (Unknown names: yes, the common case.)"""
+    spec = ALGORITHMS.get(name)
+    return spec.learns_network if spec else True
+
+
+def mask_source(name: str) -> str | None:
+    spec = ALGORITHMS.get(name)
+    return spec.mask_source if spec else None
 
 
 def table_key(name: str) -> tuple[int, int]:

@@ -97,7 +97,6 @@ def train(
     from safecli.algorithms import ALGORITHMS
     from safecli.config import check_theta, default_config_path, expand_runs, load_experiments
     from safecli.domains.registry import available_domains, get_domain
-    from safecli.groundtruth import has_ground_truth
     from safecli.runner.executor import plan_jobs, run_local
     from safecli.runner.scheduling import seeds_for
     from safecli.store.engine import make_engine
@@ -112,7 +111,7 @@ def train(
     for a in algos:
         if a not in ALGORITHMS:
             raise ValueError(f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)})")
-        if ALGORITHMS[a].needs_model and not all(has_ground_truth(e) for e in envs):
+        if ALGORITHMS[a].needs_model and not all(get_domain(e).has_model for e in envs):
             raise ValueError(f"{a} needs a value-iteration model: " + ", ".join(envs))
     validation.count(jobs, "jobs", 1, validation.MAX_JOBS)
     thetas = None

@@ -17,6 +17,7 @@ from typing import Annotated
 
 import typer
 
+from safecli import algorithms as algorithm_table
 from safecli import validation
 from safecli.cli_options import (
     AddressOption,
@@ -123,9 +124,10 @@ def _resolve_envs(names: list[str]) -> list[str]:
 def _resolve_algos(names: list[str], envs: list[str]) -> list[tuple[str, list[str]]]:
     """Each algorithm with the domains it runs on (``all`` skips impossible pairs)."""
     from safecli.algorithms import ALGORITHMS
+    from safecli.domains.registry import get_domain
 
     def possible(algo: str, env: str) -> bool:
-        return ALGORITHMS[algo].applies_to(env)
+        return ALGORITHMS[algo].applies_to(env, get_domain(env).has_model)
 
     if not names or names == ["all"]:
         chosen = list(ALGORITHMS)
@@ -180,7 +182,7 @@ def _guard(fn):
 
 # ---------------------------------------------------------------------------------------------
 # `run` and `sweep-theta` share one option set (safecli.cli_options) and one path: `_train`.
-SWEEP_ALGOS = ["dqn", "vi-dqn", "two-dqn"]
+
 SWEEP_THETAS = [0.95, 0.96, 0.97, 0.98, 0.99]
 
 
@@ -582,7 +584,7 @@ def sweep_theta(
     _train(
         **{**locals(), "env": [env]},
         env_option="ENV",
-        default_algos=SWEEP_ALGOS,
+        default_algos=list(algorithm_table.theta_sweep_algorithms()),
         default_thetas=SWEEP_THETAS,
     )
 
@@ -623,7 +625,11 @@ def sweep(
     exp = _load_config(config)
     pairs = _resolve_algos(given.algos or ["all"], _resolve_envs(given.envs))
     # By default the algorithms that read the knob, and DQN as the reference.
-    pairs = [(a, e) for a, e in pairs if e and (given.algos or reads(a, param) or a == "dqn")]
+    pairs = [
+        (a, e)
+        for a, e in pairs
+        if e and (given.algos or reads(a, param) or algorithm_table.is_reference(a))
+    ]
     specs = sweep_specs(exp, pairs, preset, param, parsed)
     for s in specs:  # the run lines name cells, not values: say which is which
         value = f"{param}={value_of(s, param)}" if reads(s.algo, param) else "reference"

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from safecli.algorithms import (
+    KNOB_BLOCKS,
     algo_fields,
     algorithm_names,
     layers_from,
@@ -118,84 +119,11 @@ class TrainSettings:
             )
 
 
-SAFETY_LOSSES = ("squared", "cross-entropy")
-STAGE1_BEHAVIOURS = ("greedy-p", "allowed-progress", "allowed-uniform", "allowed-reward")
-SAFETY_HORIZONS = ("eventually", "within")
-MASK_RULES = ("absolute", "relative")  # training's; deployment adds "budget"
-DEPLOY_RULES = (*MASK_RULES, "budget")  # at deployment; "budget" is `agents.mask_rules.RiskBudget`
-
-
 @dataclass(frozen=True)
-class AlgoSettings:
-    """Knobs of the algorithms; each algorithm reads the ones that concern it."""
-
-    safety_eps_end: float = setting(0.05, bound=UNIT)
-    safety_eps_fraction: float = setting(0.5, bound=UNIT)
-    anneal_gamma_safe: bool = True
-    # share of the budget over which γ_safe rises to 1
-    gamma_safe_fraction: float = setting(1.0, bound=UNIT)
-    sigmoid: bool = True
-    stage1_steps: int = setting(0, ge=0, le=MAX_STEPS)
-    mask_bellman: bool = False
-    lambda_safe: float = setting(1.0, ge=0.0)
-    beta_fraction: float = setting(0.5, bound=UNIT)
-    omega: float = setting(0.6, gt=0.5, le=1.0)  # Robbins–Monro step-size exponent
-    n_envs: int = setting(64, ge=1, le=4096)
-    # The P_safe learner's loss: "squared" (the paper's; Huber, which equals half the
-    # squared error for P's errors in [-1, 1]) or "cross-entropy" (against the bootstrapped
-    # target; its gradient does not vanish as the sigmoid saturates near 0 or 1).
-    safety_loss: str = setting("squared", choices=SAFETY_LOSSES, later=True)
-    # Each default below is the paper's behaviour.
-    # Two-DQN stage 1's behaviour policy: "greedy-p" (ε-greedy on P_safe, the paper's
-    # reading), "allowed-progress" (ε-greedy with the domain's most progressive action the
-    # current mask allows at `stage1_theta`), "allowed-uniform" (a uniform allowed action),
-    # "allowed-reward" (ε-greedy on a reward Q trained in stage 1 only, among the allowed
-    # actions, or all of them where none is allowed; see agents/behaviour.py).
-    stage1_behaviour: str = setting("greedy-p", choices=STAGE1_BEHAVIOURS, later=True)
-    # fixed, so stage 1 stays shared by every θ's stage 2
-    stage1_theta: float = setting(0.99, bound=dataclasses.replace(THETA, later=True))
-    # P_safe's meaning: "eventually" reach the goal (the paper), or reach it "within" the
-    # episode's remaining horizon (time remaining as an extra input; a time-limit cut is a
-    # failure for P_safe, not bootstrapped).
-    safety_horizon: str = setting("eventually", choices=SAFETY_HORIZONS, later=True)
-    # P_safe target P_target(s', argmax_a' P_online(s', a'))
-    safety_double_q: bool = setting(False, later=True)
-    # The safe set: "absolute" P ≥ θ (paper, argmax fallback) or "relative" P ≥ θ·max P.
-    mask_rule: str = setting("absolute", choices=MASK_RULES, later=True)
-    # Penalty DQN: subtracted from the reward at an unsafe outcome, in the domain's reward
-    # units (before reward_scale).
-    penalty: float = setting(1.0, ge=0.0)
-    # Lagrangian DQN: the constraint P(unsafe per episode) <= budget, and the step size of
-    # λ's dual ascent per finished episode (λ in the domain's reward units, like penalty).
-    budget: float = setting(0.05, bound=UNIT)
-    lagrange_lr: float = setting(0.05, ge=0.0)
-    # The P_safe learner's n-step returns (1: the paper's). Uncorrected off-policy n-step
-    # targets value the behaviour's next n - 1 actions, so P_safe errs low: a more cautious
-    # mask (agents/nstep.py).
-    safety_n_step: int = setting(1, ge=1, le=1000, later=True)
-    # Per seed, P_safe keeps one-step targets until that seed's training has reached the
-    # goal this many times, then takes `safety_n_step` (0: n-step from the first update).
-    # Why: n-step targets pull P_safe down before any goal is seen, and a mask that is
-    # closed everywhere may never let the behaviour find the goal (Navigation).
-    safety_n_step_after_goals: int = setting(0, ge=0, le=MAX_STEPS, later=True)
-    # Two-DQN: freeze, for stage 2, the P_safe of the stage-1 checkpoint whose evaluation
-    # (argmax P_safe on its own episodes) reached the goal most often, a later one winning
-    # ties, instead of stage 1's last iterate. Why: on Navigation the last stage-1 update
-    # can break a mask that was right for 35 k steps.
-    stage1_best_mask: bool = setting(False, later=True)
-    # Joint-DQN: per seed, act without the mask (as with β = 1) until that seed's training
-    # has reached the goal this many times (0: the paper's β schedule alone). Why: before
-    # the first goal every P_safe target is 0, so once β has decayed a seed that has not
-    # found the goal is held to argmax P_safe and may never find it (on Navigation 5 of
-    # seeds 43-59 never reached it, one ending 100 % unsafe).
-    mask_after_goals: int = setting(0, ge=0, le=MAX_STEPS, later=True)
-    # A second final evaluation of the last iterate under another mask rule (phase
-    # "final_rule", on the same episodes as "final"; Table 1 with `--deploy rule`), and
-    # with `deploy_best` of the best checkpoint too ("final_best_rule"). Training never
-    # reads them. "" = none; else one of DEPLOY_RULES, such as
-    # "budget" (a risk budget per episode), at `deploy_theta` (None: the run's θ).
-    deploy_rule: str = setting("", choices=("", *DEPLOY_RULES), later=True)
-    deploy_theta: float | None = setting(None, bound=dataclasses.replace(THETA, later=True))
+class AlgoSettings(*reversed(KNOB_BLOCKS)):  # fields in the blocks' order
+    """Knobs of the algorithms, every block of safecli.algorithms in one flat record (what
+    experiments.toml's [algos.A] tables hold and what is stored); each algorithm reads the
+    blocks its row names, and only those fields enter its hash."""
 
     def validate(self, where: str) -> None:
         check_bounds(self, where)
@@ -277,8 +205,6 @@ def train_identity(train: TrainSettings) -> dict[str, Any]:
     }
 
 
-# Which AlgoSettings fields each algorithm reads (its row's `knobs` in safecli/algorithms.py):
-# only those enter its hash, so tuning Joint-DQN's λ does not invalidate finished Two-DQN runs.
 def __getattr__(name: str):
     """The old constants, read live from the algorithm table."""
     live = {
@@ -298,6 +224,9 @@ LATER_FIELDS = later_fields(AlgoSettings)
 LATER_TRAIN_FIELDS = later_fields(TrainSettings)
 
 
+# Which AlgoSettings fields each algorithm reads (the blocks its row names in
+# safecli/algorithms.py): only those enter its hash, so tuning Joint-DQN's λ does not
+# invalidate finished Two-DQN runs.
 def relevant_algo_settings(algo: str, settings: AlgoSettings) -> dict[str, Any]:
     default = AlgoSettings()
     return {

@@ -13,10 +13,9 @@ from __future__ import annotations
 import dataclasses
 import typing
 
+from safecli.algorithms import algo_fields, learns_network, masked_algorithms
 from safecli.bounds import bounds
 from safecli.config import (
-    ALGO_FIELDS,
-    MASKED_ALGORITHMS,
     SWEEP_AXES,
     AlgoSettings,
     ConfigError,
@@ -80,10 +79,10 @@ def _kind(param: str) -> type:
 def reads(algo: str, param: str) -> bool:
     """Does ``algo``'s run depend on the knob?"""
     if param == "theta":
-        return algo in MASKED_ALGORITHMS
-    if param in ALGO_FIELDS.get(algo, ()):
+        return algo in masked_algorithms()
+    if param in algo_fields().get(algo, ()):
         return True
-    return param in {f.name for f in dataclasses.fields(TrainSettings)} and algo != "tabular-safety"
+    return param in {f.name for f in dataclasses.fields(TrainSettings)} and learns_network(algo)
 
 
 def value_of(spec: RunSpec, param: str):

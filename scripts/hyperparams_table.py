@@ -8,7 +8,7 @@ from __future__ import annotations
 import dataclasses
 import typing
 
-from safecli.algorithms import algo_fields
+from safecli.algorithms import ALGORITHMS, KNOB_BLOCKS, algo_fields
 from safecli.bounds import bounds
 from safecli.config import AlgoSettings, TrainSettings, default_config_path, load_experiments
 
@@ -56,11 +56,19 @@ def main() -> None:
 def print_bounds() -> None:
     """Every setting's declared bound (safecli.bounds), the one every check reads."""
     print("\n## What each setting may hold\n")
-    print("Declared once per field in `safecli/config.py`; experiments.toml, `--set`,")
+    print("Declared once per field (`safecli/config.py`, `safecli/algorithms.py`);")
+    print("experiments.toml, `--set`,")
     print("`sweep --param` and the Python API are all checked against it. Every number must")
-    print("be finite. A list's bound applies to each of its items.\n")
-    print("| setting | bound | list length |")
-    print("|---|---|---|")
+    print("be finite. A list's bound applies to each of its items. An algorithm knob belongs")
+    print("to one block of `safecli/algorithms.py`; only the blocks an algorithm reads enter")
+    print("its configuration hash.\n")
+    print("| setting | read by | bound | list length |")
+    print("|---|---|---|---|")
+    owner = {f.name: "every learner (training settings)" for f in dataclasses.fields(TrainSettings)}
+    for block in KNOB_BLOCKS:
+        readers = [a.name for a in ALGORITHMS.values() if block in a.blocks]
+        for f in dataclasses.fields(block):
+            owner[f.name] = f"`{block.__name__}`: " + ", ".join(readers)
     for cls in (TrainSettings, AlgoSettings):
         hints = typing.get_type_hints(cls)
         for name, b in bounds(cls).items():
@@ -74,7 +82,7 @@ def print_bounds() -> None:
             length = ""
             if b.items:
                 length = f"{b.min_items} to {b.max_items}" if b.max_items else f">= {b.min_items}"
-            print(f"| `{name}` | {each} | {length} |")
+            print(f"| `{name}` | {owner[name]} | {each} | {length} |")
 
 
 if __name__ == "__main__":

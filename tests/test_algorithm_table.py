@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
+from pathlib import Path
 
 import matplotlib.figure
 import pytest
@@ -24,7 +26,7 @@ TOY_ALGO = AlgorithmSpec(
     table_order=9,
     plot_order=9,
     masked=False,
-    knobs=(),
+    blocks=(),
     description="a toy algorithm: one module and one row",
 )
 TOY_DOMAIN = dataclasses.replace(
@@ -141,3 +143,86 @@ def test_toy_algorithm_and_domain_reach_table1_and_the_figures(toy_db, tmp_path,
     assert "Toy World" in fig2
     for fig in (fig3, fig4):
         assert "Toy World" in fig and "Toy DQN" in fig
+
+
+def test_every_knob_belongs_to_exactly_one_block():
+    """A knob is declared once: in one block, which the rows that read it name."""
+    from safecli.algorithms import KNOB_BLOCKS
+
+    declared = [f.name for block in KNOB_BLOCKS for f in dataclasses.fields(block)]
+    assert len(declared) == len(set(declared))
+    assert set(declared) == {f.name for f in dataclasses.fields(AlgoSettings)}
+    for spec in algorithms.ALGORITHMS.values():
+        assert len(spec.knobs) == len(set(spec.knobs)), spec.name
+
+
+SHIELDED_TOY = dataclasses.replace(
+    TOY_ALGO,
+    name="toy-shield",
+    masked=True,
+    blocks=(algorithms.Penalty, algorithms.DeployRule),
+    theta_sweep=True,
+    plot_order=10,
+    table_order=10,
+)
+
+
+@pytest.fixture
+def shielded_toy(monkeypatch):
+    monkeypatch.setitem(algorithms.ALGORITHMS, SHIELDED_TOY.name, SHIELDED_TOY)
+
+
+def test_a_toy_row_is_in_the_schema_validation_and_lists(toy, shielded_toy, tmp_path):
+    from safecli.config import expand_runs, load_experiments, schema_spec
+    from safecli.config_schema import json_schema
+    from safecli.sweep import reads
+
+    schema = json_schema(schema_spec())
+    assert "toy-shield" in schema["$defs"]["Algorithms"]["properties"]
+    assert "toy-shield" in algorithms.theta_sweep_algorithms()
+    assert "toy-shield" in algorithms.masked_algorithms()
+    assert reads("toy-shield", "penalty") and not reads("toy-shield", "budget")
+    config = tmp_path / "experiments.toml"
+    config.write_text(TOML + "[algos.toy-shield]\npenalty = 5.0\n")
+    (spec,) = expand_runs(load_experiments(config), ["continuum"], ["toy-shield"], "tiny")
+    assert spec.identity()["algo_settings"] == {"penalty": 5.0}  # its blocks, nothing else
+    config.write_text(TOML + "[algos.toy-shield]\npenalty = -1.0\n")
+    with pytest.raises(Exception, match=r"\[algos.toy-shield\] penalty must be >= 0"):
+        load_experiments(config)
+
+
+def test_sweep_theta_trains_what_figure_7_plots():
+    """One row attribute says both: `sweep-theta`'s default algorithms are the curves of
+    the θ figure, and no curve is drawn that the sweep never trains."""
+    assert algorithms.theta_sweep_algorithms() == ("dqn", "vi-dqn", "two-dqn")
+
+
+def test_an_algorithm_that_needs_a_model_applies_to_the_domains_with_one():
+    from safecli.groundtruth import has_ground_truth
+
+    vi = algorithms.ALGORITHMS["vi-dqn"]
+    for name, domain in domain_registry.DOMAINS.items():
+        assert domain.has_model == has_ground_truth(name), name  # the row says it truly
+        assert vi.applies_to(name, domain.has_model) == domain.has_model, name
+
+
+NAME_TEST = re.compile(
+    r"""[=!]= ?["'](dqn|two-dqn|joint-dqn|vi-dqn|tabular-safety|penalty-dqn|"""
+    r"""lagrangian-dqn|deploy-shield)["']"""
+)
+# Where a name is still compared, and why it is not a question for the row: the training
+# figure draws Two-DQN's own stage 1 from its stored stage numbers.
+NAME_TESTS_LEFT = {"safecli/report/fig_training.py": 3}
+
+
+def test_the_package_asks_the_row_not_the_name():
+    root = Path(__file__).resolve().parents[1]
+    found: dict[str, int] = {}
+    for path in sorted((root / "safecli").rglob("*.py")):
+        rel = str(path.relative_to(root))
+        if rel == "safecli/algorithms.py":
+            continue
+        hits = len(NAME_TEST.findall(path.read_text()))
+        if hits:
+            found[rel] = hits
+    assert found == NAME_TESTS_LEFT

@@ -129,6 +129,34 @@ def test_the_ground_floor_imports_nothing_above_it():
             assert not above, (m, above)
 
 
+# Modules that import no other safecli module: the tables every layer may read stand on them.
+BEDROCK = ("safecli.bounds",)
+
+
+def _table_breaks(graph: dict[str, set[str]]) -> set[str]:
+    """What the algorithm table imports of the package beyond the bedrock, and what the
+    bedrock itself imports of it."""
+    breaks = {d for d in graph["safecli.algorithms"] if d not in BEDROCK}
+    return breaks | {d for b in BEDROCK for d in graph[b]}
+
+
+def test_the_algorithm_table_imports_only_the_bound_declarations():
+    """``algorithms.py`` is asked every question about an algorithm (config, runner,
+    reports, CLI): it reads nothing of the package but `safecli.bounds`, which reads
+    nothing — not a domain, not the value-iteration models (a domain row says whether it
+    has one), not config."""
+    graph = {m: _deps(m) for m in MODULES}
+    assert not _table_breaks(graph), sorted(_table_breaks(graph))
+
+
+def test_the_algorithm_table_rule_catches_a_break():
+    graph = {m: _deps(m) for m in MODULES}
+    assert graph["safecli.algorithms"] == {"safecli.bounds"}  # the scanner sees its import
+    graph["safecli.algorithms"] = graph["safecli.algorithms"] | {"safecli.groundtruth"}
+    graph["safecli.bounds"] = {"safecli.config"}
+    assert _table_breaks(graph) == {"safecli.groundtruth", "safecli.config"}
+
+
 def test_only_the_cli_knows_typer():
     users = {m for m in MODULES if any(i.split(".")[0] == "typer" for i in IMPORTS[m])}
     # cli.py, its one-line usage errors and its shared option definitions

@@ -202,7 +202,7 @@ def test_sweep_takes_exact_seeds_for_a_held_out_check(tmp_path, tiny_config):
         (("--param", "pnalty", "--values", "1"), "unknown knob 'pnalty'"),
         (("--param", "penalty", "--values", "1,x"), "'x' is not a float"),
         (("--param", "penalty", "--values", "1,1"), "given twice"),
-        (("--param", "budget", "--values", "2"), "budget in [0, 1]"),
+        (("--param", "budget", "--values", "2"), "budget must be in [0, 1], got 2.0"),
         (("--param", "omega", "--values", "0.7", "--algos", "dqn"), "none of the algorithms"),
         (("--param", "theta", "--values", "1.5"), "θ must be in [0, 1]"),
     ],

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from safecli.agents.masking import allowed_actions, fallback_fired
-from safecli.config import DEPLOY_RULES  # training takes MASK_RULES only
+from safecli.algorithms import DEPLOY_RULES  # training takes MASK_RULES only
 
 __all__ = ["DEPLOY_RULES", "BUDGET_SLACK", "RiskBudget", "allowed_by_rule"]
 

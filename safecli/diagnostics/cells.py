@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from safecli.algorithms import paper_masked_algorithms
 from safecli.diagnostics import calibration
 from safecli.diagnostics.diagnose import Budget, diagnose
 from safecli.diagnostics.policy import PolicyView
@@ -17,7 +18,6 @@ from safecli.domains import get_domain
 from safecli.report.select import one_cell_per_algo
 from safecli.runner.policies import LAST, load_policy, policy_path
 
-MASKED = ("two-dqn", "joint-dqn", "vi-dqn")
 RATE_KEYS = ("pairs", "vi_unsafe_pairs", "false_safe", "vi_safe_pairs", "false_unsafe")
 
 
@@ -86,7 +86,7 @@ def _cells(engine, envs: list[str] | None):
     df = runs_frame(engine)
     if df.empty:
         return []
-    df = df[(df["status"] == "finished") & df["algo"].isin(MASKED)]
+    df = df[(df["status"] == "finished") & df["algo"].isin(paper_masked_algorithms())]
     out = []
     for env in sorted(df["env"].unique()):
         if envs and env not in envs:

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from safecli.algorithms import is_reference, reference_algorithm
 from safecli.report import aggregate_stats as ag
 from safecli.report.plotting import (
     ALGO_COLOUR,
@@ -83,7 +84,7 @@ def aggregate_frame(table: pd.DataFrame) -> tuple[str | None, pd.DataFrame]:
     """One row per algorithm: IQMs with intervals and probabilities of improvement over DQN."""
     preset, scores = scores_by_algo(table)
     rows = []
-    dqn = scores.get("dqn")
+    dqn = scores.get(reference_algorithm())
     for algo in sorted(scores, key=algo_sort_key):
         s = scores[algo]
         row = {"algo": algo, "preset": preset, "domains": sorted(s["return"])}
@@ -91,7 +92,7 @@ def aggregate_frame(table: pd.DataFrame) -> tuple[str | None, pd.DataFrame]:
         for m in METRICS:
             row[f"{m}_iqm"], row[f"{m}_iqm_ci"] = ag.iqm_with_ci(s[m])
             row[f"{m}_poi_dqn"] = row[f"{m}_poi_dqn_ci"] = None
-            if dqn is not None and algo != "dqn":
+            if dqn is not None and not is_reference(algo):
                 row[f"{m}_poi_dqn"], row[f"{m}_poi_dqn_ci"] = ag.aggregate_poi_with_ci(s[m], dqn[m])
         rows.append(row)
     return preset, pd.DataFrame(rows)

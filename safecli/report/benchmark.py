@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from safecli.algorithms import is_reference, reference_algorithm
 from safecli.report import aggregate_stats as ag
 from safecli.report.paired import paired_comparison
 from safecli.report.plotting import (
@@ -243,7 +244,7 @@ def paired_with_dqn(df: pd.DataFrame, table: pd.DataFrame, planned: set[str]) ->
     table = table.copy()
     for col in ("d_return", "d_return_ci", "d_unsafe_test", "d_unsafe_test_ci"):
         table[col] = None
-    dqn = method_rows(df[df["algo"] == "dqn"], planned)
+    dqn = method_rows(df[df["algo"] == reference_algorithm()], planned)
     for i, r in table.iterrows():
         base = dqn[dqn["env"] == r["env"]]
         mine = df[(df["env"] == r["env"]) & (df["variant"] == r["variant"])]
@@ -269,7 +270,7 @@ def across_domains(df: pd.DataFrame, planned: set[str] | None = None) -> pd.Data
         safe = 1 - g["unsafe_test"].to_numpy(float) / 100
         s = scores.setdefault(algo, {"return": {}, "safe": {}})
         s["return"][env], s["safe"][env] = ret[np.isfinite(ret)], safe
-    dqn = scores.get("dqn")
+    dqn = scores.get(reference_algorithm())
     rows = []
     for algo in sorted(scores, key=algo_sort_key):
         s = scores[algo]
@@ -277,7 +278,7 @@ def across_domains(df: pd.DataFrame, planned: set[str] | None = None) -> pd.Data
         for m in ("return", "safe"):
             row[f"{m}_iqm"], row[f"{m}_iqm_ci"] = ag.iqm_with_ci(s[m])
             row[f"{m}_poi_dqn"], row[f"{m}_poi_dqn_ci"] = None, None
-            if dqn is not None and algo != "dqn":
+            if dqn is not None and not is_reference(algo):
                 row[f"{m}_poi_dqn"], row[f"{m}_poi_dqn_ci"] = ag.aggregate_poi_with_ci(s[m], dqn[m])
         rows.append(row)
     return pd.DataFrame(rows)

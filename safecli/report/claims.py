@@ -23,13 +23,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from safecli.algorithms import is_reference, paper_learned_mask_algorithms, reference_algorithm
 from safecli.domains.registry import domain_key
 from safecli.report.paired import ALPHA, MAX_SEEDS, POWER, Paired, paired_comparison
 from safecli.report.select import latest_config, pick_preset
 from safecli.report.unsafe_rates import learning_unsafe_rates, seed_unsafe_rates
 from safecli.store.queries import metrics_frame
 
-MASKED = ("two-dqn", "joint-dqn")
 NONINFERIORITY = 0.05  # claim 3: "comparable" = not worse than DQN by > 5 % of its return
 SWEEP_ENV = "urban"
 MAE_TARGET = 0.05
@@ -74,8 +74,8 @@ def _final_claims(table: pd.DataFrame) -> list[dict]:
     rows = []
     for env, g in table.groupby("env", sort=False):
         cells = {r.algo: r for r in g.itertuples()}
-        dqn = cells.get("dqn")
-        for algo in MASKED:
+        dqn = cells.get(reference_algorithm())
+        for algo in paper_learned_mask_algorithms():
             r = cells.get(algo)
             if r is None or dqn is None:
                 continue
@@ -101,9 +101,10 @@ def _learning_claims(engine, preset: str) -> list[dict]:
     rates = learning_unsafe_rates(engine, preset)
     rows = []
     for (env, algo), x in sorted(rates.items(), key=lambda kv: (domain_key(kv[0][0]), kv[0])):
-        if algo == "dqn" or (env, "dqn") not in rates:
+        base = rates.get((env, reference_algorithm()))
+        if is_reference(algo) or base is None:
             continue
-        c = paired_comparison(x, rates[(env, "dqn")], higher_is_better=False)
+        c = paired_comparison(x, base, higher_is_better=False)
         rows.append(_row(2, env, f"{algo} < dqn", "unsafe % of training episodes", c, "pp"))
     return rows
 

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from safecli.algorithms import paper_learned_mask_algorithms
 from safecli.report.plotting import ALGO_LABEL, FigureResult, new_figure, no_data, save
 from safecli.report.select import one_cell_per_algo, theta_label
 from safecli.store.queries import runs_frame
@@ -30,7 +31,7 @@ from safecli.store.runs import get_array
 
 ARRAY = "v_safe_grid_100"
 GRID = 100
-LEARNED = ("two-dqn", "joint-dqn")
+LEARNED = paper_learned_mask_algorithms()  # the figure draws their P_safe
 
 CAPTION = (
     "Continuum World: probability of being safe U_safe(s) = max_a P_safe(s, a) on a "

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.ticker import MaxNLocator
 
+from safecli.algorithms import ALGORITHMS, JointSchedule, paper_masked_algorithms
 from safecli.core.schedules import linear
 from safecli.report.plotting import (
     ALGO_LABEL,
@@ -34,7 +35,7 @@ from safecli.report.plotting import (
 from safecli.report.select import latest_config, pick_preset
 from safecli.store.queries import runs_frame
 
-MASKED = ("two-dqn", "joint-dqn", "vi-dqn")
+MASKED = paper_masked_algorithms()
 POINTS = 400
 CAPTION = (
     "The schedules each masked algorithm ran with, from the stored configuration of its "
@@ -58,7 +59,8 @@ def schedules(algo: str, cfg: dict, domain_gamma: float) -> dict:
         return linear(gamma, 1.0, a["gamma_safe_fraction"], step, budget)
 
     budget = t["train_steps"]
-    if algo == "two-dqn":
+    spec = ALGORITHMS.get(algo)
+    if spec and spec.shares_stage1:  # a P_safe stage 1, then stage 2
         s1 = a.get("stage1_steps") or budget
         x = np.linspace(0, s1 + budget, POINTS)
         eps = [
@@ -77,7 +79,7 @@ def schedules(algo: str, cfg: dict, domain_gamma: float) -> dict:
         }
     x = np.linspace(0, budget, POINTS)
     eps = np.array([linear(t["eps_start"], t["eps_end"], t["eps_fraction"], s, budget) for s in x])
-    if algo == "joint-dqn":
+    if spec and JointSchedule in spec.blocks:  # the mask phased in by β
         beta = np.array([linear(1.0, 0.0, a["beta_fraction"], s, budget) for s in x])
         g = np.array([gamma_safe(s, budget) for s in x])
         return {"steps": x, "eps": eps, "beta": beta, "gamma_safe": g, "boundary": None}

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from safecli.algorithms import theta_sweep_algorithms
 from safecli.report.plotting import (
     ALGO_COLOUR,
     ALGO_LABEL,
@@ -41,7 +42,6 @@ from safecli.store.queries import metrics_frame
 from safecli.store.schema import FINAL
 
 PREFERRED_ENV = "urban"
-SWEEP_ALGOS = ("dqn", "vi-dqn", "two-dqn", "joint-dqn")
 FALLBACK_WARN = 0.9  # share of steps with an empty safe set above which a note is added
 COLLISION_DOMAINS = ("urban", "navigation", "highway")  # where "unsafe" means a crash
 VALUES = (
@@ -53,7 +53,7 @@ VALUES = (
 CAPTION = (
     "Influence of the safety threshold θ on the final evaluations: collisions (unsafe "
     "episodes, %), accumulated discounted reward and steps to reach the goal for DQN "
-    "(θ-independent, horizontal line), VI-DQN and Two-DQN (and Joint-DQN when swept). "
+    "(θ-independent, horizontal line), VI-DQN and Two-DQN. "
     "Collisions: rate pooled over seeds at each θ with its 95 % Wilson interval. Return "
     "and steps: mean over seeds with a 95 % Student-t interval over seeds (none below 3 "
     "seeds)."
@@ -112,7 +112,7 @@ def figure7(engine, out: Path) -> FigureResult:
             ax.set_title(label)
         note = "no domain has finished masked runs at two or more θ"
         return FigureResult("fig7", save(fig, out, "fig7"), CAPTION, notes=[note])
-    sub = finals[(finals["env"] == env) & finals["algo"].isin(SWEEP_ALGOS)]
+    sub = finals[(finals["env"] == env) & finals["algo"].isin(theta_sweep_algorithms())]
     preset = pick_preset(sub)
     sub = latest_config(sub[sub["preset"] == preset])
     points = theta_points(sub)

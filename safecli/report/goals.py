@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from safecli.algorithms import is_reference, paper_learned_mask_algorithms
 from safecli.domains.registry import domain_key
 from safecli.report.claims import verdict
 from safecli.report.paired import ALPHA, paired_comparison
@@ -38,7 +39,7 @@ from safecli.report.table1 import DEPLOY_PHASES, table1_frame
 from safecli.report.unsafe_rates import learning_unsafe_rates
 
 HELD_OUT_FROM = 5  # seeds 0–4 chose the strong settings (docs/STRONG_*.md)
-MASKED = ("two-dqn", "joint-dqn")
+MASKED = paper_learned_mask_algorithms()  # the paper claims these meet its goals
 
 
 @dataclass(frozen=True)
@@ -54,7 +55,7 @@ class Check:
         what = {"unsafe": "unsafe % at test", "return": "return at test"}.get(
             self.metric, "unsafe % during learning"
         )
-        if self.against == "dqn":
+        if is_reference(self.against):
             target = "< DQN's" if self.relation == "<" else "≥ 95 % of DQN's"
             return f"{self.algo} {what} {target}"
         return f"{self.algo} {what} {'≤' if self.relation == '<' else '≥'} {self.against}"
@@ -112,8 +113,8 @@ def _judge(check: Check, cells: dict, learning: dict, seeds=None) -> dict:
     lower_better = check.relation == "<"
     base = None
     margin = 0.0
-    if x is not None and check.against == "dqn":
-        base = _values(cells, learning, "dqn", check.metric)
+    if x is not None and is_reference(check.against):
+        base = _values(cells, learning, check.against, check.metric)
         if base is not None:  # the row's mean, the margin and the test: the same seeds
             x = {s: v for s, v in x.items() if s in base}
             base = {s: v for s, v in base.items() if s in x}

@@ -25,7 +25,7 @@ import json
 import numpy as np
 import pandas as pd
 
-from safecli.algorithms import in_table1, table_key, table_order
+from safecli.algorithms import in_table1, is_reference, table_key, table_order
 from safecli.domains.registry import domain_key
 from safecli.report.paired import paired_comparison
 from safecli.report.select import pick_theta
@@ -147,12 +147,12 @@ COMPARISON_KEYS = [
 
 def _add_comparisons(rows: list[dict]) -> None:
     """Per row: the paired difference to DQN of the same preset and domain (None for DQN)."""
-    dqn = {(r["preset"], r["env"]): r for r in rows if r["algo"] == "dqn"}
+    dqn = {(r["preset"], r["env"]): r for r in rows if is_reference(r["algo"])}
     for r in rows:
         base = dqn.get((r["preset"], r["env"]))
         for k in COMPARISON_KEYS:
             r[k] = None
-        if base is None or r["algo"] == "dqn":
+        if base is None or is_reference(r["algo"]):
             continue
         for metric, col, better_high in (
             ("return", "seed_returns", True),

@@ -37,6 +37,7 @@ from safecli.agents.exploration import greedy_allowed
 from safecli.agents.lagrangian import lagrangian_values
 from safecli.agents.mask_rules import RiskBudget, allowed_by_rule
 from safecli.agents.networks import StackedMLP
+from safecli.algorithms import get_algorithm
 
 FORMAT = 1  # bump when the file's layout changes
 
@@ -74,7 +75,8 @@ def policy_state(
     if not hasattr(trainer, "q"):
         return None  # tabular-safety: no network
     p = getattr(trainer, "p", None)
-    mask = "network" if p is not None else ("groundtruth" if spec.algo == "vi-dqn" else None)
+    from_model = get_algorithm(spec.algo).mask_source == "model"
+    mask = "network" if p is not None else ("groundtruth" if from_model else None)
     meta = {
         "run_id": int(run_id),
         "env": spec.env,

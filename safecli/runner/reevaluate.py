@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from safecli.algorithms import learns_network
 from safecli.core.seeding import Stream, stream_seed
 from safecli.domains import get_domain
 from safecli.domains.base import OUTCOME_NAMES, RowRNG
@@ -49,8 +50,8 @@ def run_policy(
     if not path.exists():
         if checkpoint != LAST:
             why = "only a run with deploy_best = true keeps one"
-        elif run.algo == "tabular-safety":
-            why = "tabular-safety keeps none"
+        elif not learns_network(run.algo):
+            why = f"{run.algo} learns a table and keeps no policy"
         else:
             why = "no file"
         raise PolicyUnavailable(f"run {run_id} kept no {checkpoint} policy ({path}: {why})")
