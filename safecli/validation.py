@@ -85,7 +85,8 @@ def eval_seed(value: int, option: str = "--eval-seed") -> int:
     return value
 
 
-def episodes(value: int | None, option: str = "--episodes", high: int = MAX_EPISODES):
+def episodes(value: int | None, option: str = "--episodes", high: int = MAX_EPISODES) -> int | None:
+    """An episode count: bounded, so a typo is refused before anything is played."""
     return count(value, option, 1, high)
 
 

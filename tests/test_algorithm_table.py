@@ -211,7 +211,8 @@ NAME_TEST = re.compile(
     r"""lagrangian-dqn|deploy-shield)["']"""
 )
 # Where a name is still compared, and why it is not a question for the row: the training
-# figure draws Two-DQN's own stage 1 from its stored stage numbers.
+# figure's stage-1 panel and its caption are about Two-DQN by name (the deploy shield shares
+# that stage 1, and drawing it there too would need a caption of its own).
 NAME_TESTS_LEFT = {"safecli/report/fig_training.py": 3}
 
 
