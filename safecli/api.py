@@ -66,14 +66,14 @@ def _seed_list(seeds: int | Sequence[int] | None) -> tuple[int | None, list[int]
     """``seeds=3`` means seeds 0, 1, 2; a sequence means exactly those seeds."""
     if seeds is None:
         return None, None
+    from safecli import validation
+
     if isinstance(seeds, int):
-        if seeds < 1:
-            raise ValueError(f"seeds must be >= 1, got {seeds}")
-        return seeds, None
+        return validation.count(seeds, "seeds", 1, validation.MAX_SEEDS), None
     explicit = sorted({int(s) for s in seeds})
     if not explicit:
         raise ValueError("seeds is an empty sequence")
-    return None, explicit
+    return None, validation.seed_values(explicit, "seeds")
 
 
 def train(
@@ -101,10 +101,10 @@ def train(
     starts, so ``"reproducible"`` raises if this process has already run a torch GEMM in
     another MKL mode.
     """
+    from safecli import validation
     from safecli.algorithms import ALGORITHMS
     from safecli.config import check_theta, default_config_path, expand_runs, load_experiments
     from safecli.domains.registry import available_domains, get_domain
-    from safecli.groundtruth import has_ground_truth
     from safecli.runner.executor import plan_jobs, run_local
     from safecli.runner.scheduling import seeds_for
     from safecli.store.engine import make_engine
@@ -119,13 +119,13 @@ def train(
     for a in algos:
         if a not in ALGORITHMS:
             raise ValueError(f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)})")
-        if ALGORITHMS[a].needs_model and not all(has_ground_truth(e) for e in envs):
+        if ALGORITHMS[a].needs_model and not all(get_domain(e).has_model for e in envs):
             raise ValueError(f"{a} needs a value-iteration model: " + ", ".join(envs))
-    if jobs < 1:
-        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    validation.count(jobs, "jobs", 1, validation.MAX_JOBS)
     thetas = None
     if theta is not None:
-        thetas = [check_theta(float(t)) for t in ([theta] if _is_number(theta) else theta)]
+        given = [theta] if _is_number(theta) else list(theta)
+        thetas = list(dict.fromkeys(check_theta(t, "theta") for t in given))
     n_seeds, explicit = _seed_list(seeds)
     from safecli import numerics as numerics_modes
 

@@ -17,6 +17,7 @@ from typing import Annotated
 
 import typer
 
+from safecli import algorithms as algorithm_table
 from safecli import numerics, validation
 from safecli.cli_options import (
     AddressOption,
@@ -131,9 +132,10 @@ def _resolve_envs(names: list[str]) -> list[str]:
 def _resolve_algos(names: list[str], envs: list[str]) -> list[tuple[str, list[str]]]:
     """Each algorithm with the domains it runs on (``all`` skips impossible pairs)."""
     from safecli.algorithms import ALGORITHMS
+    from safecli.domains.registry import get_domain
 
     def possible(algo: str, env: str) -> bool:
-        return ALGORITHMS[algo].applies_to(env)
+        return ALGORITHMS[algo].applies_to(env, get_domain(env).has_model)
 
     from safecli.algorithms import ALGO_GROUPS, algorithms_in_group
 
@@ -195,7 +197,7 @@ def _guard(fn):
 
 # ---------------------------------------------------------------------------------------------
 # `run` and `sweep-theta` share one option set (safecli.cli_options) and one path: `_train`.
-SWEEP_ALGOS = ["dqn", "vi-dqn", "two-dqn"]
+
 SWEEP_THETAS = [0.95, 0.96, 0.97, 0.98, 0.99]
 
 
@@ -725,7 +727,7 @@ def sweep_theta(
     _train(
         **{**locals(), "env": [env]},
         env_option="ENV",
-        default_algos=SWEEP_ALGOS,
+        default_algos=list(algorithm_table.theta_sweep_algorithms()),
         default_thetas=SWEEP_THETAS,
     )
 
@@ -774,7 +776,11 @@ def sweep(
     exp = _load_config(config)
     pairs = _resolve_algos(given.algos or ["every"], _resolve_envs(given.envs))
     # By default the algorithms that read the knob, and DQN as the reference.
-    pairs = [(a, e) for a, e in pairs if e and (given.algos or reads(a, param) or a == "dqn")]
+    pairs = [
+        (a, e)
+        for a, e in pairs
+        if e and (given.algos or reads(a, param) or algorithm_table.is_reference(a))
+    ]
     specs = sweep_specs(exp, pairs, preset, param, parsed)
     for s in specs:  # the run lines name cells, not values: say which is which
         value = f"{param}={value_of(s, param)}" if reads(s.algo, param) else "reference"
@@ -960,12 +966,16 @@ def export(
 RunIdArg = Annotated[int, typer.Argument(metavar="RUN_ID", help="Run id (see safecli runs list).")]
 
 
-def _finished_policy_checks(theta: float | None, episodes: int | None) -> float | None:
+def _finished_policy_checks(
+    run_id: int, theta: float | None, episodes: int | None, eval_seed: int, most: int
+) -> float | None:
+    """The options of `evaluate` and `watch`, checked before anything is read or played."""
     from safecli.config import check_theta
 
-    if episodes is not None and episodes < 1:
-        raise UsageError("--episodes must be >= 1")
-    return None if theta is None else check_theta(theta)
+    validation.run_ids([run_id])
+    validation.episodes(episodes, high=most)
+    validation.eval_seed(eval_seed)
+    return None if theta is None else check_theta(theta, "--theta")
 
 
 @app.command()
@@ -1004,7 +1014,7 @@ def evaluate(
     from safecli.agents.mask_rules import DEPLOY_RULES
     from safecli.runner.reevaluate import PolicyUnavailable, reevaluate
 
-    theta = _finished_policy_checks(theta, episodes)
+    theta = _finished_policy_checks(run_id, theta, episodes, eval_seed, validation.MAX_EPISODES)
     if mask_rule is not None and mask_rule not in DEPLOY_RULES:
         raise UsageError(f"--mask-rule {mask_rule!r}: expected one of {', '.join(DEPLOY_RULES)}")
     mode = numerics.resolve(numerics_mode)
@@ -1082,7 +1092,9 @@ def watch(
     from safecli.runner.reevaluate import PolicyUnavailable
     from safecli.runner.reevaluate import watch as play
 
-    theta = _finished_policy_checks(theta, episodes)
+    theta = _finished_policy_checks(
+        run_id, theta, episodes, eval_seed, validation.MAX_WATCH_EPISODES
+    )
     if frames < 1:
         raise UsageError("--frames must be >= 1")
     if gif is not None and gif.suffix.lower() != ".gif":
@@ -1175,6 +1187,7 @@ def runs_retry(
 
     if jobs < 1:
         raise UsageError("--jobs must be >= 1")
+    validation.run_ids(run_ids)
     engine = _engine(db)
     try:
         df = select_runs(engine, run_ids)
@@ -1215,6 +1228,7 @@ def runs_rm(
     """Remove runs with their metrics, arrays, evaluations, kept policies and checkpoints."""
     from safecli.store.manage import RunSelectionError, refuse_live, remove_runs, select_runs
 
+    validation.run_ids(run_ids)
     engine = _engine(db)
     try:
         df = select_runs(engine, run_ids)

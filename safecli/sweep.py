@@ -13,9 +13,9 @@ from __future__ import annotations
 import dataclasses
 import typing
 
+from safecli.algorithms import algo_fields, learns_network, masked_algorithms
+from safecli.bounds import bounds
 from safecli.config import (
-    ALGO_FIELDS,
-    MASKED_ALGORITHMS,
     SWEEP_AXES,
     AlgoSettings,
     ConfigError,
@@ -56,8 +56,12 @@ def parse_values(param: str, texts: list[str]) -> list:
         except ValueError:
             raise ConfigError(f"--values: {v!r} is not a {kind.__name__} ({param})") from None
     if param == "theta":
-        for v in out:
-            check_theta(v, "--values")
+        return [check_theta(v, "--values") for v in out]
+    bound = {**bounds(TrainSettings), **bounds(AlgoSettings)}[param]
+    for v in out:
+        found = bound.message(f"--values: {param}", v)  # its one declared bound
+        if found:
+            raise ConfigError(found)
     return out
 
 
@@ -75,10 +79,10 @@ def _kind(param: str) -> type:
 def reads(algo: str, param: str) -> bool:
     """Does ``algo``'s run depend on the knob?"""
     if param == "theta":
-        return algo in MASKED_ALGORITHMS
-    if param in ALGO_FIELDS.get(algo, ()):
+        return algo in masked_algorithms()
+    if param in algo_fields().get(algo, ()):
         return True
-    return param in {f.name for f in dataclasses.fields(TrainSettings)} and algo != "tabular-safety"
+    return param in {f.name for f in dataclasses.fields(TrainSettings)} and learns_network(algo)
 
 
 def value_of(spec: RunSpec, param: str):

@@ -110,9 +110,9 @@ def job_timings(engine: Engine) -> pd.DataFrame:
     """One row per finished job that recorded where its time went (``runs.timing_json``):
     env, algo, config hash, the seeds it trained, its widths and evaluation sizes (from
     the run's configuration), and the timing fields (safecli.core.timing)."""
-    query = select(
-        Run.env, Run.algo, Run.config_hash, Run.config_json, Run.timing_json
-    ).where(Run.status == "finished", Run.timing_json.is_not(None))
+    query = select(Run.env, Run.algo, Run.config_hash, Run.config_json, Run.timing_json).where(
+        Run.status == "finished", Run.timing_json.is_not(None)
+    )
     with engine.connect() as conn:
         rows = conn.execute(query).all()
     jobs: dict[tuple, dict] = {}
