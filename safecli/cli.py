@@ -1021,16 +1021,17 @@ def evaluate(
     engine = _engine(db)
     numerics.apply(mode)
     try:
-        row = reevaluate(
-            engine,
-            run_id,
-            _results_dir(db),
-            theta=theta,
-            episodes=episodes,
-            eval_seed=eval_seed,
-            mask_rule=mask_rule,
-            checkpoint=deploy.value,
-        )
+        with numerics.computing():
+            row = reevaluate(
+                engine,
+                run_id,
+                _results_dir(db),
+                theta=theta,
+                episodes=episodes,
+                eval_seed=eval_seed,
+                mask_rule=mask_rule,
+                checkpoint=deploy.value,
+            )
     except PolicyUnavailable as e:
         raise UsageError(str(e)) from None
     if as_json:
@@ -1106,17 +1107,18 @@ def watch(
     suffix = "" if deploy == KeptNetwork.last else f"-{deploy.value}"
     target = gif or results / "watch" / f"run-{run_id}{suffix}.gif"
     try:
-        summaries, written = play(
-            engine,
-            run_id,
-            results,
-            episodes=episodes,
-            eval_seed=eval_seed,
-            theta=theta,
-            gif=target,
-            frames_per_episode=frames,
-            checkpoint=deploy.value,
-        )
+        with numerics.computing():
+            summaries, written = play(
+                engine,
+                run_id,
+                results,
+                episodes=episodes,
+                eval_seed=eval_seed,
+                theta=theta,
+                gif=target,
+                frames_per_episode=frames,
+                checkpoint=deploy.value,
+            )
     except PolicyUnavailable as e:
         raise UsageError(str(e)) from None
     for k, e in enumerate(summaries):

@@ -23,6 +23,7 @@ what MKL really uses; `provenance` records both with every run.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 
@@ -80,10 +81,6 @@ def apply(mode: str | None = None) -> str:
     global _applied
     mode = resolve(mode)
     cbwr = MODES[mode]
-    import torch
-
-    # This thread's FTZ/DAZ bits (one torch thread per job: the thread that computes).
-    torch.set_flush_denormal(mode == "fast")
     os.environ["MKL_CBWR"] = cbwr  # children (spawned job processes) start in it
     service = _mkl_service()
     if service is not None:
@@ -97,6 +94,29 @@ def apply(mode: str | None = None) -> str:
             )
     _applied = mode
     return mode
+
+
+@contextlib.contextmanager
+def computing():
+    """While training or evaluating: subnormals flushed to zero (FTZ/DAZ) in the fast mode,
+    kept in the reproducible one; afterwards this thread's previous state. Scoped, not
+    set by `apply`, so the caller's own code (and libraries such as hypothesis, which
+    refuse to run with FTZ on) keep IEEE subnormals. Per thread: a job computes in the
+    thread that runs it (one torch thread per job)."""
+    import torch
+
+    before = _flushing()
+    torch.set_flush_denormal(_applied == "fast")
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(before)
+
+
+def _flushing() -> bool:
+    import torch
+
+    return bool(torch.tensor([1e-39], dtype=torch.float32).mul(1.0).item() == 0.0)
 
 
 def mode_of(versions: dict | None) -> str | None:

@@ -65,14 +65,22 @@ def test_apply_puts_mkl_in_the_mode_asked_for(asked, env_mode, effective):
     assert got["numerics"] == ("reproducible" if effective == "COMPATIBLE" else "fast")
 
 
+FLUSH_PROBE = """
+import json, torch
+from safecli import numerics
+numerics.apply({mode!r})
+subnormal = lambda: bool((torch.full((8,), 1e-39) * 1.0 != 0).all())
+with numerics.computing():
+    inside = subnormal()
+print(json.dumps({{"inside": inside, "after": subnormal(), **numerics.provenance()}}))
+"""
+
+
 @pytest.mark.parametrize(("mode", "flushed"), [("fast", True), ("reproducible", False)])
-def test_fast_mode_flushes_subnormals_and_reproducible_does_not(mode, flushed):
-    got = _probe(
-        "import json, torch; from safecli import numerics; "
-        f"numerics.apply({mode!r}); x = torch.full((8,), 1e-39) * 1.0; "
-        "print(json.dumps({'zero': bool((x == 0).all()), **numerics.provenance()}))"
-    )
-    assert got["zero"] is flushed
+def test_fast_mode_flushes_subnormals_while_computing_only(mode, flushed):
+    got = _probe(FLUSH_PROBE.format(mode=mode))
+    assert got["inside"] is not flushed
+    assert got["after"] is True  # the caller's own code keeps IEEE subnormals
     assert got["flush_denormal"] == str(flushed).lower()
 
 

@@ -94,6 +94,11 @@ def _run_job(job: Job) -> JobOutcome:
     tally = timing.snapshot()
     if numerics.applied() is None:  # a caller that chose no mode gets the default's
         numerics.apply()
+    with numerics.computing():
+        return _run_job_in_mode(job, tally)
+
+
+def _run_job_in_mode(job: Job, tally) -> JobOutcome:
     t0 = time.time()
     spec = job.spec
     engine = make_engine(job.db_url)

@@ -98,8 +98,10 @@ class SearchSpace:
     def check_for(self, algo: str) -> None:
         """Every knob must be one ``algo`` reads, so no trial is spent on a switch that
         cannot change its runs."""
-        if algo == "tabular-safety":
-            raise ConfigError("tabular-safety has no learner to tune")
+        from safecli.algorithms import get_algorithm
+
+        if not get_algorithm(algo).learns_network:
+            raise ConfigError(f"{algo} has no network learner to tune")
         reads = set(algo_fields()[algo])
         for knob in self.knobs:
             if knob in ALGO_KNOBS and knob not in TRAIN_KNOBS and knob not in reads:
