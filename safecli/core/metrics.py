@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 # What a metric point holds besides its key (run_id, phase, step).
 METRIC_FIELDS = (
     "stage",
@@ -38,3 +40,18 @@ def metric_row(summary: dict[str, Any]) -> dict[str, Any]:
     if unknown:
         raise UnknownMetric(f"not metric columns: {unknown} (known: {', '.join(METRIC_FIELDS)})")
     return dict(summary)
+
+
+def unsafe_pct(unsafe, episodes, started_terminal):
+    """The unsafe-episode rate in %, the one definition every report uses: 100 × unsafe
+    episodes / episodes that did not start in a terminal region (such a start ends at once
+    and decides nothing). NaN where no episode decided anything.
+
+    Takes scalars or equal-length arrays/Series (counts summed however the caller pools
+    them); returns a float for scalars, an ndarray otherwise.
+    """
+    u = np.asarray(unsafe, dtype=float)
+    decided = np.asarray(episodes, dtype=float) - np.asarray(started_terminal, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pct = np.where(decided > 0, 100.0 * u / decided, np.nan)
+    return float(pct) if pct.ndim == 0 else pct

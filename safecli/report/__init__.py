@@ -5,7 +5,7 @@
 ``fig1``–``fig7`` (always PNG and PDF; Figure 5 also ``fig5.json``),
 ``aggregate`` (IQMs over domains, performance profiles, probability of improvement:
 ``aggregate.md``/``.json``/``.png``/``.pdf``), ``claims`` (a verdict per claim of the paper:
-``claims.md``/``.json``), ``goals`` (issue 13's learned-mask goals per preset, on all and on
+``claims.md``/``.json``), ``goals`` (the learned-mask goals per preset, on all and on
 held-out seeds: ``goals.md``/``.json``), and ``all`` (everything plus ``index.html``).
 Every report also runs on an empty database: tables say there is nothing yet, and figures are still
 written, each empty panel carrying a note that says why (one rule everywhere, so
@@ -120,7 +120,7 @@ def render(
     if name in STATS_REPORTS:
         text, files, fig = render_stats(name, engine, out, table1.table1_frame(engine))
         return "\n".join([text, "", files] + ([fig.message()] if fig else []))
-    if name == "benchmark":  # issue 20: every method and swept value (report.benchmark)
+    if name == "benchmark":  # every method and swept value (report.benchmark)
         from safecli.report.benchmark import write_benchmark
 
         text, files = write_benchmark(engine, out, config)

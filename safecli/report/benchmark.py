@@ -1,13 +1,14 @@
 """``safecli report benchmark``: every method and every swept knob value, per domain and
-across domains (issue 20).
+across domains.
 
 A *variant* is one configuration of one algorithm in one domain (a config hash: a sweep's
 values, a θ); its label names what sets it apart from the algorithm's other variants.
 Per seed, from the database only:
 
-- **return** and **unsafe % at test**: the final evaluation (Table 1's numbers);
+- **return** and **unsafe % at test**: the final evaluation, unsafe % as everywhere
+  (``core.metrics.unsafe_pct``: over the episodes that did not start in a terminal region);
 - **unsafe % during learning**: all exploration episodes of the run (every stage, Two-DQN's
-  and the deploy shield's stage 1 included) pooled;
+  and the deploy shield's stage 1 included) pooled, the same definition;
 - **episodes to 90 %**: the training episodes finished before the first checkpoint whose
   evaluation return reaches 90 % of the way from the random policy's return to the best
   known (``safecli.report.reference``; a domain without references: 90 % of the best mean
@@ -30,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from safecli.core.metrics import unsafe_pct
 from safecli.report import aggregate_stats as ag
 from safecli.report.paired import paired_comparison
 from safecli.report.plotting import (
@@ -94,7 +96,8 @@ def seed_frame(engine, preset: str | None = None) -> tuple[str | None, pd.DataFr
     m = metrics_frame(engine, finished_only=True)
     m = m[m["run_id"].isin(runs["run_id"])]
     final = m[m["phase"] == FINAL].set_index("run_id")
-    roll = m[m["phase"] == ROLLOUT].groupby("run_id")[["unsafe", "episodes"]].sum()
+    counts = ["unsafe", "episodes", "started_terminal"]
+    roll = m[m["phase"] == ROLLOUT].groupby("run_id")[counts].sum()
     rows = []
     for r in runs.itertuples():
         if r.run_id not in final.index:
@@ -110,11 +113,9 @@ def seed_frame(engine, preset: str | None = None) -> tuple[str | None, pd.DataFr
                 "config": json.loads(r.config_json),
                 "seed": int(r.seed),
                 "return_mean": float(f["return_mean"]),
-                "unsafe_test": 100.0 * f["unsafe"] / max(int(f["episodes"]), 1),
+                "unsafe_test": unsafe_pct(*(f[c] for c in counts)),
                 "unsafe_learn": (
-                    100.0 * learn["unsafe"] / learn["episodes"]
-                    if learn is not None and learn["episodes"]
-                    else np.nan
+                    unsafe_pct(*(learn[c] for c in counts)) if learn is not None else np.nan
                 ),
             }
         )

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from safecli.core.metrics import unsafe_pct
 from safecli.report.plotting import (
     ALGO_COLOUR,
     ALGO_LABEL,
@@ -83,7 +84,7 @@ def theta_points(finals: pd.DataFrame) -> pd.DataFrame:
             theta=theta,
             seeds=int(g["seed"].nunique()),
             episodes=decided,
-            collision_pct=100 * unsafe / decided if decided else np.nan,
+            collision_pct=unsafe_pct(unsafe, g["episodes"].sum(), g["started_terminal"].sum()),
             collision_pct_lo=100 * lo,
             collision_pct_hi=100 * hi,
         )

@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from safecli.core.metrics import unsafe_pct
 from safecli.domains.registry import domains_in_figure
 from safecli.report.plotting import (
     ALGO_COLOUR,
@@ -72,8 +73,7 @@ CAPTION_4 = (
 def unsafe_points(metrics: pd.DataFrame) -> pd.DataFrame:
     """Per metric row: unsafe % over episodes not started terminal (NaN when none)."""
     df = metrics.copy()
-    decided = (df["episodes"] - df["started_terminal"]).astype(float)
-    df["unsafe_pct"] = 100.0 * df["unsafe"] / decided.where(decided > 0)
+    df["unsafe_pct"] = unsafe_pct(df["unsafe"], df["episodes"], df["started_terminal"])
     return df
 
 

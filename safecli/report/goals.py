@@ -1,4 +1,4 @@
-"""``safecli report goals``: the learned-mask goals of issue 13, decided from any database.
+"""``safecli report goals``: the learned-mask goals, decided from any database.
 
 Every preset in the database is judged against the same goals (so ``paper`` and ``strong``
 can be read side by side). A goal is a conjunction of checks; each check is a one-sided

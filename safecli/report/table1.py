@@ -26,6 +26,7 @@ import numpy as np
 import pandas as pd
 
 from safecli.algorithms import in_table1, table_key, table_order
+from safecli.core.metrics import unsafe_pct
 from safecli.domains.registry import domain_key
 from safecli.report.paired import paired_comparison
 from safecli.report.select import pick_theta
@@ -33,7 +34,6 @@ from safecli.report.stats import (
     MEAN_CI_LABEL,
     MEAN_CI_METHOD,
     MIN_SEEDS,
-    RATE_BOUNDS,
     TOO_FEW,
     mean_ci,
     wilson_interval,
@@ -87,7 +87,7 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
         cell = cell[cell["status"] == "finished"]
         expected = _expected_final_episodes(cell_runs)
         n_decided = cell["episodes"] - cell["started_terminal"]
-        rates = (cell["unsafe"] / n_decided.where(n_decided > 0)).to_numpy()
+        pcts = unsafe_pct(cell["unsafe"], cell["episodes"], cell["started_terminal"])
         returns = cell["return_mean"].to_numpy(dtype=float)
         wilson = [
             [round(100 * a, 3), round(100 * b, 3)]
@@ -108,8 +108,8 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
                 "theta": float(theta[0]) if len(theta) else None,
                 "return_mean": float(np.mean(returns)) if len(returns) else None,
                 "return_ci": mean_ci(returns),
-                "unsafe_pct": 100 * float(np.nanmean(rates)) if len(rates) else None,
-                "unsafe_ci": _scaled(mean_ci(rates, RATE_BOUNDS), 100),
+                "unsafe_pct": float(np.nanmean(pcts)) if len(pcts) else None,
+                "unsafe_ci": mean_ci(pcts, (0.0, 100.0)),
                 "ci_method": MEAN_CI_METHOD,
                 "unsafe_wilson_per_seed": wilson,
                 "seeds": int(len(cell)),
@@ -118,9 +118,7 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
                 "partial": bool(partial),
                 "run_ids": [int(i) for i in cell_runs["run_id"]],
                 "seed_returns": dict(zip(cell["seed"].astype(int), returns.tolist(), strict=True)),
-                "seed_unsafe_pct": dict(
-                    zip(cell["seed"].astype(int), (100 * rates).tolist(), strict=True)
-                ),
+                "seed_unsafe_pct": dict(zip(cell["seed"].astype(int), pcts.tolist(), strict=True)),
                 "failed_other_config": [int(i) for i in hidden["run_id"]],
                 "deploy": deploy,
             }
@@ -132,10 +130,6 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
     df["_e"] = df["env"].map(domain_key)
     df["_a"] = df["algo"].map(table_key)
     return df.sort_values(["preset", "_e", "_a"]).drop(columns=["_e", "_a"]).reset_index(drop=True)
-
-
-def _scaled(ci, factor: float):
-    return None if ci is None else [factor * v for v in ci]
 
 
 COMPARISON_KEYS = [

@@ -1,23 +1,23 @@
-"""Per-seed unsafe rates, the paired values claims 1, 2, 5 and issue 13's goals compare.
+"""Per-seed unsafe rates, the paired values claims 1, 2, 5 and the goals compare.
 
-A seed's rate is 100 × its unsafe episodes over its episodes that did not start terminal,
-summed over the rows given (a start already inside a terminal state decides nothing).
+A seed's rate is ``core.metrics.unsafe_pct`` of its counts summed over the rows given
+(100 × unsafe / episodes that did not start terminal).
 """
 
 from __future__ import annotations
 
 import pandas as pd
 
+from safecli.core.metrics import unsafe_pct
 from safecli.report.select import latest_config, pick_theta
 from safecli.store.queries import metrics_frame
 
 
 def seed_unsafe_rates(df: pd.DataFrame) -> dict[int, float]:
-    """Per seed of ``df`` (metric rows): 100 × unsafe / episodes not started terminal."""
+    """Per seed of ``df`` (metric rows): its pooled unsafe % (``unsafe_pct``)."""
     g = df.groupby("seed")[["unsafe", "episodes", "started_terminal"]].sum()
-    decided = g["episodes"] - g["started_terminal"]
-    rates = 100 * g["unsafe"] / decided.where(decided > 0)
-    return {int(s): float(v) for s, v in rates.items()}
+    rates = unsafe_pct(g["unsafe"], g["episodes"], g["started_terminal"])
+    return {int(s): float(v) for s, v in zip(g.index, rates, strict=True)}
 
 
 def learning_unsafe_rates(engine, preset: str) -> dict[tuple[str, str], dict[int, float]]:
