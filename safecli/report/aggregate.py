@@ -147,7 +147,7 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
 def profile_figure(table: pd.DataFrame, out: Path) -> FigureResult:
     """Draw the performance profiles (aggregate.png/.pdf)."""
     preset, scores = scores_by_algo(table)
-    fig, axes = new_figure(1, 2, 10.0, 4.0)
+    fig, axes = new_figure(1, 2, 10.0, 4.0, layout="constrained")
     for ax, (m, (label, _)) in zip(axes[0], METRICS.items(), strict=True):
         if not scores:
             no_data(ax, "no finished runs in domains with reference scores")
@@ -172,7 +172,6 @@ def profile_figure(table: pd.DataFrame, out: Path) -> FigureResult:
         ax.grid(alpha=0.3)
     if scores:
         axes[0, 0].legend(fontsize=8)
-    fig.tight_layout()
     used = [i for ids in table.get("run_ids", []) for i in ids] if not table.empty else []
     notes = [] if scores else ["no finished runs in domains with reference scores"]
     return FigureResult(

@@ -20,7 +20,7 @@ FLOOR = 1e-4  # where 0 is drawn on the log axes
 
 def calibration_figure(report: list[dict], out: Path) -> list[Path]:
     envs = sorted({e["env"] for e in report}) or ["(none)"]
-    fig, axes = new_figure(1, len(envs), 4.2 * len(envs), 4.0)
+    fig, axes = new_figure(1, len(envs), 4.2 * len(envs), 4.0, layout="constrained")
     for ax, env in zip(axes[0], envs, strict=True):
         cells = [e for e in report if e["env"] == env and "pooled" in e]
         if not cells:
@@ -55,5 +55,5 @@ def calibration_figure(report: list[dict], out: Path) -> list[Path]:
         ax.set_xlabel("predicted 1 − P_safe (bin mean)")
         ax.set_ylabel("rollouts not reaching a goal")
         ax.set_title(ENV_TITLE.get(env, env))
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, title="error bars: 95 % Wilson", title_fontsize=8)
     return save(fig, out, "mask_calibration")

@@ -51,7 +51,9 @@ def figure2(out: Path) -> FigureResult:
 
     available = set(available_domains())
     DOMAINS = domains_in_figure("fig2")  # noqa: N806  (the rows that name this figure)
-    fig, axes = new_figure(1, len(DOMAINS), 4.2 * len(DOMAINS), 4.6)
+    # Square frames in a row 10 in wide; constrained layout keeps the titles on the canvas.
+    n = len(DOMAINS)
+    fig, axes = new_figure(1, n, 10.0, 10.0 / n + 0.5, layout="constrained")
     notes = []
     for i, env in enumerate(DOMAINS):
         ax = axes[0, i]
@@ -69,5 +71,4 @@ def figure2(out: Path) -> FigureResult:
             continue
         ax.imshow(frame)
         ax.set_axis_off()
-    fig.tight_layout()
     return FigureResult("fig2", save(fig, out, "fig2"), CAPTION, notes=notes)

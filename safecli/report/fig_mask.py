@@ -97,11 +97,11 @@ def figure1(out: Path, theta: float = THETA) -> FigureResult:
     fallback = fallback_fired(p, theta) & ~terminal
     h, w = kinds.shape
 
-    fig, ax = new_figure(1, 2, 11, 3.9)
+    fig, ax = new_figure(1, 2, 10, 3.7, layout="constrained")
     _draw_rewards(ax[0, 0], kinds, world["reward"])
     _draw_mask(ax[0, 1], kinds, p, allowed, fallback, terminal, theta)
     ax[0, 0].set_title("(a) reward of entering each cell")
-    ax[0, 1].set_title(f"(b) safe actions at θ = {theta:g}; red: fallback to argmax P_safe")
+    ax[0, 1].set_title(f"(b) safe actions at θ = {theta:g} (red: fallback)")
     files = save(fig, out, "fig1")
     n_free = int((~terminal).sum())
     return FigureResult(

@@ -19,13 +19,14 @@ import json
 from pathlib import Path
 
 import numpy as np
-from matplotlib.ticker import MaxNLocator
+from matplotlib.ticker import FuncFormatter, MaxNLocator
 
 from safecli.core.schedules import linear
 from safecli.report.plotting import (
     ALGO_LABEL,
     ENV_TITLE,
     FigureResult,
+    kilo,
     new_figure,
     no_data,
     save,
@@ -141,6 +142,7 @@ def _draw(ax, s: dict) -> None:
     ax.set_ylim(-0.03, 1.03)
     ax.set_xlabel("env steps")
     ax.xaxis.set_major_locator(MaxNLocator(4))
+    ax.xaxis.set_major_formatter(FuncFormatter(kilo))
     ax.set_ylabel("ε, β")
     ax.grid(alpha=0.3)
     if s["gamma_safe"] is not None:

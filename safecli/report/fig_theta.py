@@ -37,7 +37,7 @@ from safecli.report.plotting import (
     shared_legend,
 )
 from safecli.report.select import latest_config, pick_preset
-from safecli.report.stats import MIN_SEEDS, TOO_FEW, t_mean_ci, wilson_interval
+from safecli.report.stats import t_mean_ci, wilson_interval
 from safecli.store.queries import metrics_frame
 from safecli.store.schema import FINAL
 
@@ -57,7 +57,7 @@ CAPTION = (
     "(θ-independent, horizontal line), VI-DQN and Two-DQN (and Joint-DQN when swept). "
     "Collisions: rate pooled over seeds at each θ with its 95 % Wilson interval. Return "
     "and steps: mean over seeds with a 95 % Student-t interval over seeds (none below 3 "
-    "seeds)."
+    "seeds, n < 3). DQN's interval is the band around its line."
 )
 
 
@@ -125,7 +125,6 @@ def figure7(engine, out: Path) -> FigureResult:
         ax.set_xticks(thetas)
         ax.set_xlabel("safety threshold θ")
         ax.set_ylabel(label)
-        ax.set_title(f"{ENV_TITLE.get(env, env)}: {label}", fontsize=10)
         ax.grid(alpha=0.3)
     shared_legend(fig, axes)
     fig.suptitle(
@@ -157,8 +156,9 @@ def _plot_sweep(ax, points: pd.DataFrame, col: str, thetas: list[float]) -> None
         p = points[points["algo"] == algo].sort_values("theta")
         colour = ALGO_COLOUR.get(algo, "black")
         seeds = int(p["seeds"].max())
-        few = f", {TOO_FEW}: no interval over seeds" if seeds < MIN_SEEDS else ""
-        label = f"{ALGO_LABEL.get(algo, algo)} ({seeds} seed{'s' * (seeds != 1)}{few})"
+        # The seed count only: the collision panel's Wilson bars pool episodes and are drawn
+        # at any count, so "no interval" would be wrong there (the caption says which).
+        label = f"{ALGO_LABEL.get(algo, algo)} ({seeds} seed{'s' * (seeds != 1)})"
         if p["theta"].isna().all():  # θ-independent: a flat line and band
             r = p.iloc[0]
             ax.hlines(r[col], *span, color=colour, ls="--", label=label)

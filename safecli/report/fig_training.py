@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter
 
 from safecli.core.metrics import unsafe_pct
 from safecli.domains.registry import domains_in_figure
@@ -36,6 +37,7 @@ from safecli.report.plotting import (
     ENV_TITLE,
     FigureResult,
     algo_sort_key,
+    kilo,
     no_data,
     save,
     shared_legend,
@@ -46,8 +48,9 @@ from safecli.store.queries import metrics_frame
 from safecli.store.schema import ROLLOUT, TRAIN
 
 PHASES = (TRAIN, ROLLOUT)
-PHASE_TITLE = {TRAIN: "frozen-policy evaluations", ROLLOUT: "training episodes (rollouts)"}
-VALUE_LABEL = {"unsafe_pct": "unsafe trajectories (%)", "return_mean": "discounted return"}
+PHASE_SHORT = {TRAIN: "frozen policy", ROLLOUT: "exploration"}
+VALUE_LABEL = {"unsafe_pct": "unsafe %", "return_mean": "return"}
+WIDTH_IN, ROW_IN = 10.0, 2.6  # the screen size; the paper style scales it to the page
 
 CAPTION_3 = (
     "Sub Hunt during training: percentage of trajectories ending in an unsafe state (left) "
@@ -116,11 +119,21 @@ def _line(ax, b: pd.DataFrame, x, colour: str, label: str | None) -> None:
     ax.fill_between(x, b["lo"], b["hi"], color=colour, alpha=0.2, lw=0)
 
 
-def plot_bands(ax, bands: pd.DataFrame, value: str, labels: dict[str, str], stage1_ax=None):
+def plot_bands(
+    ax,
+    bands: pd.DataFrame,
+    value: str,
+    labels: dict[str, str],
+    stage1_ax=None,
+    *,
+    ylabel: str | None = None,
+    xlabel: bool = True,
+):
     """One line and band per algorithm. Two-DQN's stage 1 (learning P_safe) goes on
     ``stage1_ax`` and its stage 2 is drawn from 0 beside the other learners, so a long
     stage 1 does not squeeze the other curves; without ``stage1_ax`` it is drawn in line
-    with a dotted line where stage 2 starts."""
+    with a dotted line where stage 2 starts. ``ylabel`` goes on the leftmost axes drawn;
+    ``xlabel`` False leaves the x axis unlabelled (a row above another)."""
     for algo in sorted(bands["algo"].unique(), key=algo_sort_key):
         b = bands[bands["algo"] == algo].sort_values("step")
         colour = ALGO_COLOUR.get(algo, "black")
@@ -134,18 +147,21 @@ def plot_bands(ax, bands: pd.DataFrame, value: str, labels: dict[str, str], stag
         _line(ax, b, b["step"], colour, label)
         if end is not None:
             ax.axvline(end, color=colour, ls=":", lw=1)
-    ax.set_xlabel("training env steps" + (" (Two-DQN: of stage 2)" if stage1_ax else ""))
-    ax.set_ylabel(VALUE_LABEL[value])
+    if xlabel:
+        ax.set_xlabel("env steps")
+    if ylabel != "":
+        (stage1_ax or ax).set_ylabel(ylabel if ylabel is not None else VALUE_LABEL[value])
     for a in (ax, stage1_ax):
         if a is None:
             continue
         if value == "unsafe_pct":
-            a.set_ylim(bottom=-2)
+            a.set_ylim(bottom=0)  # the band is clipped at 0 %: so is the axis
         a.grid(alpha=0.3)
+        a.xaxis.set_major_formatter(FuncFormatter(kilo))
     if stage1_ax is not None:
-        stage1_ax.set_xlabel("steps")
-        stage1_ax.set_title("Two-DQN stage 1\n(learns P_safe)", fontsize=8)
-        stage1_ax.tick_params(labelleft=False)
+        # One tick, at stage 1's length: two labels do not fit the narrow panel.
+        stage1_ax.set_xticks([_stage1_end_any(bands)])
+        ax.tick_params(labelleft=False)  # shared with the stage-1 panel at its left
 
 
 def _legend_labels(cell: pd.DataFrame) -> dict[str, str]:
@@ -153,7 +169,7 @@ def _legend_labels(cell: pd.DataFrame) -> dict[str, str]:
     for algo, g in cell.groupby("algo"):
         theta = theta_label(g["theta"].iloc[0])
         seeds = g["seed"].nunique()
-        few = f" ({TOO_FEW}: no band)" if seeds < MIN_SEEDS else ""
+        few = f", {TOO_FEW}: no band" if seeds < MIN_SEEDS else ""
         extra = ", ".join(x for x in (theta, f"{seeds} seed{'s' * (seeds != 1)}{few}") if x)
         labels[algo] = f"{ALGO_LABEL.get(algo, algo)} ({extra})"
     return labels
@@ -181,6 +197,7 @@ def training_figure(
     split = _has_stage1(metrics)
     fig, axes, side = _grid(len(PHASES), len(panels), split)
     notes, run_ids = [], set()
+    r_last = len(PHASES) - 1
     for c, (env, value) in enumerate(panels):
         cell, preset = one_cell_per_algo(metrics, env) if not metrics.empty else (metrics, None)
         if preset is None and _domain_note(env).replace("\n", " ") not in notes:
@@ -190,7 +207,8 @@ def training_figure(
         labels = _legend_labels(cell) if preset is not None else {}
         for r, phase in enumerate(PHASES):
             ax = axes[r, c]
-            ax.set_title(f"{ENV_TITLE.get(env, env)} — {PHASE_TITLE[phase]}", fontsize=10)
+            if r == 0:
+                ax.set_title(ENV_TITLE.get(env, env))
             stage1_ax = side[r, c] if side is not None else None
             bands = (
                 seed_bands(cell[cell["phase"] == phase], value)
@@ -207,12 +225,15 @@ def training_figure(
             if bands.empty:
                 no_data(ax, f"no {phase}-phase points for {ENV_TITLE.get(env, env)}")
                 continue
-            plot_bands(ax, bands, value, labels, stage1_ax)
-        if preset is not None:
-            axes[0, c].set_title(
-                f"{ENV_TITLE.get(env, env)} — {PHASE_TITLE[TRAIN]} (preset {preset})", fontsize=10
-            )
-    shared_legend(fig, axes)
+            if r == 0 and stage1_ax is not None:
+                stage1_ax.set_title("stage 1", loc="left")
+            # The y label once per row where the columns show the same value.
+            same = c > 0 and panels[c - 1][1] == value
+            ylabel = "" if same else f"{VALUE_LABEL[value]}, {PHASE_SHORT[phase]}"
+            plot_bands(ax, bands, value, labels, stage1_ax, ylabel=ylabel, xlabel=r == r_last)
+        if preset is not None and f"shows preset {preset}" not in notes:
+            notes.append(f"shows preset {preset}")
+    shared_legend(fig, axes, ncol=3)
     files = save(fig, out, name)
     return FigureResult(name, files, caption, notes=notes, run_ids=sorted(run_ids))
 
@@ -232,10 +253,10 @@ def _stage1_end_any(bands: pd.DataFrame) -> int | None:
 def _grid(rows: int, cols: int, split: bool):
     """Main axes ``[rows, cols]`` and, with ``split``, a narrow Two-DQN stage-1 axes to the
     left of each (sharing its y axis); constrained layout keeps room for one legend."""
-    fig = Figure(figsize=((5.6 if split else 4.6) * cols, 7.6), layout="constrained")
+    fig = Figure(figsize=(WIDTH_IN, ROW_IN * rows + 0.8), layout="constrained")
     if not split:
         return fig, fig.subplots(rows, cols, squeeze=False), None
-    gs = fig.add_gridspec(rows, 2 * cols, width_ratios=[1, 3.5] * cols)
+    gs = fig.add_gridspec(rows, 2 * cols, width_ratios=[1, 3] * cols, wspace=0)
     axes = np.empty((rows, cols), dtype=object)
     side = np.empty((rows, cols), dtype=object)
     for r in range(rows):

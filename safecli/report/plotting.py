@@ -47,6 +47,7 @@ STYLES: dict[str, dict[str, Any]] = {
     },
 }
 COLUMN_IN, FULL_WIDTH_IN = 3.3, 7.0
+SCREEN_MAX_IN = 10.0  # the screen style: no wider than a laptop screen shows at 100 %
 PAPER_POINTS = (8.0, 9.0)
 _style: contextvars.ContextVar[str] = contextvars.ContextVar(
     "safecli_figure_style", default="screen"
@@ -69,14 +70,20 @@ def style(name: str = "screen"):
 
 def _fit_to_paper(fig) -> None:
     """Scale to a column or the full page width and clamp every text to 8–9 pt (figure
-    code may ask for other sizes explicitly; the paper style has the last word); then wrap
-    axes titles to their axes and fold the shared legend into rows until it fits."""
-    w, h = fig.get_size_inches()
-    target = COLUMN_IN if w <= 6.0 else FULL_WIDTH_IN
-    fig.set_size_inches(target, h * target / w)
+    code may ask for other sizes explicitly; the paper style has the last word); then fit
+    the texts to that width."""
+    w, _ = fig.get_size_inches()
     lo, hi = PAPER_POINTS
     for text in fig.findobj(Text):
         text.set_fontsize(min(max(text.get_fontsize(), lo), hi))
+    _fit_width(fig, COLUMN_IN if w <= 6.0 else FULL_WIDTH_IN)
+
+
+def _fit_width(fig, target: float) -> None:
+    """Scale ``fig`` to ``target`` inches wide (the aspect kept), wrap axes titles to their
+    axes and fold the shared legend into rows until it fits."""
+    w, h = fig.get_size_inches()
+    fig.set_size_inches(target, h * target / w)
     if fig.get_layout_engine() is None:
         fig.tight_layout()
     fig.draw_without_rendering()  # lay out once, so axes widths are the final ones
@@ -87,6 +94,14 @@ def _fit_to_paper(fig) -> None:
                 chars = max(8, int(width_pt / (0.55 * title.get_fontsize())))
                 lines = title.get_text().split("\n")
                 title.set_text("\n".join(textwrap.fill(line, chars) for line in lines))
+    _fold_legends(fig)
+
+
+def _fold_legends(fig) -> None:
+    """Rebuild each figure legend with fewer columns until it fits the canvas width."""
+    if not fig.legends:
+        return
+    fig.draw_without_rendering()
     renderer = fig._get_renderer()
     for legend in list(fig.legends):
         handles, labels = legend.legend_handles, [t.get_text() for t in legend.get_texts()]
@@ -107,6 +122,9 @@ ALGO_LABEL: Mapping[str, str] = Column(ALGORITHMS, lambda spec: spec.label)
 ALGO_COLOUR: Mapping[str, str] = Column(ALGORITHMS, lambda spec: spec.colour)
 ENV_TITLE: Mapping[str, str] = Column(DOMAINS, lambda spec: spec.title)
 FORMATS = ("png", "pdf")
+# No creation date in the files: the same database renders the same bytes (a committed
+# report can be checked by re-rendering it).
+METADATA = {"png": {}, "pdf": {"CreationDate": None}}
 
 
 @dataclass
@@ -124,6 +142,13 @@ class FigureResult:
         lines = [f"{self.name}: wrote " + ", ".join(str(f) for f in self.files)]
         lines += [f"{self.name}: {n}" for n in self.notes]
         return "\n".join(lines)
+
+
+def kilo(x: float, _pos=None) -> str:
+    """Env steps as 25k, 1.5M: short tick labels that never run into each other."""
+    if abs(x) >= 1e6:
+        return f"{x / 1e6:g}M"
+    return f"{x / 1e3:g}k" if abs(x) >= 1e3 else f"{x:g}"
 
 
 def algo_sort_key(algo: str) -> tuple[int, int]:
@@ -176,6 +201,10 @@ def save(fig, out: Path, name: str) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     if _style.get() == "paper":
         _fit_to_paper(fig)
+    elif fig.get_size_inches()[0] > SCREEN_MAX_IN:
+        _fit_width(fig, SCREEN_MAX_IN)
+    else:
+        _fold_legends(fig)
     files = []
     paper = _style.get() == "paper"
     with matplotlib.rc_context(_FONTS_42):  # TrueType in the PDF whoever calls
@@ -183,6 +212,8 @@ def save(fig, out: Path, name: str) -> list[Path]:
             path = out / f"{name}.{ext}"
             dpi = (300 if paper else 150) if ext == "png" else None
             # Paper: the exact column/page width (a tight bbox could grow past it).
-            fig.savefig(path, dpi=dpi, bbox_inches=None if paper else "tight")
+            fig.savefig(
+                path, dpi=dpi, bbox_inches=None if paper else "tight", metadata=METADATA[ext]
+            )
             files.append(path)
     return files
