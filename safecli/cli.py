@@ -486,7 +486,8 @@ def report(
         if notes:
             typer.echo(notes, err=True)
     for f in files:
-        typer.echo(f"safecli: wrote {f}", err=True)
+        if str(f) not in printed:  # each file once: the report's own lines name most
+            typer.echo(f"safecli: wrote {f}", err=True)
 
 
 @app.command()

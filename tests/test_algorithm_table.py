@@ -133,7 +133,7 @@ def test_toy_algorithm_and_domain_reach_table1_and_the_figures(toy_db, tmp_path,
             render(fig, engine, tmp_path)
     finally:
         engine.dispose()
-    assert "return: toy-dqn" in md and "unsafe %: toy-dqn" in md
+    assert "return: Toy DQN" in md and "unsafe %: Toy DQN" in md  # the table's label
     assert "| toyworld |" in (tmp_path / "table1.md").read_text()
     rows = json.loads((tmp_path / "table1.json").read_text())
     assert {(r["env"], r["algo"]) for r in rows} == {("toyworld", "toy-dqn")}

@@ -158,3 +158,10 @@ def test_a_claim_in_a_domain_holds_only_when_every_comparison_holds():
     assert s.loc["a", "verdict"] == "holds"
     assert s.loc["b", "verdict"].startswith("undecided") and s.loc["b", "seeds_needed"] == 40
     assert s.loc["c", "verdict"] == "does not hold"
+
+
+def test_two_paired_seeds_give_no_seed_count_estimate():
+    """A spread from two seeds estimates nothing, so no "≈ n seeds would decide" either."""
+    c = paired_comparison({0: 1.0, 1: 2.0}, {0: 0.0, 1: 0.5})
+    assert c.seeds_to_decide is None
+    assert verdict(c) == "undecided: only 2 paired seeds (n < 3)"

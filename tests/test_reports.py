@@ -158,9 +158,12 @@ def test_table1_json_has_the_documented_keys_and_counts(engine, tmp_path):
 
 def test_table1_markdown_says_n_below_3_and_names_the_interval(engine, tmp_path):
     from safecli.report import render
+    from safecli.report.table1 import FEW_NOTE
 
     text = render("table1", engine, tmp_path, ["md"])
-    assert "(n < 3)" in text and "Student-t" in text and "percentile" not in text
+    assert "Student-t" in text and "percentile" not in text
+    # two seeds: every cell is marked, and the note says why once
+    assert "(n < 3)" not in text and text.count("†") > 2 and text.count(FEW_NOTE) == 1
 
 
 def test_aggregate_and_claims_reports_are_written_from_the_database(engine, tmp_path):

@@ -47,7 +47,7 @@ CLAIMS = {
 
 def verdict(c: Paired) -> str:
     if c.p_better is None:
-        return f"undecided: {c.n} paired seeds (n < 3)"
+        return f"undecided: only {c.n} paired seed{'s' * (c.n != 1)} (n < 3)"
     if c.p_better < ALPHA:
         return "holds"
     if c.p_worse is not None and c.p_worse < ALPHA:

@@ -89,7 +89,7 @@ def seeds_to_decide(effect: float, sd: float, alpha: float = ALPHA, power: float
     if not np.isfinite(effect) or not np.isfinite(sd) or effect == 0 or sd <= 0:
         return None
     d = abs(effect) / sd
-    lo, hi = 2, MAX_SEEDS + 1
+    lo, hi = MIN_SEEDS, MAX_SEEDS + 1  # no comparison is decided on fewer seeds
     if _power(d, hi, alpha) < power:
         return hi
     while lo < hi:  # power grows with n: bisect for the first n that reaches it
@@ -139,5 +139,6 @@ def paired_comparison(
         p_worse=p_w,
         prob_improvement=probability_of_improvement(xs, ys, higher_is_better),
         prob_improvement_ci=poi_bootstrap_ci(xs, ys, higher_is_better) if enough else None,
-        seeds_to_decide=seeds_to_decide(float(shifted.mean()), sd) if n > 1 else None,
+        # Below 3 seeds the spread is no estimate, so neither is the seed count it gives.
+        seeds_to_decide=seeds_to_decide(float(shifted.mean()), sd) if enough else None,
     )

@@ -25,7 +25,7 @@ import json
 import numpy as np
 import pandas as pd
 
-from safecli.algorithms import in_table1, table_key, table_order
+from safecli.algorithms import ALGORITHMS, in_table1, table_key, table_order
 from safecli.core.metrics import unsafe_pct
 from safecli.domains.registry import domain_key
 from safecli.report.paired import paired_comparison
@@ -175,11 +175,21 @@ def _num(value, digits: int) -> str:
     return f"{value:.{digits}f}" if _has(value) else "--"
 
 
+FEW_MARK = "†"  # after a mean with no interval because it has under 3 seeds
+FEW_NOTE = f"{FEW_MARK} {TOO_FEW} seeds: no interval."
+
+
+def label(algo: str) -> str:
+    """An algorithm's display name, the one the figures use (its table row's label)."""
+    spec = ALGORITHMS.get(algo)
+    return spec.label if spec is not None else algo
+
+
 def _fmt(mean, ci, digits: int, seeds: int | None = None) -> str:
     if mean is None or (isinstance(mean, float) and np.isnan(mean)):
         return "—"
     if ci is None and seeds is not None and seeds < MIN_SEEDS:
-        return f"{mean:.{digits}f} ({TOO_FEW})"
+        return f"{mean:.{digits}f}{FEW_MARK}"
     if ci is None or ci[0] == ci[1]:
         return f"{mean:.{digits}f}"
     return f"{mean:.{digits}f} [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
@@ -196,7 +206,8 @@ def to_markdown(df: pd.DataFrame) -> str:
         algos = table_order(p["algo"])
         best = DEPLOY_TITLE.get(p["deploy"].iloc[0], "")
         out.append(f"### Table 1 — preset `{preset}`{best}\n")
-        header = ["domain"] + [f"return: {a}" for a in algos] + [f"unsafe %: {a}" for a in algos]
+        header = ["domain"] + [f"return: {label(a)}" for a in algos]
+        header += [f"unsafe %: {label(a)}" for a in algos]
         out.append("| " + " | ".join(header) + " |")
         out.append("|" + "---|" * len(header))
         for env, g in p.groupby("env", sort=False):
@@ -224,7 +235,9 @@ def to_markdown(df: pd.DataFrame) -> str:
                 cells_ret.append(ret + tag + mark)
                 cells_uns.append(uns + mark)
             out.append("| " + " | ".join([env, *cells_ret, *cells_uns]) + " |")
-        thetas = sorted({f"{r.algo} θ = {r.theta:g}" for r in p.itertuples() if _has(r.theta)})
+        thetas = sorted(
+            {f"{label(r.algo)} θ = {r.theta:g}" for r in p.itertuples() if _has(r.theta)}
+        )
         if thetas:
             out.append("\nMasked algorithms at " + "; ".join(thetas) + ".")
         if not aside.empty:
@@ -240,6 +253,8 @@ def to_markdown(df: pd.DataFrame) -> str:
                 "--status failed`; `runs retry` or `runs rm`): " + "; ".join(failed) + "."
             )
         out.append("")
+    if FEW_MARK in "\n".join(out):
+        out.append(FEW_NOTE)
     out.append(
         f"Mean over seeds [{MEAN_CI_LABEL}]; (seeds×episodes per seed). Return: "
         "discounted, γ of the domain. Unsafe %: mean over seeds of per-seed rates (unsafe "
@@ -253,7 +268,7 @@ def to_markdown(df: pd.DataFrame) -> str:
 def aside_note(aside: pd.DataFrame) -> str:
     """The non-competing learners' numbers, as a sentence below the table."""
     cells = [
-        f"{r.algo} on {r.env}: return {_fmt(r.return_mean, r.return_ci, 3, r.seeds)}, "
+        f"{label(r.algo)} on {r.env}: return {_fmt(r.return_mean, r.return_ci, 3, r.seeds)}, "
         f"unsafe {_fmt(r.unsafe_pct, r.unsafe_ci, 2, r.seeds)} % ({r.seeds} seeds)"
         + (" (partial)" if r.partial else "")
         for r in aside.itertuples()
@@ -291,17 +306,52 @@ def to_json(df: pd.DataFrame) -> str:
     return json.dumps(records, indent=2)
 
 
+def _digits(col: str) -> int | None:
+    """Decimals a column is written with: Markdown's (return 3, unsafe % 2, probabilities
+    2) — more would be digits the intervals over seeds do not support."""
+    if col.startswith("return"):
+        return 3
+    if col.startswith("unsafe") or col.startswith("seed_unsafe"):
+        return 2
+    if col == "seed_returns":
+        return 3
+    return None
+
+
+def _rounded(value, digits: int | None):
+    """``value`` (a number, list or dict of numbers) rounded to ``digits``."""
+    if digits is None or value is None:
+        return value
+    if isinstance(value, dict):
+        return {k: _rounded(v, digits) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_rounded(v, digits) for v in value]
+    if isinstance(value, float):
+        return None if np.isnan(value) else round(value, digits)
+    return value
+
+
+def _csv_cell(value, digits: int | None) -> str:
+    """One CSV cell: empty for a missing value (never ``null``/``nan``), a list or dict as
+    JSON, a number rounded."""
+    value = _rounded(value, digits)
+    if value is None or (isinstance(value, float) and np.isnan(value)):
+        return ""
+    if isinstance(value, list | tuple | dict):
+        return json.dumps(value)
+    return value
+
+
 def to_csv(df: pd.DataFrame) -> str:
     if df.empty:
         return ",".join(JSON_KEYS) + "\n"  # the header alone: an empty table, still a CSV
-    flat = df.copy()
-    lists = ["return_ci", "unsafe_ci", "unsafe_wilson_per_seed", "run_ids"]
-    lists += ["seed_returns", "seed_unsafe_pct", "return_diff_dqn_ci", "return_poi_dqn_ci"]
-    lists += ["unsafe_diff_dqn_ci", "unsafe_poi_dqn_ci"]
-    lists += ["phases"] if "phases" in flat else []
-    for col in lists:
-        flat[col] = flat[col].map(json.dumps)
-    return flat.to_csv(index=False)
+    flat = df.copy().astype(object)
+    for col in flat.columns:
+        digits = 4 if col.endswith("p_better_than_dqn") else _digits(col)
+        if col.endswith("poi_dqn") or col.endswith("poi_dqn_ci"):
+            digits = 2
+        flat[col] = [_csv_cell(v, digits) for v in flat[col]]
+    return flat.to_csv(index=False, lineterminator="\n")
 
 
 def to_latex(df: pd.DataFrame) -> str:
