@@ -1,4 +1,4 @@
-"""`report goals`: issue 13's goals decided from per-seed values, on all and held-out seeds."""
+"""`report goals`: learned-mask goals decided from per-seed values, on all and held-out seeds."""
 
 from __future__ import annotations
 

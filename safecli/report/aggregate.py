@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from safecli.report import aggregate_stats as ag
+from safecli.report.names import label as display_name
 from safecli.report.plotting import (
     ALGO_COLOUR,
     ALGO_LABEL,
@@ -114,7 +115,8 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
     ]
     for r in df.itertuples():
         lines.append(
-            f"| {r.algo} | {', '.join(r.domains)} | {r.runs} | {_ci(r.return_iqm, r.return_iqm_ci)}"
+            f"| {display_name(r.algo)} | {', '.join(r.domains)} | {r.runs} | "
+            f"{_ci(r.return_iqm, r.return_iqm_ci)}"
             f" | {_ci(r.safe_iqm, r.safe_iqm_ci)} | {_ci(r.return_poi_dqn, r.return_poi_dqn_ci, 2)}"
             f" | {_ci(r.safe_poi_dqn, r.safe_poi_dqn_ci, 2)} |"
         )

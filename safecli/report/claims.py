@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from safecli.domains.registry import domain_key
+from safecli.report.names import name_algorithms
 from safecli.report.paired import ALPHA, MAX_SEEDS, POWER, Paired, paired_comparison
 from safecli.report.select import latest_config, pick_preset
 from safecli.report.unsafe_rates import learning_unsafe_rates, seed_unsafe_rates
@@ -257,7 +258,8 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
             need = getattr(r, "seeds_needed", None)
             need_s = "—" if need is None or need != need else _seeds(need)
             lines.append(
-                f"| {r.env} | {r.comparison} | {getattr(r, 'metric', '')} | {diff} | "
+                f"| {r.env} | {name_algorithms(r.comparison)} | {getattr(r, 'metric', '')} | "
+                f"{diff} | "
                 f"{_num(getattr(r, 'p_better', None), 2)} | {poi_s} | {r.verdict} | {need_s} |"
             )
         lines.append("")

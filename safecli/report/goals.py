@@ -32,6 +32,7 @@ import pandas as pd
 
 from safecli.domains.registry import domain_key
 from safecli.report.claims import verdict
+from safecli.report.names import name_algorithms
 from safecli.report.paired import ALPHA, paired_comparison
 from safecli.report.stats import t_mean_ci
 from safecli.report.table1 import DEPLOY_PHASES, table1_frame
@@ -254,7 +255,7 @@ def _fmt(v, ci=None, digits=3) -> str:
 def to_markdown(df: pd.DataFrame) -> str:
     if df.empty:
         return "Goals: no finished runs in this database yet."
-    lines = ["### Issue 13's goals, per preset\n"]
+    lines = ["### Learned-mask goals, per preset\n"]
     s = summary(df)
     lines += [
         f"| preset | domain | goal | deployed | all seeds | held-out seeds (≥ {HELD_OUT_FROM}) |",
@@ -276,7 +277,7 @@ def to_markdown(df: pd.DataFrame) -> str:
         need = r.seeds_needed
         need = "—" if need is None or need != need else str(int(need))
         lines.append(
-            f"| {r.preset} | {r.env} | {r.goal_check} | {r.seeds} | {r.n} | "
+            f"| {r.preset} | {r.env} | {name_algorithms(r.goal_check)} | {r.seeds} | {r.n} | "
             f"{_fmt(getattr(r, 'mean', None), getattr(r, 'mean_ci', None))} | "
             f"{_fmt(getattr(r, 'diff_mean', None), getattr(r, 'diff_ci', None))} | "
             f"{_fmt(getattr(r, 'p', None), digits=2)} | {r.verdict} | {need} |"

@@ -25,9 +25,10 @@ import json
 import numpy as np
 import pandas as pd
 
-from safecli.algorithms import ALGORITHMS, in_table1, table_key, table_order
+from safecli.algorithms import in_table1, table_key, table_order
 from safecli.core.metrics import unsafe_pct
 from safecli.domains.registry import domain_key
+from safecli.report.names import label
 from safecli.report.paired import paired_comparison
 from safecli.report.select import pick_theta
 from safecli.report.stats import (
@@ -177,12 +178,6 @@ def _num(value, digits: int) -> str:
 
 FEW_MARK = "†"  # after a mean with no interval because it has under 3 seeds
 FEW_NOTE = f"{FEW_MARK} {TOO_FEW} seeds: no interval."
-
-
-def label(algo: str) -> str:
-    """An algorithm's display name, the one the figures use (its table row's label)."""
-    spec = ALGORITHMS.get(algo)
-    return spec.label if spec is not None else algo
 
 
 def _fmt(mean, ci, digits: int, seeds: int | None = None) -> str:
