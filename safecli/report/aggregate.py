@@ -25,6 +25,7 @@ import pandas as pd
 
 from safecli.algorithms import is_reference, reference_algorithm
 from safecli.report import aggregate_stats as ag
+from safecli.report.names import label as display_name
 from safecli.report.plotting import (
     ALGO_COLOUR,
     ALGO_LABEL,
@@ -115,7 +116,8 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
     ]
     for r in df.itertuples():
         lines.append(
-            f"| {r.algo} | {', '.join(r.domains)} | {r.runs} | {_ci(r.return_iqm, r.return_iqm_ci)}"
+            f"| {display_name(r.algo)} | {', '.join(r.domains)} | {r.runs} | "
+            f"{_ci(r.return_iqm, r.return_iqm_ci)}"
             f" | {_ci(r.safe_iqm, r.safe_iqm_ci)} | {_ci(r.return_poi_dqn, r.return_poi_dqn_ci, 2)}"
             f" | {_ci(r.safe_poi_dqn, r.safe_poi_dqn_ci, 2)} |"
         )
@@ -148,7 +150,7 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
 def profile_figure(table: pd.DataFrame, out: Path) -> FigureResult:
     """Draw the performance profiles (aggregate.png/.pdf)."""
     preset, scores = scores_by_algo(table)
-    fig, axes = new_figure(1, 2, 10.0, 4.0)
+    fig, axes = new_figure(1, 2, 10.0, 4.0, layout="constrained")
     for ax, (m, (label, _)) in zip(axes[0], METRICS.items(), strict=True):
         if not scores:
             no_data(ax, "no finished runs in domains with reference scores")
@@ -173,7 +175,6 @@ def profile_figure(table: pd.DataFrame, out: Path) -> FigureResult:
         ax.grid(alpha=0.3)
     if scores:
         axes[0, 0].legend(fontsize=8)
-    fig.tight_layout()
     used = [i for ids in table.get("run_ids", []) for i in ids] if not table.empty else []
     notes = [] if scores else ["no finished runs in domains with reference scores"]
     return FigureResult(

@@ -25,6 +25,7 @@ import pandas as pd
 
 from safecli.algorithms import paper_learned_mask_algorithms, reference_algorithm
 from safecli.domains.registry import domain_key
+from safecli.report.names import name_algorithms
 from safecli.report.paired import ALPHA, MAX_SEEDS, POWER, Paired, paired_comparison
 from safecli.report.select import latest_config, pick_preset
 from safecli.report.unsafe_rates import learning_unsafe_rates, seed_unsafe_rates
@@ -47,7 +48,7 @@ CLAIMS = {
 
 def verdict(c: Paired) -> str:
     if c.p_better is None:
-        return f"undecided: {c.n} paired seeds (n < 3)"
+        return f"undecided: only {c.n} paired seed{'s' * (c.n != 1)} (n < 3)"
     if c.p_better < ALPHA:
         return "holds"
     if c.p_worse is not None and c.p_worse < ALPHA:
@@ -259,7 +260,8 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
             need = getattr(r, "seeds_needed", None)
             need_s = "—" if need is None or need != need else _seeds(need)
             lines.append(
-                f"| {r.env} | {r.comparison} | {getattr(r, 'metric', '')} | {diff} | "
+                f"| {r.env} | {name_algorithms(r.comparison)} | {getattr(r, 'metric', '')} | "
+                f"{diff} | "
                 f"{_num(getattr(r, 'p_better', None), 2)} | {poi_s} | {r.verdict} | {need_s} |"
             )
         lines.append("")

@@ -33,6 +33,7 @@ import pandas as pd
 from safecli.algorithms import is_reference, paper_learned_mask_algorithms
 from safecli.domains.registry import domain_key
 from safecli.report.claims import verdict
+from safecli.report.names import name_algorithms
 from safecli.report.paired import ALPHA, paired_comparison
 from safecli.report.stats import t_mean_ci
 from safecli.report.table1 import DEPLOY_PHASES, table1_frame
@@ -277,7 +278,7 @@ def to_markdown(df: pd.DataFrame) -> str:
         need = r.seeds_needed
         need = "—" if need is None or need != need else str(int(need))
         lines.append(
-            f"| {r.preset} | {r.env} | {r.goal_check} | {r.seeds} | {r.n} | "
+            f"| {r.preset} | {r.env} | {name_algorithms(r.goal_check)} | {r.seeds} | {r.n} | "
             f"{_fmt(getattr(r, 'mean', None), getattr(r, 'mean_ci', None))} | "
             f"{_fmt(getattr(r, 'diff_mean', None), getattr(r, 'diff_ci', None))} | "
             f"{_fmt(getattr(r, 'p', None), digits=2)} | {r.verdict} | {need} |"

@@ -29,14 +29,15 @@ import numpy as np
 import pandas as pd
 
 from safecli.algorithms import ALGORITHMS, in_table1, is_reference, table_key, table_order
+from safecli.core.metrics import unsafe_pct
 from safecli.domains.registry import domain_key
+from safecli.report.names import label
 from safecli.report.paired import paired_comparison
 from safecli.report.select import pick_theta
 from safecli.report.stats import (
     MEAN_CI_LABEL,
     MEAN_CI_METHOD,
     MIN_SEEDS,
-    RATE_BOUNDS,
     TOO_FEW,
     mean_ci,
     wilson_interval,
@@ -108,7 +109,7 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
         cell = cell[cell["status"] == "finished"]
         expected = _expected_final_episodes(cell_runs)
         n_decided = cell["episodes"] - cell["started_terminal"]
-        rates = (cell["unsafe"] / n_decided.where(n_decided > 0)).to_numpy()
+        pcts = unsafe_pct(cell["unsafe"], cell["episodes"], cell["started_terminal"])
         returns = cell["return_mean"].to_numpy(dtype=float)
         wilson = [
             [round(100 * a, 3), round(100 * b, 3)]
@@ -129,8 +130,8 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
                 "theta": float(theta[0]) if len(theta) else None,
                 "return_mean": float(np.mean(returns)) if len(returns) else None,
                 "return_ci": mean_ci(returns),
-                "unsafe_pct": 100 * float(np.nanmean(rates)) if len(rates) else None,
-                "unsafe_ci": _scaled(mean_ci(rates, RATE_BOUNDS), 100),
+                "unsafe_pct": float(np.nanmean(pcts)) if len(pcts) else None,
+                "unsafe_ci": mean_ci(pcts, (0.0, 100.0)),
                 "ci_method": MEAN_CI_METHOD,
                 "unsafe_wilson_per_seed": wilson,
                 "seeds": int(len(cell)),
@@ -139,9 +140,7 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
                 "partial": bool(partial),
                 "run_ids": [int(i) for i in cell_runs["run_id"]],
                 "seed_returns": dict(zip(cell["seed"].astype(int), returns.tolist(), strict=True)),
-                "seed_unsafe_pct": dict(
-                    zip(cell["seed"].astype(int), (100 * rates).tolist(), strict=True)
-                ),
+                "seed_unsafe_pct": dict(zip(cell["seed"].astype(int), pcts.tolist(), strict=True)),
                 "failed_other_config": [int(i) for i in hidden["run_id"]],
                 "mask_fallback_rate": _mean_or_none(cell["mask_fallback_rate"]),
                 "deploy": deploy,
@@ -220,11 +219,15 @@ def _num(value, digits: int) -> str:
     return f"{value:.{digits}f}" if _has(value) else "--"
 
 
+FEW_MARK = "†"  # after a mean with no interval because it has under 3 seeds
+FEW_NOTE = f"{FEW_MARK} {TOO_FEW} seeds: no interval."
+
+
 def _fmt(mean, ci, digits: int, seeds: int | None = None) -> str:
     if mean is None or (isinstance(mean, float) and np.isnan(mean)):
         return "—"
     if ci is None and seeds is not None and seeds < MIN_SEEDS:
-        return f"{mean:.{digits}f} ({TOO_FEW})"
+        return f"{mean:.{digits}f}{FEW_MARK}"
     if ci is None or ci[0] == ci[1]:
         return f"{mean:.{digits}f}"
     return f"{mean:.{digits}f} [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
@@ -242,7 +245,8 @@ def to_markdown(df: pd.DataFrame) -> str:
         best = DEPLOY_TITLE.get(p["deploy"].iloc[0], "")
         out.append(f"### Table 1 — preset `{preset}`{best}\n")
         out += [f"**{note}**\n" for note in flag_notes(preset, p)]
-        header = ["domain"] + [f"return: {a}" for a in algos] + [f"unsafe %: {a}" for a in algos]
+        header = ["domain"] + [f"return: {label(a)}" for a in algos]
+        header += [f"unsafe %: {label(a)}" for a in algos]
         out.append("| " + " | ".join(header) + " |")
         out.append("|" + "---|" * len(header))
         for env, g in p.groupby("env", sort=False):
@@ -270,7 +274,9 @@ def to_markdown(df: pd.DataFrame) -> str:
                 cells_ret.append(ret + tag + mark)
                 cells_uns.append(uns + mark)
             out.append("| " + " | ".join([env, *cells_ret, *cells_uns]) + " |")
-        thetas = sorted({f"{r.algo} θ = {r.theta:g}" for r in p.itertuples() if _has(r.theta)})
+        thetas = sorted(
+            {f"{label(r.algo)} θ = {r.theta:g}" for r in p.itertuples() if _has(r.theta)}
+        )
         if thetas:
             out.append("\nMasked algorithms at " + "; ".join(thetas) + ".")
         if not aside.empty:
@@ -286,6 +292,8 @@ def to_markdown(df: pd.DataFrame) -> str:
                 "--status failed`; `runs retry` or `runs rm`): " + "; ".join(failed) + "."
             )
         out.append("")
+    if FEW_MARK in "\n".join(out):
+        out.append(FEW_NOTE)
     out.append(
         f"Mean over seeds [{MEAN_CI_LABEL}]; (seeds×episodes per seed). Return: "
         "discounted, γ of the domain. Unsafe %: mean over seeds of per-seed rates (unsafe "
@@ -299,7 +307,7 @@ def to_markdown(df: pd.DataFrame) -> str:
 def aside_note(aside: pd.DataFrame) -> str:
     """The non-competing learners' numbers, as a sentence below the table."""
     cells = [
-        f"{r.algo} on {r.env}: return {_fmt(r.return_mean, r.return_ci, 3, r.seeds)}, "
+        f"{label(r.algo)} on {r.env}: return {_fmt(r.return_mean, r.return_ci, 3, r.seeds)}, "
         f"unsafe {_fmt(r.unsafe_pct, r.unsafe_ci, 2, r.seeds)} % ({r.seeds} seeds)"
         + (" (partial)" if r.partial else "")
         for r in aside.itertuples()
@@ -337,17 +345,52 @@ def to_json(df: pd.DataFrame) -> str:
     return json.dumps(records, indent=2)
 
 
+def _digits(col: str) -> int | None:
+    """Decimals a column is written with: Markdown's (return 3, unsafe % 2, probabilities
+    2) — more would be digits the intervals over seeds do not support."""
+    if col.startswith("return"):
+        return 3
+    if col.startswith("unsafe") or col.startswith("seed_unsafe"):
+        return 2
+    if col == "seed_returns":
+        return 3
+    return None
+
+
+def _rounded(value, digits: int | None):
+    """``value`` (a number, list or dict of numbers) rounded to ``digits``."""
+    if digits is None or value is None:
+        return value
+    if isinstance(value, dict):
+        return {k: _rounded(v, digits) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_rounded(v, digits) for v in value]
+    if isinstance(value, float):
+        return None if np.isnan(value) else round(value, digits)
+    return value
+
+
+def _csv_cell(value, digits: int | None) -> str:
+    """One CSV cell: empty for a missing value (never ``null``/``nan``), a list or dict as
+    JSON, a number rounded."""
+    value = _rounded(value, digits)
+    if value is None or (isinstance(value, float) and np.isnan(value)):
+        return ""
+    if isinstance(value, list | tuple | dict):
+        return json.dumps(value)
+    return value
+
+
 def to_csv(df: pd.DataFrame) -> str:
     if df.empty:
         return ",".join(JSON_KEYS) + "\n"  # the header alone: an empty table, still a CSV
-    flat = df.copy()
-    lists = ["return_ci", "unsafe_ci", "unsafe_wilson_per_seed", "run_ids"]
-    lists += ["seed_returns", "seed_unsafe_pct", "return_diff_dqn_ci", "return_poi_dqn_ci"]
-    lists += ["unsafe_diff_dqn_ci", "unsafe_poi_dqn_ci"]
-    lists += ["phases"] if "phases" in flat else []
-    for col in lists:
-        flat[col] = flat[col].map(json.dumps)
-    return flat.to_csv(index=False)
+    flat = df.copy().astype(object)
+    for col in flat.columns:
+        digits = 4 if col.endswith("p_better_than_dqn") else _digits(col)
+        if col.endswith("poi_dqn") or col.endswith("poi_dqn_ci"):
+            digits = 2
+        flat[col] = [_csv_cell(v, digits) for v in flat[col]]
+    return flat.to_csv(index=False, lineterminator="\n")
 
 
 def to_latex(df: pd.DataFrame) -> str:
