@@ -108,6 +108,10 @@ class JointSchedule:
 
     lambda_safe: float = setting(1.0, ge=0.0)  # λ of eq. 6: weight of the P_safe TD loss
     beta_fraction: float = setting(0.5, bound=UNIT)
+    # What "with probability β" does, two readings of the paper: "candidates" (§5.2: the
+    # candidate set is the whole action space, then ε-greedy on Q among it) or "uniform"
+    # (Algorithm 4: an action drawn uniformly from the whole action space).
+    beta_action: str = setting("candidates", choices=("candidates", "uniform"), later=True)
     # Per seed, act without the mask (as with β = 1) until that seed's training has reached
     # the goal this many times (0: the paper's β schedule alone). Why: before the first
     # goal every P_safe target is 0, so once β has decayed a seed that has not found the

@@ -15,6 +15,40 @@ from safecli.config import AlgoSettings, TrainSettings, default_config_path, loa
 DOMAINS = ["subhunt", "continuum", "navigation", "urban"]
 
 
+# Where the paper is silent or ambiguous, what `paper` does; every departure from what the
+# paper states is listed. Each choice is the same for every algorithm of a domain.
+READINGS = """
+## The paper's method: readings and departures
+
+`paper` is the method as the paper states it. Where it is silent, a choice is made once
+per domain and shared by every algorithm of that domain; where it is ambiguous, one
+reading is taken and the other is a switch.
+
+Readings:
+
+- **Joint-DQN's "with probability β"** (`beta_action`). §5.2: "the action candidates are
+  the entire action space with probability β, and the masked action set with probability
+  1 − β", then the exploration strategy (ε-greedy on Q) among the candidates; Algorithm 4:
+  "with probability β, choose action a_j ∈ A randomly". `paper` takes §5.2's reading
+  (`candidates`); `beta_action = "uniform"` is Algorithm 4's, for an ablation.
+- **γ_safe** rises linearly from γ to 1 over the whole stage (Algorithm 2: i / M);
+  Joint-DQN, for which the paper gives no schedule, uses the same one over its budget.
+- **ε of the safety learner**: 1 → 0.05 over half the stage (Algorithm 2: min(2i/M, 1)).
+- **The fallback** where no action reaches θ is argmax P_safe (Algorithm 1).
+
+Choices where the paper is silent (per domain, shared by every algorithm): network
+widths, learning rate, batch and buffer sizes, target-update period, gradient clipping,
+ε schedule of the reward learner, training budget, checkpoint and evaluation sizes, and
+on Navigation a reward scale of 0.01 for learning only (Table above). The paper states
+none of these.
+
+Departures: none in `paper`. The switches that measured better on design seeds
+(Sub Hunt's masked Bellman target, cross-entropy P_safe loss, a longer stage 1 and a
+shorter β, γ_safe at 1 after half the budget, the deploy rules, …) are in the `strong`
+preset, each with the seeds it was chosen on (experiments.toml, docs/DESIGN_NOTES.md).
+"""
+
+
 def main() -> None:
     exp = load_experiments(default_config_path())
     rows = {d: dataclasses.asdict(exp.train_settings(d, "paper")) for d in DOMAINS}
@@ -50,6 +84,7 @@ def main() -> None:
             if changed:
                 text = ", ".join(f"`{f}` = {getattr(s, f)}" for f in changed)
                 print(f"| {d} | {algo} | {text} |")
+    print(READINGS)
     print_bounds()
 
 

@@ -195,7 +195,7 @@ def test_confirmation_seeds_exit_2_and_create_nothing(cli, tmp_path):
         ("lr = { low = 0.0, high = 1e-3, log = true }", "log range"),
         ("n_step = { low = 1.5, high = 4 }", "integer"),
         ("double_q = { low = 0, high = 1 }", "list of choices"),
-        ("n_step = [0, 1]", "must be > 0"),
+        ("n_step = [0, 1]", r"n_step must be in \[1, 1000\], got 0"),
         ("safety_loss = ['squared', 'huber']", "safety_loss"),
         ("lr = 0.001", "list of choices or a range"),
         ("seeds = [1, 2]", "not a searchable knob"),

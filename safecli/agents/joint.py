@@ -4,7 +4,9 @@ One replay buffer feeds both networks; the loss is ``λ·(P_safe TD)² + (Q TD)�
 with probability β the candidate set is every action, otherwise the safe set of the
 current P_safe at θ; β decays linearly from 1 to 0; the action is ε-greedy on Q among the
 candidates (with ``mask_after_goals = G``, every action for a seed until its G-th training
-goal). With β = 0 (the deployed policy) it is a masked DQN like Two-DQN's stage 2.
+goal). That is §5.2's reading of "with probability β"; ``beta_action = "uniform"`` takes
+Algorithm 4's instead: with probability β an action drawn uniformly from every action.
+With β = 0 (the deployed policy) it is a masked DQN like Two-DQN's stage 2.
 
 Per seed and minibatch (each term is `learner.reference_td_gradient`'s loss, the
 hand-written gradients are tested against it)::
@@ -56,6 +58,9 @@ class JointDQN(MaskedDQN):
         allowed = np.where(unmasked[:, None], True, allowed)
         fallback = fallback & ~unmasked
         actions = epsilon_greedy(values, torch.from_numpy(allowed), epsilon, u[:, 0], u[:, 1])
+        if self.algo.beta_action == "uniform":  # Algorithm 4: a uniform action where β drew
+            uniform = np.minimum((u[:, 1] * self.n_actions).astype(np.int64), self.n_actions - 1)
+            actions = np.where(unmasked, uniform, actions)
         return ActResult(actions, allowed, fallback)
 
     def learn(self, stage: Stage, step: int) -> None:
