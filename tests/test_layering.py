@@ -151,3 +151,46 @@ def test_the_store_owns_every_query():
         and i != "sqlalchemy.engine.make_url"
     }
     assert not users, sorted(users)
+
+
+def _runner_sqlalchemy(imports: dict[str, set[str]]) -> set[tuple[str, str]]:
+    return {
+        (m, i)
+        for m, found in imports.items()
+        if _in(m, "safecli.runner")
+        for i in found
+        if i.split(".")[0] == "sqlalchemy"
+    }
+
+
+def _store_to_runner(imports: dict[str, set[str]]) -> set[tuple[str, str]]:
+    return {
+        (m, i)
+        for m, found in imports.items()
+        if _in(m, "safecli.store")
+        for i in found
+        if _in(i, "safecli.runner")
+    }
+
+
+def test_the_runner_holds_a_store_handle_not_sqlalchemy():
+    """The runner names the store's own types (``Store``, ``StoreError``), never
+    SQLAlchemy's: what database library sits behind the store is the store's business."""
+    assert not _runner_sqlalchemy(IMPORTS), sorted(_runner_sqlalchemy(IMPORTS))
+
+
+def test_the_store_imports_nothing_of_the_runner():
+    """The results folder's names and the phases are on the ground floor
+    (`safecli.core.layout`), so the store never asks the runner how it spelled a file."""
+    assert not _store_to_runner(IMPORTS), sorted(_store_to_runner(IMPORTS))
+
+
+def test_the_store_and_runner_rules_catch_a_break():
+    """Both rules above see the real imports and fail on an arrow that breaks them."""
+    assert "safecli.store.engine" in IMPORTS["safecli.runner.pool"]  # they are scanned
+    assert "safecli.core.layout" in IMPORTS["safecli.store.manage"]
+    broken = dict(IMPORTS)
+    broken["safecli.runner.job"] = IMPORTS["safecli.runner.job"] | {"sqlalchemy.exc"}
+    broken["safecli.store.manage"] = IMPORTS["safecli.store.manage"] | {"safecli.runner.policies"}
+    assert _runner_sqlalchemy(broken) == {("safecli.runner.job", "sqlalchemy.exc")}
+    assert _store_to_runner(broken) == {("safecli.store.manage", "safecli.runner.policies")}

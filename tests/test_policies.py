@@ -107,7 +107,8 @@ def test_policy_api_on_a_batch(trained):
 
 
 def test_results_folder_of_a_database_and_the_older_layout(tmp_path):
-    from safecli.store.paths import legacy_file, results_dir_for
+    from safecli.core.layout import legacy_file
+    from safecli.store.paths import results_dir_for
 
     assert results_dir_for(f"sqlite:///{tmp_path}/x.db") == tmp_path / "x.results"
     assert results_dir_for("sqlite:///results/safecli.db") == Path("results/safecli.results")

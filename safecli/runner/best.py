@@ -20,8 +20,7 @@ from contextlib import contextmanager
 import torch
 
 from safecli.agents.learner import QLearner
-
-FINAL_BEST = "final_best"
+from safecli.core.layout import FINAL_BEST  # noqa: F401  (the phase of its rows)
 
 
 def deployed_learners(trainer) -> dict[str, QLearner]:

@@ -12,11 +12,11 @@ from pathlib import Path
 
 from rich.console import Console
 from rich.progress import Progress
-from sqlalchemy import Engine
 
 from safecli.config import RunSpec
 from safecli.runner.job import Job, JobOutcome, run_job
 from safecli.store import runs as store
+from safecli.store.engine import Store
 
 
 def plan_jobs(
@@ -30,7 +30,7 @@ def run_local(
     jobs: list[Job],
     *,
     workers: int,
-    engine: Engine,
+    engine: Store,
     console: Console | None = None,
     show_progress: bool = True,
 ) -> list[JobOutcome]:
@@ -99,7 +99,7 @@ def _with_progress(jobs, engine, console, show, body: Callable[[], list[JobOutco
     return result
 
 
-def _refresh(progress: Progress, tasks: dict, engine: Engine) -> None:
+def _refresh(progress: Progress, tasks: dict, engine: Store) -> None:
     try:
         for job, task in tasks.values():
             steps = store.steps_done(engine, job.spec.config_hash, job.seeds)

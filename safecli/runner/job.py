@@ -16,15 +16,23 @@ import threading
 import time
 import traceback
 from dataclasses import dataclass
-from pathlib import Path
 
 import torch
-from sqlalchemy.exc import SQLAlchemyError
 
 from safecli.agents.loop import Checkpoint
 from safecli.algorithms import get_algorithm
 from safecli.config import RunSpec
 from safecli.core import provenance
+from safecli.core.layout import (
+    FINAL,
+    FINAL_BEST,
+    FINAL_BEST_RULE,
+    FINAL_RULE,
+    ROLLOUT,
+    TRAIN,
+    checkpoint_path,
+    legacy_file,
+)
 from safecli.core.metrics import metric_row
 from safecli.core.seeding import Stream, stream_seed
 from safecli.core.trainer import Trainer
@@ -37,8 +45,6 @@ from safecli.runner.stage1 import stage1_key  # noqa: F401  (re-exported: schedu
 from safecli.store import runs as store
 from safecli.store.dbfile import DatabaseFile
 from safecli.store.engine import StoreError, make_engine
-from safecli.store.paths import legacy_file
-from safecli.store.schema import FINAL, FINAL_BEST_RULE, FINAL_RULE, ROLLOUT, TRAIN
 from safecli.store.urls import scrub
 
 
@@ -71,7 +77,7 @@ def run_job(job: Job) -> JobOutcome:
     a failure while the database is away) is returned as the job's error, in one line."""
     try:
         return _run_job(job)
-    except (StoreError, SQLAlchemyError) as e:
+    except StoreError as e:
         first = (str(e).strip().splitlines() or [""])[0]
         return JobOutcome(job.label, [], [], scrub(f"{type(e).__name__}: {first}", job.db_url))
 
@@ -169,11 +175,6 @@ class _Heartbeat(threading.Thread):
 
     def stop(self) -> None:
         self._stop_event.set()
-
-
-def checkpoint_path(results_dir: str, config_hash: str, seeds: list[int]) -> Path:
-    name = f"{config_hash}-seeds-{'-'.join(map(str, seeds))}.pt"
-    return Path(results_dir) / "checkpoints" / name
 
 
 def _mask_source(spec: RunSpec, results_dir: str):
@@ -289,7 +290,7 @@ def _train_and_record(
         final_rows.append(_row(run_id, step, FINAL, last_stage, final_eval(), t_start))
         best_row = best.evaluate(i, final_eval) if best is not None else None
         if best_row is not None:  # the best checkpoint, on the same final episodes
-            step, phase = best_row.pop("best_step"), best_checkpoint.FINAL_BEST  # the row's key
+            step, phase = best_row.pop("best_step"), FINAL_BEST  # the row's key
             final_rows.append(_row(run_id, step, phase, last_stage, best_row, t_start))
             with best.deployed(i):  # kept too, so `report mask --deploy best` can read it
                 kept_best = policies.policy_state(trainer, i, spec, run_id, seed, steps=step)

@@ -37,20 +37,9 @@ from safecli.agents.exploration import greedy_allowed
 from safecli.agents.lagrangian import lagrangian_values
 from safecli.agents.mask_rules import RiskBudget, allowed_by_rule
 from safecli.agents.networks import StackedMLP
+from safecli.core.layout import BEST, LAST, policy_path  # noqa: F401  (a kept file's names)
 
 FORMAT = 1  # bump when the file's layout changes
-
-
-LAST, BEST = "last", "best"  # which of a run's networks a kept file holds
-CHECKPOINTS = (LAST, BEST)
-
-
-def policy_path(results_dir: str | Path, run_id: int, checkpoint: str = LAST) -> Path:
-    """The kept file of a run's last iterate, or (``best``) of its best checkpoint."""
-    if checkpoint not in CHECKPOINTS:
-        raise ValueError(f"checkpoint must be one of {CHECKPOINTS}, got {checkpoint!r}")
-    suffix = "" if checkpoint == LAST else "-best"
-    return Path(results_dir) / "policies" / f"run-{int(run_id)}{suffix}.pt"
 
 
 def _network(net: StackedMLP, index: int, dueling: bool = False) -> dict[str, Any]:

@@ -22,10 +22,9 @@ import socket
 import time
 from multiprocessing.connection import wait
 
-from sqlalchemy import Engine
-
 from safecli.runner.job import Job, JobOutcome, run_job
 from safecli.runner.job_queue import JobQueue
+from safecli.store.engine import Store
 
 STOP_GRACE_S = 5.0
 WAITING_POLL_S = 2.0  # how often a pool with waiting jobs looks for their stage 1
@@ -74,7 +73,7 @@ def _death(exitcode: int | None) -> str:
     return f"worker process exited with code {exitcode} before reporting"
 
 
-def run_pool(jobs: list[Job], workers: int, engine: Engine) -> list[JobOutcome]:
+def run_pool(jobs: list[Job], workers: int, engine: Store) -> list[JobOutcome]:
     """Run ``jobs`` with at most ``workers`` processes at a time; outcomes in finish order.
 
     A job that reuses another's stage 1 starts once that stage 1 is saved (`JobQueue`);
@@ -107,7 +106,7 @@ def run_pool(jobs: list[Job], workers: int, engine: Engine) -> list[JobOutcome]:
     return out
 
 
-def _stop(procs, engine: Engine) -> None:
+def _stop(procs, engine: Store) -> None:
     """SIGTERM each worker, wait a few seconds, SIGKILL the rest; release what they held."""
     for proc in procs:
         if proc.is_alive():

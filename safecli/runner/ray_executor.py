@@ -32,7 +32,6 @@ import time
 from typing import Any
 
 from rich.console import Console
-from sqlalchemy import Engine
 
 from safecli.config import ConfigError
 from safecli.runner.executor import _with_progress
@@ -40,6 +39,7 @@ from safecli.runner.job import Job, JobOutcome, run_job
 from safecli.runner.job_queue import JobQueue
 from safecli.runner.pool import WAITING_POLL_S
 from safecli.runner.shared_results import check_shared_results
+from safecli.store.engine import Store
 
 # Retries of a task whose worker process died; application errors are not retried
 # (run_job records them on the runs and returns them).
@@ -124,7 +124,7 @@ def run_ray(
     jobs: list[Job],
     *,
     address: str | None,
-    engine: Engine,
+    engine: Store,
     console: Console | None = None,
     show_progress: bool = True,
 ) -> list[JobOutcome]:

@@ -16,11 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
+from safecli.core.layout import LAST, policy_path
 from safecli.core.seeding import Stream, stream_seed
 from safecli.domains import get_domain
 from safecli.domains.base import OUTCOME_NAMES, RowRNG
 from safecli.runner.evaluation import evaluate
-from safecli.runner.policies import LAST, Policy, load_policy, policy_path
+from safecli.runner.policies import Policy, load_policy
 from safecli.store import runs as store
 from safecli.store.runs import METRIC_FIELDS, utcnow
 from safecli.store.schema import FINISHED, Run

@@ -23,15 +23,12 @@ def plan_engine(url: str):
     """The store as a dry run reads it: None when the database does not exist or has no
     tables yet (every run is still to do), else opened without creating anything, at the
     newest schema."""
-    from sqlalchemy.engine import make_url
-
     from safecli.store import migrations
-    from safecli.store.engine import StoreError
+    from safecli.store.engine import StoreError, parse_url
+    from safecli.store.urls import sqlite_path
 
-    parsed = make_url(url)
-    database = parsed.database or ""
-    on_disk = parsed.get_backend_name() == "sqlite" and database not in ("", ":memory:")
-    if on_disk and not Path(database).exists():
+    database = sqlite_path(parse_url(url))  # None: a server or an in-memory database
+    if database and not Path(database).exists():
         return None
     engine = make_engine(url, create=False, check=False)
     try:

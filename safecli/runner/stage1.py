@@ -14,6 +14,7 @@ from pathlib import Path
 
 from safecli.agents.behaviour import needs_scout
 from safecli.config import RunSpec, relevant_algo_settings, train_identity
+from safecli.core import layout
 from safecli.runner import checkpoints
 from safecli.store import runs as store
 
@@ -44,7 +45,7 @@ def stage1_key(spec: RunSpec, seeds: list[int]) -> str:
 
 
 def stage1_path(results_dir: str, spec: RunSpec, seeds: list[int]) -> Path:
-    return Path(results_dir) / "stage1" / f"{stage1_key(spec, seeds)}.pt"
+    return layout.stage1_path(results_dir, stage1_key(spec, seeds))
 
 
 def save(path: Path, state: dict, engine, ids: list[int]) -> None:

@@ -22,7 +22,13 @@ SQLITE_BUSY_TIMEOUT_MS = 60_000
 
 
 class StoreError(RuntimeError):
-    """The database cannot be used; the message is fit for one line on stderr."""
+    """The database cannot be used; the message is fit for one line on stderr. The one
+    error a store call raises (`safecli.store.retry` turns SQLAlchemy's into it)."""
+
+
+# The handle a caller holds on an open store (what `make_engine` returns): callers name it
+# by this name, so none outside the store needs SQLAlchemy to say what it holds.
+Store = Engine
 
 
 def resolve_url(url: str | None) -> str:

@@ -13,6 +13,7 @@ import pandas as pd
 from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
+from safecli.core.layout import NETWORKS, checkpoints_of, policy_path
 from safecli.store.queries import runs_frame
 from safecli.store.schema import Evaluation, Metric, Run, RunArray
 
@@ -51,8 +52,6 @@ def refuse_live(df: pd.DataFrame, verb: str) -> None:
 
 def remove_runs(engine, df: pd.DataFrame, results_dir: Path) -> list[Path]:
     """Delete the runs of ``df`` with their rows and files; return the files removed."""
-    from safecli.runner.policies import CHECKPOINTS, policy_path
-
     ids = [int(i) for i in df["run_id"]]
     with Session(engine) as s, s.begin():
         for table in (Metric, RunArray, Evaluation):
@@ -60,8 +59,8 @@ def remove_runs(engine, df: pd.DataFrame, results_dir: Path) -> list[Path]:
         s.execute(delete(Run).where(Run.id.in_(ids)))
     removed = []
     for run_id in ids:
-        for checkpoint in CHECKPOINTS:  # the last iterate's file and the best checkpoint's
-            path = policy_path(results_dir, run_id, checkpoint)
+        for network in NETWORKS:  # the last iterate's file and the best checkpoint's
+            path = policy_path(results_dir, run_id, network)
             if path.exists():
                 path.unlink()
                 removed.append(path)
@@ -72,12 +71,10 @@ def remove_runs(engine, df: pd.DataFrame, results_dir: Path) -> list[Path]:
 def _remove_checkpoints(engine, df: pd.DataFrame, results_dir: Path) -> list[Path]:
     """Checkpoints are per (config, seed batch): drop those whose seeds are all gone."""
     removed = []
-    folder = Path(results_dir) / "checkpoints"
     for config_hash in df["config_hash"].unique():
         with Session(engine) as s:
             left = set(s.execute(select(Run.seed).where(Run.config_hash == config_hash)).scalars())
-        for path in folder.glob(f"{config_hash}-seeds-*.pt"):
-            seeds = {int(x) for x in path.stem.split("-seeds-")[1].split("-")}
+        for path, seeds in checkpoints_of(results_dir, config_hash).items():
             if not seeds & left:
                 path.unlink()
                 removed.append(path)

@@ -8,8 +8,8 @@ folders into the directory that holds it and two databases there never share fil
 A server database (PostgreSQL) or an in-memory one uses ``$SAFECLI_RESULTS``, else
 ``results/``.
 
-The one definition of that rule: the CLI, the runner, the reports and the API all ask here
-(``safecli.runner.paths`` re-exports it for older imports).
+The one definition of that rule: the CLI, the runner, the reports and the API all ask here.
+What lies inside the folder is named in `safecli.core.layout`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-RESULTS_SUFFIX = ".results"
+from safecli.core.layout import REPORTS, RESULTS_SUFFIX
 
 
 def results_dir_for(db: str | None) -> Path:
@@ -44,14 +44,4 @@ def results_dir_of_url(url) -> Path:
 
 def reports_dir_for(db: str | None) -> Path:
     """Where ``safecli report`` writes unless ``--out`` says otherwise."""
-    return results_dir_for(db) / "reports"
-
-
-def legacy_file(path: Path, results_dir: str | Path) -> Path | None:
-    """Where an older safecli kept ``path`` (a file under ``results_dir``): in the folder
-    holding the database itself. Lets a run interrupted before the update resume."""
-    results_dir = Path(results_dir)
-    if not results_dir.name.endswith(RESULTS_SUFFIX):
-        return None
-    old = results_dir.parent / Path(path).relative_to(results_dir)
-    return old if old.exists() else None
+    return results_dir_for(db) / REPORTS

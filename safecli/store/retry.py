@@ -3,7 +3,8 @@
 A PostgreSQL server restarting, a dropped connection or a SQLite writer holding the lock
 past the busy timeout surface as `OperationalError` (or a DBAPI error that invalidated the
 connection); only those are retried. Other operational errors (a read-only file, a full
-disk, a foreign schema) raise `StoreError` naming the cause at once. Every store call
+disk, a foreign schema) raise `StoreError` naming the cause at once, and so does every
+other database error: a caller outside the store catches `StoreError` alone. Every store call
 that is wrapped here is idempotent (an upsert on a natural key, or a read), so running it
 again is safe; each try opens a fresh session, and the engine's ``pool_pre_ping`` replaces
 dead pooled connections.
@@ -24,7 +25,7 @@ from collections.abc import Callable
 from typing import ParamSpec, TypeVar
 
 from sqlalchemy import Engine
-from sqlalchemy.exc import DBAPIError, OperationalError
+from sqlalchemy.exc import DBAPIError, OperationalError, SQLAlchemyError
 
 from safecli.store.engine import StoreError, mask_url
 from safecli.store.urls import scrub
@@ -105,6 +106,13 @@ def describe(e: BaseException, engine: Engine) -> str:
     return scrub(line, engine.url)
 
 
+def _at_once(e: BaseException, engine: Engine) -> str:
+    """The one line of an error no wait can heal: an operational one by its cause alone
+    (a read-only file, a full disk), any other with its kind (an integrity error, …)."""
+    kind = "" if isinstance(e, OperationalError) else f"{type(e).__name__}: "
+    return f"database {mask_url(str(engine.url))}: {kind}{describe(e, engine)}"
+
+
 def retrying(fn: Callable[P, T]) -> Callable[P, T]:
     """Retry ``fn(engine, ...)`` on transient database errors, with exponential backoff."""
 
@@ -121,11 +129,7 @@ def retrying(fn: Callable[P, T]) -> Callable[P, T]:
                 return fn(*args, **kwargs)
             except (OperationalError, DBAPIError) as e:
                 if not is_transient(e):
-                    if isinstance(e, OperationalError):  # the real cause, at once
-                        raise StoreError(
-                            f"database {mask_url(str(engine.url))}: {describe(e, engine)}"
-                        ) from None
-                    raise
+                    raise StoreError(_at_once(e, engine)) from None
                 waited = time.monotonic() - start
                 if waited + delay > budget:
                     raise StoreError(
@@ -141,5 +145,7 @@ def retrying(fn: Callable[P, T]) -> Callable[P, T]:
                     )
                 time.sleep(delay)
                 delay = min(MAX_DELAY_S, delay * 2)
+            except SQLAlchemyError as e:
+                raise StoreError(_at_once(e, engine)) from None
 
     return wrapper

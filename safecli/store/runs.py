@@ -181,6 +181,7 @@ def heartbeat(engine: Engine, progress: dict[int, int], owner: str | None = None
     return lost
 
 
+@retrying
 def lost_claim_message(engine: Engine, run_ids: Iterable[int]) -> str:
     """Who holds the runs now, in one line (for the job's error)."""
     with Session(engine) as s:
@@ -275,6 +276,7 @@ def upsert_metrics(engine: Engine, rows: list[dict[str, Any]]) -> None:
         s.execute(stmt, clean)
 
 
+@retrying
 def get_run(engine: Engine, run_id: int) -> Run | None:
     """Run ``run_id`` detached from its session (None if there is none)."""
     with Session(engine) as s:
@@ -284,6 +286,7 @@ def get_run(engine: Engine, run_id: int) -> Run | None:
     return run
 
 
+@retrying
 def runs_of(engine: Engine, config_hash: str, seeds: Iterable[int]) -> dict[int, Run]:
     """The runs of one configuration, by seed (detached)."""
     with Session(engine) as s:
@@ -295,6 +298,7 @@ def runs_of(engine: Engine, config_hash: str, seeds: Iterable[int]) -> dict[int,
     return out
 
 
+@retrying
 def steps_done(engine: Engine, config_hash: str, seeds: Iterable[int]) -> int:
     """Environment steps done so far by the runs of one configuration (progress bars)."""
     with Session(engine) as s:
@@ -350,6 +354,7 @@ def put_array(engine: Engine, run_id: int, name: str, array: np.ndarray) -> None
         s.execute(stmt)
 
 
+@retrying
 def get_array(engine: Engine, run_id: int, name: str) -> np.ndarray | None:
     with Session(engine) as s:
         row = s.execute(

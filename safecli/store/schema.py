@@ -22,22 +22,21 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
+# The values of `Metric.phase`, named once below the store and the runner.
+from safecli.core.layout import (  # noqa: F401
+    FINAL,
+    FINAL_BEST,
+    FINAL_BEST_RULE,
+    FINAL_RULE,
+    PHASES,
+    ROLLOUT,
+    TRAIN,
+)
+
 # Mirrors the Alembic revision number (safecli/store/migrations/versions/): every schema
 # change is a migration that also writes this number into schema_info, so a safecli older
 # than the database (which only knows schema_info) refuses it instead of misreading it.
 SCHEMA_VERSION = 5
-
-# Phases of a metrics row.
-ROLLOUT = "rollout"  # the real exploration episodes finished since the previous checkpoint
-TRAIN = "train"  # a frozen-weights evaluation at a checkpoint (paper Figs. 3–4)
-FINAL = "final"  # the final evaluation (paper Table 1)
-# Beside "final", on the same episodes: the last iterate under the preset's `deploy_rule`
-# (runs whose masked algorithm sets one; Table 1 with `--deploy rule`).
-FINAL_RULE = "final_rule"
-# The best checkpoint (phase "final_best") under the same rule, for runs that set both
-# `deploy_best` and a `deploy_rule` (Table 1 with `--deploy best-rule`).
-FINAL_BEST_RULE = "final_best_rule"
-PHASES = (ROLLOUT, TRAIN, FINAL)
 
 # Run statuses. "interrupted" is not stored: it is a running run whose heartbeat stopped.
 PENDING, RUNNING, FINISHED, FAILED = "pending", "running", "finished", "failed"
