@@ -301,7 +301,7 @@ def test_quick_run_of_every_method_and_its_table(tmp_path, tiny_config):
 
 def test_benchmark_preset_covers_five_domains_ten_seeds_and_shares_stage1():
     from safecli.config import expand_runs
-    from safecli.runner.job import stage1_key
+    from safecli.runner.stage1 import stage1_key
     from tests.conftest import REPO
 
     exp = load_experiments(REPO / "experiments.toml")

@@ -10,17 +10,55 @@ last iterate stays phase ``final`` (Table 1's default) and the best checkpoint i
 Selection uses only the checkpoint evaluations (their own episodes, ``[seed, 1, step]``),
 never the final ones; a later checkpoint wins ties. For Two-DQN only its last stage's
 checkpoints count (stage 1's policy is argmax P_safe, not the deployed masked DQN).
+
+Both trackers here are `CheckpointObserver`s: the job calls every observer a run asks for
+at each checkpoint, as a callback list (Stable-Baselines3's ``EvalCallback`` keeps the
+best model the same way), and saves their state with its own.
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from contextlib import contextmanager
+from typing import Protocol
 
 import torch
 
 from safecli.agents.learner import QLearner
 from safecli.core.layout import FINAL_BEST  # noqa: F401  (the phase of its rows)
+
+
+class CheckpointObserver(Protocol):
+    """What the job calls at every checkpoint. Its state rides along in the job's
+    checkpoint file under ``key``, so a resumed job goes on where it stopped."""
+
+    key: str
+
+    def on_evaluation(self, seed_index: int, step: int, stage: int, result: dict) -> None:
+        """One seed's frozen-policy evaluation at this checkpoint (its summary)."""
+
+    def on_checkpoint(self, step: int, train_rows: list[dict]) -> None:
+        """Every seed evaluated (``train_rows``, one per seed, not yet stored); the
+        resumable state is saved right after."""
+
+    def state_dict(self) -> dict: ...
+
+    def load_state_dict(self, sd: dict) -> None: ...
+
+
+def observers(trainer, train, algo) -> list[CheckpointObserver]:
+    """The observers a run's settings ask for (``deploy_best``, ``stage1_best_mask``)."""
+    found = [
+        tracker(trainer, train.deploy_best),
+        stage1_mask_tracker(trainer, algo.stage1_best_mask),
+    ]
+    return [o for o in found if o is not None]
+
+
+def best_of(found: list[CheckpointObserver]) -> BestCheckpoint | None:
+    """The best-checkpoint tracker among a run's observers, if it has one."""
+    return next((o for o in found if isinstance(o, BestCheckpoint)), None)
 
 
 def deployed_learners(trainer) -> dict[str, QLearner]:
@@ -76,6 +114,7 @@ class _BestSoFar:
 class BestCheckpoint(_BestSoFar):
     """Per seed: the best checkpoint's step, its evaluation return, its online weights."""
 
+    key = "best"
     score_key = "returns"
 
     def __init__(self, trainer):
@@ -90,6 +129,12 @@ class BestCheckpoint(_BestSoFar):
     def observe(self, seed_index: int, step: int, stage: int, eval_return: float | None):
         """Consider the trainer's current networks of one seed (call at a checkpoint)."""
         self._consider(seed_index, step, stage, eval_return)
+
+    def on_evaluation(self, seed_index: int, step: int, stage: int, result: dict) -> None:
+        self.observe(seed_index, step, stage, result["return_mean"])
+
+    def on_checkpoint(self, step: int, train_rows: list[dict]) -> None:
+        pass  # the winners stay aside until the final evaluation
 
     @contextmanager
     def deployed(self, seed_index: int):
@@ -132,10 +177,13 @@ class BestStage1Mask(_BestSoFar):
     network is left alone: stage 2 never reads it.
     """
 
+    key = "best_mask"
     score_key = "goal_rates"
 
     def __init__(self, trainer):
-        super().__init__({"p": trainer.p}, trainer.n, trainer.stages()[0].number)
+        stage1 = trainer.stages()[0]
+        super().__init__({"p": trainer.p}, trainer.n, stage1.number)
+        self.boundary = stage1.steps  # the step of stage 1's last checkpoint
 
     @property
     def goal_rates(self) -> list[float | None]:
@@ -145,6 +193,17 @@ class BestStage1Mask(_BestSoFar):
         """Consider seed ``seed_index``'s current P_safe (call at a stage-1 checkpoint)."""
         episodes = result.get("episodes")
         self._consider(seed_index, step, stage, result["goal"] / episodes if episodes else None)
+
+    def on_evaluation(self, seed_index: int, step: int, stage: int, result: dict) -> None:
+        self.observe(seed_index, step, stage, result)
+
+    def on_checkpoint(self, step: int, train_rows: list[dict]) -> None:
+        """At the stage boundary: stage 2's mask in place before the state is saved; the
+        boundary's checkpoint rows (the last iterate's) name the step each seed uses."""
+        if step != self.boundary:
+            return
+        for row, mask_step in zip(train_rows, self.restore(step), strict=True):
+            row["extra_json"] = json.dumps({"stage2_mask_from_step": mask_step})
 
     def restore(self, step: int) -> list[int | None]:
         """At the stage boundary ``step``: each seed's P_safe from its best checkpoint.

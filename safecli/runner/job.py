@@ -15,7 +15,8 @@ import os
 import threading
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import partial
 
 import torch
 
@@ -24,27 +25,29 @@ from safecli.algorithms import get_algorithm
 from safecli.config import RunSpec
 from safecli.core import provenance
 from safecli.core.layout import (
-    FINAL,
-    FINAL_BEST,
-    FINAL_BEST_RULE,
-    FINAL_RULE,
+    BEST,
+    DEPLOY,
+    LAST,
+    PAPER,
     ROLLOUT,
     TRAIN,
+    FinalEvaluation,
     checkpoint_path,
     legacy_file,
+    policy_path,
 )
 from safecli.core.metrics import metric_row
 from safecli.core.seeding import Stream, stream_seed
 from safecli.core.trainer import Trainer
 from safecli.domains import get_domain
+from safecli.domains.base import DomainSpec
 from safecli.runner import best as best_checkpoint
 from safecli.runner import checkpoints, policies, stage1
 from safecli.runner.evaluation import evaluate
 from safecli.runner.report_arrays import report_arrays
-from safecli.runner.stage1 import stage1_key  # noqa: F401  (re-exported: scheduling reads it)
 from safecli.store import runs as store
 from safecli.store.dbfile import DatabaseFile
-from safecli.store.engine import StoreError, make_engine
+from safecli.store.engine import Store, StoreError, make_engine
 from safecli.store.urls import scrub
 
 
@@ -96,27 +99,11 @@ def _describe(e: BaseException) -> str:
 def _run_job(job: Job) -> JobOutcome:
     torch.set_num_threads(1)  # one core per job: parallelism comes from --jobs
     t0 = time.time()
-    spec = job.spec
     engine = make_engine(job.db_url)
     db_file = DatabaseFile.of(engine)
     owner = store.owner_id()
-    prov = provenance.collect()
-    run_ids = store.register_runs(
-        engine,
-        config_hash=spec.config_hash,
-        seeds=job.seeds,
-        env=spec.env,
-        algo=spec.algo,
-        theta=spec.theta,
-        preset=spec.preset,
-        config_json=json.dumps(spec.identity(), sort_keys=True),
-        total_steps=spec.total_steps,
-        provenance=prov,
-    )
-    done = store.finished_seeds(engine, spec.config_hash)
-    todo = [s for s in job.seeds if s not in done]
-    claimed = set(store.claim_runs(engine, [run_ids[s] for s in todo], owner))
-    seeds = [s for s in todo if run_ids[s] in claimed]
+    run_ids = _register(engine, job)
+    seeds = _claim(engine, job, run_ids, owner)
     outcome = JobOutcome(job.label, seeds, [s for s in job.seeds if s not in seeds])
     if not seeds:
         engine.dispose()
@@ -138,7 +125,7 @@ def _run_job(job: Job) -> JobOutcome:
         outcome.error = scrub(_describe(e), job.db_url)
         if isinstance(e, StoreError) and "database file" in str(e):
             # Its rows are gone, so its checkpoint would resume a run with a hole in it.
-            checkpoints.remove(checkpoint_path(job.results_dir, spec.config_hash, seeds))
+            checkpoints.remove(checkpoint_path(job.results_dir, job.spec.config_hash, seeds))
         detail = scrub(traceback.format_exc(), job.db_url)
         store.fail_runs(engine, ids, outcome.error + "\n" + detail, owner)
     finally:
@@ -146,6 +133,31 @@ def _run_job(job: Job) -> JobOutcome:
         engine.dispose()
     outcome.seconds = time.time() - t0
     return outcome
+
+
+def _register(engine: Store, job: Job) -> dict[int, int]:
+    """The job's runs, registered if new: seed → run id."""
+    spec = job.spec
+    return store.register_runs(
+        engine,
+        config_hash=spec.config_hash,
+        seeds=job.seeds,
+        env=spec.env,
+        algo=spec.algo,
+        theta=spec.theta,
+        preset=spec.preset,
+        config_json=json.dumps(spec.identity(), sort_keys=True),
+        total_steps=spec.total_steps,
+        provenance=provenance.collect(),
+    )
+
+
+def _claim(engine: Store, job: Job, run_ids: dict[int, int], owner: str) -> list[int]:
+    """The seeds this worker trains: not finished yet, and claimed from nobody else."""
+    done = store.finished_seeds(engine, job.spec.config_hash)
+    todo = [s for s in job.seeds if s not in done]
+    claimed = set(store.claim_runs(engine, [run_ids[s] for s in todo], owner))
+    return [s for s in todo if run_ids[s] in claimed]
 
 
 class _Heartbeat(threading.Thread):
@@ -190,16 +202,46 @@ def _mask_source(spec: RunSpec, results_dir: str):
 
 
 def _train_and_record(
-    job: Job, engine, seeds: list[int], ids: list[int], beat: _Heartbeat, db_file: DatabaseFile
-):
+    job: Job, engine: Store, seeds: list[int], ids: list[int], beat: _Heartbeat, db_file
+) -> None:
+    """Train the claimed seeds (resumed where they stopped), then evaluate and keep what
+    each one deploys; its resumable state goes only once every final row is stored."""
     spec = job.spec
-    domain = get_domain(spec.env)
+    trainer, resumed = _start(job, engine, seeds, ids)
+    observers = best_checkpoint.observers(trainer, spec.train, spec.algo_settings)
+    for observer in observers:
+        if observer.key in resumed:
+            observer.load_state_dict(resumed[observer.key])
+    runs = _Runs(job, engine, seeds, ids, beat, db_file, get_domain(spec.env))
+    trainer.train(_CheckpointRecorder(runs, trainer, observers))
+    runs.still_ours()
+
+    best = best_checkpoint.best_of(observers)
+    final_rows = []
+    for i, run_id in enumerate(ids):
+        final_rows += _final_evaluations(runs, trainer, i, LAST, trainer.global_step)
+        if best is not None and best.steps[i] is not None:
+            with best.deployed(i):  # kept too, so `report mask --deploy best` can read it
+                final_rows += _final_evaluations(runs, trainer, i, BEST, best.steps[i])
+        for name, array in report_arrays(spec.env, trainer, i).items():
+            store.put_array(engine, run_id, name, array)
+    runs.still_ours()  # only then drop the state a new owner might resume from
+    store.upsert_metrics(engine, final_rows)
+    ckpt_file = checkpoint_path(job.results_dir, spec.config_hash, seeds)
+    checkpoints.remove(ckpt_file)
+    if (legacy := legacy_file(ckpt_file, job.results_dir)) is not None:
+        checkpoints.remove(legacy)
+
+
+def _start(job: Job, engine: Store, seeds: list[int], ids: list[int]) -> tuple[Trainer, dict]:
+    """The job's trainer: from its own checkpoint if it has one that fits, else from the
+    shared stage 1 if there is one, else fresh; and the checkpoint's state ({} if none)."""
+    spec = job.spec
     algorithm = get_algorithm(spec.algo)
-    trainer_cls: type[Trainer] = algorithm.trainer_cls
 
     def new_trainer() -> Trainer:
-        return trainer_cls(
-            domain,
+        return algorithm.trainer_cls(
+            get_domain(spec.env),
             spec.train,
             spec.algo_settings,
             spec.theta,
@@ -208,115 +250,115 @@ def _train_and_record(
         )
 
     trainer = new_trainer()
-    ckpt_file = checkpoint_path(job.results_dir, spec.config_hash, seeds)
-    shares_stage1 = algorithm.shares_stage1
-    stage1_file = stage1.stage1_path(job.results_dir, spec, seeds) if shares_stage1 else None
-    resume_file = ckpt_file
-    if not ckpt_file.exists() and (legacy := legacy_file(ckpt_file, job.results_dir)):
+    resume_file = checkpoint_path(job.results_dir, spec.config_hash, seeds)
+    if not resume_file.exists() and (legacy := legacy_file(resume_file, job.results_dir)):
         resume_file = legacy  # interrupted under an older safecli's layout: resume from there
     state = checkpoints.load(resume_file)
     resumed = checkpoints.load_into(trainer, state, resume_file)
+    if resumed:
+        return trainer, state
     if resumed is None:
         trainer = new_trainer()  # a half-loaded trainer is not a fresh one
-    from_stage1 = not resumed and shares_stage1 and stage1_file.exists()
-    if from_stage1 and stage1.start_from(trainer, stage1_file, engine, ids) is None:
-        trainer = new_trainer()
-    best = best_checkpoint.tracker(trainer, spec.train.deploy_best)
-    if resumed and best is not None and "best" in state:
-        best.load_state_dict(state["best"])
-    best_mask = best_checkpoint.stage1_mask_tracker(trainer, spec.algo_settings.stage1_best_mask)
-    if resumed and best_mask is not None and "best_mask" in state:
-        best_mask.load_state_dict(state["best_mask"])
-    t_start = time.time()
-    stage1_steps = trainer.stages()[0].steps if shares_stage1 else None
+    if algorithm.shares_stage1:
+        stage1_file = stage1.stage1_path(job.results_dir, spec, seeds)
+        if stage1_file.exists() and stage1.start_from(trainer, stage1_file, engine, ids) is None:
+            trainer = new_trainer()
+    return trainer, {}
 
-    def on_checkpoint(ck: Checkpoint) -> None:
-        beat.check()  # taken over by another worker: stop before writing anything
-        db_file.check()
-        rows = []
-        for i, (seed, run_id) in enumerate(zip(seeds, ids, strict=True)):
-            rows.append(_row(run_id, ck.step, ROLLOUT, ck.stage, ck.rollout[i], t_start))
-            result = evaluate(
-                domain,
-                lambda obs, st, i=i: ck.policy(i, obs, st),
-                spec.train.eval_episodes,
-                stream_seed(seed, Stream.CHECKPOINT_EVAL, ck.step),
-                gamma=trainer.gamma,
-                options=spec.train.options,
-            )
-            rows.append(_row(run_id, ck.step, TRAIN, ck.stage, result, t_start))
-            if best is not None:
-                best.observe(i, ck.step, ck.stage, result["return_mean"])
-            if best_mask is not None:
-                best_mask.observe(i, ck.step, ck.stage, result)
-        if best_mask is not None and ck.step == stage1_steps:
-            # Stage 2's mask: each seed's best stage-1 P_safe, in place before the state is
-            # saved; the boundary's checkpoint row (the last iterate's) names the step used.
-            train_rows = [r for r in rows if r["phase"] == TRAIN]
-            for row, mask_step in zip(train_rows, best_mask.restore(ck.step), strict=True):
-                row["extra_json"] = json.dumps({"stage2_mask_from_step": mask_step})
-        store.upsert_metrics(engine, rows)
-        full_state = {"trainer": ck.state()}
-        if best is not None:
-            full_state["best"] = best.state_dict()
-        if best_mask is not None:
-            full_state["best_mask"] = best_mask.state_dict()
-        checkpoints.save_atomic(ckpt_file, full_state)
-        if stage1_steps is not None and ck.step == stage1_steps:
-            stage1.save(stage1_file, full_state, engine, ids)
-        for run_id in ids:
-            beat.progress[run_id] = ck.step
-        beat.beat_now()
 
-    trainer.train(on_checkpoint)
-    beat.beat_now()
-    db_file.check()
+@dataclass
+class _Runs:
+    """The claimed runs of a job while it trains: where their rows go, who holds them."""
 
-    final_rows = []
+    job: Job
+    engine: Store
+    seeds: list[int]
+    ids: list[int]
+    beat: _Heartbeat
+    db_file: DatabaseFile
+    domain: DomainSpec
+    t_start: float = field(default_factory=time.time)
+
+    def still_ours(self) -> None:
+        """Raise if another worker took the runs over or the database file went away."""
+        self.beat.beat_now()
+        self.db_file.check()
+
+    def evaluate(self, trainer, policy, episodes: int, seed: int) -> dict:
+        spec = self.job.spec
+        return evaluate(
+            self.domain, policy, episodes, seed, gamma=trainer.gamma, options=spec.train.options
+        )
+
+    def row(self, i: int, step: int, phase: str, stage: int, summary: dict) -> dict:
+        return _row(self.ids[i], step, phase, stage, summary, self.t_start)
+
+
+class _CheckpointRecorder:
+    """The training loop's callback: at each checkpoint, each seed's rollout and
+    frozen-policy evaluation rows, the observers told, then the rows stored and the
+    resumable state saved (in that order: see the module docstring)."""
+
+    def __init__(self, runs: _Runs, trainer: Trainer, observers: list) -> None:
+        job = runs.job
+        self.runs, self.trainer, self.observers = runs, trainer, observers
+        self.file = checkpoint_path(job.results_dir, job.spec.config_hash, runs.seeds)
+        shares_stage1 = get_algorithm(job.spec.algo).shares_stage1
+        # Two-DQN's stage 1 is saved for every θ at its last checkpoint.
+        self.stage1_file = (
+            stage1.stage1_path(job.results_dir, job.spec, runs.seeds) if shares_stage1 else None
+        )
+        self.stage1_steps = trainer.stages()[0].steps if shares_stage1 else None
+
+    def __call__(self, ck: Checkpoint) -> None:
+        runs = self.runs
+        runs.beat.check()  # taken over by another worker: stop before writing anything
+        runs.db_file.check()
+        rows, train_rows = [], []
+        episodes = runs.job.spec.train.eval_episodes
+        for i, seed in enumerate(runs.seeds):
+            rows.append(runs.row(i, ck.step, ROLLOUT, ck.stage, ck.rollout[i]))
+            policy = partial(ck.policy, i)
+            eval_seed = stream_seed(seed, Stream.CHECKPOINT_EVAL, ck.step)
+            result = runs.evaluate(self.trainer, policy, episodes, eval_seed)
+            train_rows.append(runs.row(i, ck.step, TRAIN, ck.stage, result))
+            rows.append(train_rows[-1])
+            for observer in self.observers:
+                observer.on_evaluation(i, ck.step, ck.stage, result)
+        for observer in self.observers:
+            observer.on_checkpoint(ck.step, train_rows)
+        store.upsert_metrics(runs.engine, rows)
+        state = {"trainer": ck.state(), **{o.key: o.state_dict() for o in self.observers}}
+        checkpoints.save_atomic(self.file, state)
+        if self.stage1_file is not None and ck.step == self.stage1_steps:
+            stage1.save(self.stage1_file, state, runs.engine, runs.ids)
+        for run_id in runs.ids:
+            runs.beat.progress[run_id] = ck.step
+        runs.beat.beat_now()
+
+
+def _final_evaluations(runs: _Runs, trainer, i: int, network: str, step: int) -> list[dict]:
+    """Seed ``i``'s ``network`` (the one the trainer holds now) on the final episodes,
+    under the paper's rule and, where the preset sets a ``deploy_rule``, under that one
+    too — one row per `FinalEvaluation`, all on the same episodes; kept as a policy file."""
+    spec = runs.job.spec
+    seed, run_id = runs.seeds[i], runs.ids[i]
+    results = {
+        FinalEvaluation(network, PAPER): runs.evaluate(
+            trainer,
+            partial(trainer.deployed_policy, i),
+            spec.train.final_episodes,
+            stream_seed(seed, Stream.FINAL_EVAL),
+        )
+    }
+    kept = policies.policy_state(trainer, i, spec, run_id, seed, steps=step)
+    if kept is not None:  # the deployed policy outlives the checkpoint (runner.policies)
+        policies.save(policy_path(runs.job.results_dir, run_id, network), kept)
+    ruled = _deploy_rule_eval(spec, kept, seed, trainer)
+    if ruled is not None:
+        results[FinalEvaluation(network, DEPLOY)] = ruled
     last_stage = trainer.stages()[-1].number
-    for i, (seed, run_id) in enumerate(zip(seeds, ids, strict=True)):
-
-        def final_eval(i=i, seed=seed):
-            return evaluate(
-                domain,
-                lambda obs, st: trainer.deployed_policy(i, obs, st),
-                spec.train.final_episodes,
-                stream_seed(seed, Stream.FINAL_EVAL),
-                gamma=trainer.gamma,
-                options=spec.train.options,
-            )
-
-        step = trainer.global_step
-        final_rows.append(_row(run_id, step, FINAL, last_stage, final_eval(), t_start))
-        best_row = best.evaluate(i, final_eval) if best is not None else None
-        if best_row is not None:  # the best checkpoint, on the same final episodes
-            step, phase = best_row.pop("best_step"), FINAL_BEST  # the row's key
-            final_rows.append(_row(run_id, step, phase, last_stage, best_row, t_start))
-            with best.deployed(i):  # kept too, so `report mask --deploy best` can read it
-                kept_best = policies.policy_state(trainer, i, spec, run_id, seed, steps=step)
-            if kept_best is not None:
-                path = policies.policy_path(job.results_dir, run_id, policies.BEST)
-                policies.save(path, kept_best)
-            best_rule_row = _deploy_rule_eval(spec, kept_best, seed, trainer)
-            if best_rule_row is not None:  # the best checkpoint under `deploy_rule`, too
-                final_rows.append(
-                    _row(run_id, step, FINAL_BEST_RULE, last_stage, best_rule_row, t_start)
-                )
-        for name, array in report_arrays(spec.env, trainer, i).items():
-            store.put_array(engine, run_id, name, array)
-        kept = policies.policy_state(trainer, i, spec, run_id, seed)
-        if kept is not None:  # the deployed policy outlives the checkpoint (runner.policies)
-            policies.save(policies.policy_path(job.results_dir, run_id), kept)
-        rule_row = _deploy_rule_eval(spec, kept, seed, trainer)
-        if rule_row is not None:  # the last iterate under `deploy_rule`, same final episodes
-            step = trainer.global_step
-            final_rows.append(_row(run_id, step, FINAL_RULE, last_stage, rule_row, t_start))
-    beat.beat_now()  # still ours: only then drop the state a new owner might resume from
-    db_file.check()
-    store.upsert_metrics(engine, final_rows)
-    checkpoints.remove(ckpt_file)
-    if (legacy := legacy_file(ckpt_file, job.results_dir)) is not None:
-        checkpoints.remove(legacy)
+    return [runs.row(i, step, e.phase, last_stage, r) for e, r in results.items()]
 
 
 def _deploy_rule_eval(spec, kept: dict | None, seed: int, trainer) -> dict | None:
