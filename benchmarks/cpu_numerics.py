@@ -21,7 +21,7 @@ import time
 import torch
 
 from safecli import numerics  # first: sets MKL_CBWR before torch runs
-from safecli.agents.registry import TRAINERS
+from safecli.algorithms import get_algorithm
 from safecli.config import default_config_path, expand_runs, load_experiments
 from safecli.domains import get_domain
 
@@ -36,7 +36,7 @@ def main() -> None:
     torch.set_num_threads(1)
     spec = expand_runs(load_experiments(default_config_path()), [args.env], [args.algo], "paper")[0]
     train = dataclasses.replace(spec.train, train_steps=args.steps, checkpoint_every=args.steps)
-    trainer = TRAINERS[args.algo](
+    trainer = get_algorithm(args.algo).trainer_cls(
         get_domain(args.env), train, spec.algo_settings, spec.theta, list(range(args.seeds))
     )
     c0 = time.process_time()

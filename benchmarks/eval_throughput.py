@@ -17,7 +17,7 @@ import time
 import numpy as np
 import torch
 
-from safecli.agents.registry import TRAINERS
+from safecli.algorithms import get_algorithm
 from safecli.config import AlgoSettings, TrainSettings
 from safecli.domains import get_domain
 from safecli.domains.base import RowRNG
@@ -54,7 +54,9 @@ def main() -> None:
             continue
         domain = get_domain(env)
         hidden = (128, 128) if env == "urban" else (64, 64)
-        trainer = TRAINERS["dqn"](domain, TrainSettings(hidden=hidden), AlgoSettings(), None, [0])
+        trainer = get_algorithm("dqn").trainer_cls(
+            domain, TrainSettings(hidden=hidden), AlgoSettings(), None, [0]
+        )
         t0 = time.perf_counter()
         result = evaluate(
             domain,

@@ -26,7 +26,7 @@ import time
 import numpy as np
 import torch
 
-from safecli.agents.registry import TRAINERS
+from safecli.algorithms import get_algorithm
 from safecli.config import default_config_path, load_experiments
 from safecli.core.seeding import Stream, stream_seed
 from safecli.domains import get_domain
@@ -60,7 +60,7 @@ def run_method(exp, algo, theta, knobs, args):
     algo_s = dataclasses.replace(exp.algo_settings("subhunt", algo, "benchmark"), **knobs)
     seeds = list(range(args.seeds))
     mask = load_or_solve("subhunt", args.cache_dir) if algo == "vi-dqn" else None
-    trainer = TRAINERS[algo](domain, train, algo_s, theta, seeds, mask_source=mask)
+    trainer = get_algorithm(algo).trainer_cls(domain, train, algo_s, theta, seeds, mask_source=mask)
     learn, results = train_and_score(domain, trainer, seeds, args.episodes)
     out = []
     for i, res in enumerate(results):

@@ -30,7 +30,7 @@ import torch
 
 import safecli.domains  # noqa: F401  (registers the environments)
 from safecli import numerics
-from safecli.agents.registry import TRAINERS
+from safecli.algorithms import get_algorithm
 from safecli.config import AlgoSettings, TrainSettings
 from safecli.domains import get_domain
 
@@ -57,7 +57,7 @@ def settings(steps: int, gamma: float) -> TrainSettings:
 def dqn_trainer(env: str, steps: int, n_seeds: int):
     """Our DQN trainer for this comparison: `settings`, seeds 0..n-1 stacked."""
     domain = get_domain(env)
-    return TRAINERS["dqn"](
+    return get_algorithm("dqn").trainer_cls(
         domain, settings(steps, domain.gamma), AlgoSettings(), None, list(range(n_seeds))
     )
 

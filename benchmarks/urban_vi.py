@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from safecli.agents.masking import allowed_actions, fallback_fired
+from safecli.core.masking import allowed_actions, fallback_fired
 from safecli.domains.base import GOAL, OUTCOME_NAMES, RUNNING, UNSAFE, RowRNG
 from safecli.domains.urban import UrbanSim
 from safecli.groundtruth.base import cache_file, save_arrays

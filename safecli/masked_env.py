@@ -7,7 +7,7 @@
     MaskablePPO("MlpPolicy", env).learn(10_000)
 
 The mask is ``{a : P_safe(s, a) ≥ θ}``, and ``{argmax_a P_safe(s, ·)}`` where that set is
-empty (the paper's fallback, `safecli.agents.masking.allowed_actions`), so at least one
+empty (the paper's fallback, `safecli.core.masking.allowed_actions`), so at least one
 action is always allowed. P_safe comes from the domain's value iteration (the VI-DQN mask,
 read off the simulator's own state) or from a trained run's kept P_safe network
 (``from_run``). ``info["mask_fallback"]`` says whether the mask of the new state fell back.
@@ -22,7 +22,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from safecli.agents.masking import allowed_actions, fallback_fired
+from safecli.core.masking import allowed_actions, fallback_fired
 
 # P_safe of the env's current state: (observation float[obs_dim], simulator state) → float[A]
 PSafeFn = Callable[[np.ndarray, dict[str, np.ndarray]], np.ndarray]

@@ -100,12 +100,12 @@ def test_every_row_is_consistent():
 def test_toy_algorithm_is_in_the_cli_lists_and_config_validation(toy, tmp_path):
     from typer.testing import CliRunner
 
-    from safecli.agents.registry import ALGO_INFO, TRAINERS
+    from safecli.algorithms import get_algorithm
     from safecli.cli import app
     from safecli.config import ALGORITHMS, load_experiments
 
-    assert "toy-dqn" in ALGORITHMS and TRAINERS["toy-dqn"].__name__ == "ToyDQN"
-    assert ALGO_INFO["toy-dqn"] == TOY_ALGO.description
+    assert "toy-dqn" in ALGORITHMS and get_algorithm("toy-dqn").trainer_cls.__name__ == "ToyDQN"
+    assert get_algorithm("toy-dqn").description == TOY_ALGO.description
     listed = CliRunner().invoke(app, ["algos", "--json"])
     assert listed.exit_code == 0, listed.output
     assert {"name": "toy-dqn", "masked": False, "description": TOY_ALGO.description} in (

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import safecli.domains  # noqa: F401
-from safecli.agents.masking import allowed_actions
+from safecli.core.masking import allowed_actions
 from safecli.masked_env import SafetyMaskWrapper
 
 

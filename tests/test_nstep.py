@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from safecli.agents.nstep import n_step_view
-from safecli.agents.registry import TRAINERS
 from safecli.agents.replay import StackedReplay
+from safecli.algorithms import get_algorithm
 from tests.tiny_runs import tiny_trainer, trained_with_rollouts
 
 
@@ -141,6 +141,8 @@ def test_n_step_after_goals_is_per_seed_and_exact(algo, tiny_config):
 
 def test_goal_count_survives_a_checkpoint(tiny_config):
     done = _gated("joint-dqn", [3, 7, 11], tiny_config, after=1)
-    fresh = TRAINERS["joint-dqn"](done.domain, done.hp, done.algo, done.theta, done.seeds)
+    fresh = get_algorithm("joint-dqn").trainer_cls(
+        done.domain, done.hp, done.algo, done.theta, done.seeds
+    )
     fresh.load_state_dict(done.state_dict())
     assert np.array_equal(fresh.goals_reached, done.goals_reached)

@@ -41,7 +41,7 @@ def test_a_mode_the_user_set_wins():
 
 
 def test_provenance_records_the_numerics_beside_the_versions():
-    from safecli.runner import provenance
+    from safecli.core import provenance
 
     versions = provenance.collect()["versions"]
     for key in ("MKL_CBWR", "mkl_cbwr_effective", "mkl_cpu_branch", "torch_cpu_capability"):

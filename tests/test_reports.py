@@ -196,8 +196,8 @@ def test_table1_writes_each_requested_format_and_prints_the_first(quick_db, tmp_
 
 
 def test_fig5_mae_is_that_of_the_stored_grids_against_value_iteration(engine, tmp_path):
-    from safecli.report import results_dir
     from safecli.report.fig_continuum import figure5, outside_discs, value_iteration_grid
+    from safecli.store.paths import results_dir_of as results_dir
     from safecli.store.queries import runs_frame
     from safecli.store.runs import get_array
 

@@ -14,8 +14,8 @@ import torch.nn.functional as F
 from safecli.agents.behaviour import most_progressive, stage1_actions
 from safecli.agents.exploration import epsilon_greedy
 from safecli.agents.mask_rules import allowed_by_rule
-from safecli.agents.registry import TRAINERS
 from safecli.agents.safety_learner import SafetyLearner, remaining_horizon, with_time
+from safecli.algorithms import get_algorithm
 from safecli.config import AlgoSettings, ConfigError, expand_runs, load_experiments
 from safecli.domains import get_domain
 
@@ -204,7 +204,7 @@ def _urban_trainer(algo, seeds, steps=240, **knobs):
         final_episodes=8,
     )
     algo_s = AlgoSettings(stage1_steps=steps, gamma_safe_fraction=0.5, **knobs)
-    return TRAINERS[algo](get_domain("urban"), train, algo_s, 0.9, seeds)
+    return get_algorithm(algo).trainer_cls(get_domain("urban"), train, algo_s, 0.9, seeds)
 
 
 def test_two_dqn_stage1_acts_by_its_behaviour():
@@ -227,7 +227,7 @@ def test_allowed_progress_needs_an_action_order():
     train = dataclasses.replace(_urban_trainer("two-dqn", [0]).hp, hidden=(8,))
     algo_s = AlgoSettings(stage1_behaviour="allowed-progress")
     with pytest.raises(ValueError, match="needs an action order"):
-        TRAINERS["two-dqn"](get_domain("continuum"), train, algo_s, 0.9, [0])
+        get_algorithm("two-dqn").trainer_cls(get_domain("continuum"), train, algo_s, 0.9, [0])
 
 
 # ---- seed batching stays exact with every switch on ----------------------------------------

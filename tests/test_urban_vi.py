@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from safecli.agents.masking import allowed_actions
+from safecli.core.masking import allowed_actions
 from safecli.domains.base import RUNNING, UNSAFE, RowRNG
 from safecli.domains.urban import UrbanSim
 from safecli.domains.urban_geometry import EGO_LENGTH, EGO_MERGE_S, EGO_TO_WB_STRAIGHT, WB_STRAIGHT

@@ -10,7 +10,7 @@ from typing import Any
 
 import torch
 
-from safecli.agents.registry import TRAINERS
+from safecli.algorithms import get_algorithm
 from safecli.config import load_experiments
 from safecli.domains import get_domain
 
@@ -33,7 +33,9 @@ def tiny_trainer(
     exp = load_experiments(config)
     hp = dataclasses.replace(exp.train_settings(env, "tiny"), **(train or {}))
     algo_s = dataclasses.replace(exp.algo_settings(env, algo, "tiny"), **(knobs or {}))
-    return TRAINERS[algo](get_domain(env), hp, algo_s, theta, seeds, **trainer_options)
+    return get_algorithm(algo).trainer_cls(
+        get_domain(env), hp, algo_s, theta, seeds, **trainer_options
+    )
 
 
 def trained_with_rollouts(trainer):

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from safecli.agents.exploration import epsilon_greedy, greedy_allowed
-from safecli.agents.masking import allowed_actions
+from safecli.core.masking import allowed_actions
 
 # Actions in order of how far they take the agent towards its goal, per domain. Urban's
 # actions are accelerations −4, −2, 0, +2 m/s²: driving on is what reaches the goal.

@@ -26,7 +26,7 @@ from safecli.agents.exploration import draw_uniforms, epsilon_greedy, greedy_all
 from safecli.agents.learner import QLearner
 from safecli.agents.loop import ActResult, SeedBatchTrainer, Stage
 from safecli.agents.mask_rules import allowed_by_rule
-from safecli.agents.schedules import linear
+from safecli.core.schedules import linear
 from safecli.core.seeding import init_seed
 
 

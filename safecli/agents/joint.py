@@ -27,8 +27,8 @@ from safecli.agents.dqn import MaskedDQN
 from safecli.agents.exploration import draw_uniforms, epsilon_greedy
 from safecli.agents.learner import reference_td_loss
 from safecli.agents.loop import ActResult, Stage
-from safecli.agents.schedules import linear
 from safecli.agents.two_stage import gamma_safe, safety_learner
+from safecli.core.schedules import linear
 
 
 class JointDQN(MaskedDQN):

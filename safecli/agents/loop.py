@@ -23,8 +23,8 @@ import torch
 from safecli.agents.nstep import n_step_view
 from safecli.agents.prioritized import make_replay
 from safecli.agents.safety_learner import remaining_horizon, with_time
-from safecli.agents.schedules import linear
 from safecli.config import AlgoSettings, TrainSettings
+from safecli.core.schedules import linear
 from safecli.core.seeding import restore_rng_states, rng_states, training_generators
 from safecli.domains.base import GOAL, OUTCOME_NAMES, STARTED_TERMINAL, DomainSpec, RowRNG
 

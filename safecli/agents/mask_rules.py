@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from safecli.agents.masking import allowed_actions, fallback_fired
 from safecli.config import DEPLOY_RULES  # training takes MASK_RULES only
+from safecli.core.masking import allowed_actions, fallback_fired
 
 __all__ = ["DEPLOY_RULES", "BUDGET_SLACK", "RiskBudget", "allowed_by_rule"]
 

@@ -34,8 +34,8 @@ from safecli.agents.dqn import MaskedDQN, value_learner
 from safecli.agents.exploration import draw_uniforms, greedy_allowed
 from safecli.agents.loop import ActResult, Stage
 from safecli.agents.safety_learner import SafetyLearner
-from safecli.agents.schedules import linear
 from safecli.config import stage1_budget
+from safecli.core.schedules import linear
 
 SCOUT_LEARNER = 3  # init_seed's learner index of the stage-1 scout (0 Q, 1 P_safe)
 

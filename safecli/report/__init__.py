@@ -18,7 +18,7 @@ from pathlib import Path
 
 from safecli.report import table1
 from safecli.report.plotting import FigureResult
-from safecli.store.paths import results_dir_of as results_dir  # noqa: F401  (caches live there)
+from safecli.store.paths import results_dir_of
 
 TABLE_WRITERS = {
     "md": table1.to_markdown,
@@ -53,7 +53,7 @@ def render_figure(name: str, engine, out: Path) -> FigureResult:
     if name == "fig5":
         from safecli.report.fig_continuum import figure5
 
-        return figure5(engine, out, results_dir(engine))
+        return figure5(engine, out, results_dir_of(engine))
     if name == "fig6":
         from safecli.report.fig_schedules import figure6
 

@@ -109,7 +109,6 @@ def _learning_claims(engine, preset: str) -> list[dict]:
 
 
 def _mask_claims(engine) -> list[dict]:
-    from safecli.report import results_dir
     from safecli.report.fig_continuum import (
         LEARNED,
         _per_seed_arrays,
@@ -118,6 +117,7 @@ def _mask_claims(engine) -> list[dict]:
         value_iteration_grid,
     )
     from safecli.report.select import one_cell_per_algo
+    from safecli.store.paths import results_dir_of
     from safecli.store.queries import runs_frame
 
     runs = runs_frame(engine)
@@ -127,7 +127,7 @@ def _mask_claims(engine) -> list[dict]:
     cell, _ = one_cell_per_algo(runs, "continuum")
     if cell.empty:
         return []
-    vi, _ = value_iteration_grid(results_dir(engine))
+    vi, _ = value_iteration_grid(results_dir_of(engine))
     where = outside_discs()
     rows = []
     for algo, g in cell.groupby("algo"):
