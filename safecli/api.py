@@ -9,13 +9,16 @@
 ``db`` is a SQLAlchemy URL, a path to a SQLite file, or None (``$SAFECLI_DB``, else
 ``sqlite:///results/safecli.db``) — the same store the CLI reads and writes, so runs
 trained from a notebook appear in ``safecli status`` and reports, and the other way round.
-Errors are raised (``ValueError`` for bad arguments, ``safecli.config.ConfigError``,
+`train` checks its arguments and plans its runs with the very function ``safecli run``
+uses (`safecli.runner.plan.plan_training`). Errors are raised (``ValueError`` for bad
+arguments, ``KeyError`` for an unknown domain, ``safecli.config.ConfigError``,
 ``safecli.store.engine.StoreError``), never turned into exit codes.
 """
 
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,12 +63,9 @@ def _names(value: str | Sequence[str], what: str) -> list[str]:
 
 
 def _seed_list(seeds: int | Sequence[int] | None) -> tuple[int | None, list[int] | None]:
-    """``seeds=3`` means seeds 0, 1, 2; a sequence means exactly those seeds."""
-    if seeds is None:
-        return None, None
-    if isinstance(seeds, int):
-        if seeds < 1:
-            raise ValueError(f"seeds must be >= 1, got {seeds}")
+    """``seeds=3`` means seeds 0, 1, 2; a sequence means exactly those seeds (their
+    ranges are checked with the CLI's)."""
+    if seeds is None or isinstance(seeds, int):
         return seeds, None
     explicit = sorted({int(s) for s in seeds})
     if not explicit:
@@ -93,41 +93,30 @@ def train(
     `RunInfo` per run, in the order of the plan; a failed run has ``status == "failed"``
     and its ``error`` (the call does not raise for it, so the other runs' results survive).
     """
-    from safecli.algorithms import ALGORITHMS
-    from safecli.config import check_theta, default_config_path, expand_runs, load_experiments
-    from safecli.domains.registry import available_domains, get_domain
-    from safecli.groundtruth import has_ground_truth
     from safecli.runner.executor import plan_jobs, run_local
+    from safecli.runner.plan import plan_training
     from safecli.runner.scheduling import seeds_for
     from safecli.store.engine import make_engine
-    from safecli.store.paths import results_dir_of_url
 
-    envs = _names(env, "env")
-    algos = _names(algo, "algo")
-    for e in envs:
-        get_domain(e)  # raises UnknownDomainError (a KeyError) naming the known ones
-        if e not in available_domains():
-            raise ValueError(f"domain {e!r} is not available in this install")
-    for a in algos:
-        if a not in ALGORITHMS:
-            raise ValueError(f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)})")
-        if ALGORITHMS[a].needs_model and not all(has_ground_truth(e) for e in envs):
-            raise ValueError(f"{a} needs a value-iteration model: " + ", ".join(envs))
-    if jobs < 1:
-        raise ValueError(f"jobs must be >= 1, got {jobs}")
-    thetas = None
-    if theta is not None:
-        thetas = [check_theta(float(t)) for t in ([theta] if _is_number(theta) else theta)]
     n_seeds, explicit = _seed_list(seeds)
-
-    exp = load_experiments(config or default_config_path())
-    specs = expand_runs(exp, envs, algos, preset, thetas)
-    url = _url(db)
-    engine = make_engine(url)
-    where = results_dir_of_url(engine.url)
+    plan = plan_training(  # the same checks and expansion as `safecli run`
+        envs=_names(env, "env"),
+        algos=_names(algo, "algo"),
+        thetas=None if theta is None else ([theta] if _is_number(theta) else list(theta)),
+        seeds=n_seeds,
+        seed_values=explicit,
+        jobs=jobs,
+        preset=preset,
+        db=_url(db),
+        config=None if config is None else Path(config),
+    )
+    for note in plan.notes:
+        warnings.warn(f"safecli: {note}", stacklevel=2)
+    engine = make_engine(plan.db_url)
     planned = []
-    for spec in specs:
-        planned.extend(plan_jobs([spec], seeds_for(spec, n_seeds, explicit), url, where))
+    for spec in plan.specs:
+        seeds_of = seeds_for(spec, plan.n_seeds, plan.seed_values)
+        planned.extend(plan_jobs([spec], seeds_of, plan.db_url, plan.results_dir))
     outcomes = run_local(planned, workers=jobs, engine=engine, show_progress=progress)
     trained = {(o.label, s) for o in outcomes for s in o.trained_seeds}
     try:

@@ -107,48 +107,20 @@ def _engine(db: str | None, *, create: bool = True, check: bool = True):
 
 
 def _resolve_envs(names: list[str]) -> list[str]:
-    from safecli.domains.registry import DOMAINS, available_domains
+    from safecli.runner.plan import resolve_envs
 
-    if not names or names == ["all"]:
-        # "all" means the paper's domains that exist; the slow third-party one is opt-in.
-        return [d for d in available_domains() if d != "highway"]
-    for n in names:
-        if n not in DOMAINS:
-            raise UsageError(f"unknown domain {n!r} (known: {', '.join(DOMAINS)})")
-        if n not in available_domains():
-            raise UsageError(f"domain {n!r} is not available in this install")
-    return names
+    return resolve_envs(names)
 
 
 def _resolve_algos(names: list[str], envs: list[str]) -> list[tuple[str, list[str]]]:
     """Each algorithm with the domains it runs on (``all`` skips impossible pairs)."""
-    from safecli.algorithms import ALGORITHMS
+    from safecli.runner.plan import resolve_algos
 
-    def possible(algo: str, env: str) -> bool:
-        return ALGORITHMS[algo].applies_to(env)
-
-    if not names or names == ["all"]:
-        chosen = list(ALGORITHMS)
-        return [(a, [e for e in envs if possible(a, e)]) for a in chosen]
-    out = []
-    for a in names:
-        if a not in ALGORITHMS:
-            raise UsageError(f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)})")
-        ok = [e for e in envs if possible(a, e)]
-        if not ok:
-            raise UsageError(f"algorithm {a!r} cannot run on {', '.join(envs)}")
-        if len(ok) < len(envs):
-            skipped = ", ".join(e for e in envs if e not in ok)
-            typer.echo(f"safecli: note: {a} skipped on {skipped} (no model)", err=True)
-        out.append((a, ok))
-    return out
-
-
-def _expand(exp, pairs: list[tuple[str, list[str]]], preset: str, thetas: list[float] | None):
-    """Run specs for each algorithm on the domains it can run on."""
-    from safecli.config import expand_runs
-
-    return [spec for a, envs in pairs for spec in expand_runs(exp, envs, [a], preset, thetas)]
+    notes: list[str] = []
+    pairs = resolve_algos(names, envs, notes)
+    for note in notes:
+        typer.echo(f"safecli: note: {note}", err=True)
+    return pairs
 
 
 def _guard(fn):
@@ -206,32 +178,33 @@ def _train(
     default_thetas: list[float] | None = None,
 ) -> None:
     """Check everything (nothing is written before), expand the cells, run, print."""
-    given = validation.check_training_inputs(
-        envs=env,
-        algos=algo,
-        thetas_=validation.theta_list(theta, "--theta"),
-        seeds=seeds,
-        seed_list=seed,
-        jobs=jobs,
-        db=db,
-        env_option=env_option,
-    )
-    validation.choice(executor, "--executor", ("local", "ray"))
-    exp = _load_config(config, sets)
-    envs = _resolve_envs(given.envs)
-    pairs = _resolve_algos(given.algos or default_algos or [], envs)
-    specs = _expand(exp, pairs, preset, given.thetas or default_thetas)
-    if not specs:
-        raise UsageError("nothing to run for that choice of domains and algorithms")
-    results_dir = validation.writable_dir(_results_dir(db), "results folder")
+    from safecli.runner.plan import plan_training
     from safecli.runner.scheduling import run_specs
 
+    validation.choice(executor, "--executor", ("local", "ray"))
+    plan = plan_training(
+        envs=env,
+        algos=algo,
+        thetas=validation.theta_list(theta, "--theta"),
+        seeds=seeds,
+        seed_values=seed,
+        jobs=jobs,
+        preset=preset,
+        db=db,
+        config=config,
+        sets=sets,
+        env_option=env_option,
+        default_algos=default_algos,
+        default_thetas=default_thetas,
+    )
+    for note in plan.notes:
+        typer.echo(f"safecli: note: {note}", err=True)
     result = run_specs(
-        specs,
-        seeds_override=given.seed_values,
-        n_seeds=given.seeds,
-        db=given.db_url,
-        results_dir=results_dir,
+        plan.specs,
+        seeds_override=plan.seed_values,
+        n_seeds=plan.n_seeds,
+        db=plan.db_url,
+        results_dir=plan.results_dir,
         jobs=jobs,
         executor=executor,
         address=address,
@@ -354,13 +327,42 @@ class Deploy(StrEnum):
     best_rule = "best-rule"
 
 
+def _paired_report(db, env, algo, param, baseline, where, deploy) -> str:
+    """`report paired`: a swept knob's values against its baseline value, paired by seed."""
+    from safecli.core.layout import BEST, DEPLOY, LAST, PAPER, FinalEvaluation
+    from safecli.report.paired_sweep import AmbiguousSweep, NoSweep, paired_report
+
+    envs = validation.names(env, "--env")
+    if len(envs) != 1 or param is None or baseline is None:
+        raise UsageError("report paired needs --env (one domain), --param and --baseline")
+    knobs = {}
+    for item in where or []:
+        knob, eq, value = item.partition("=")
+        if not eq or not knob:
+            raise UsageError(f"--where {item!r}: expected KNOB=VALUE")
+        knobs[knob] = value
+    network = BEST if deploy in (Deploy.best, Deploy.best_rule) else LAST
+    rule = DEPLOY if deploy in (Deploy.rule, Deploy.best_rule) else PAPER
+    phase = FinalEvaluation(network, rule).phase
+    algos = validation.names(algo, "--algo") or None
+    engine = _engine(db, create=False)
+    try:
+        return paired_report(
+            engine, envs[0], param, baseline, phase=phase, where=knobs, algos=algos
+        )
+    except (AmbiguousSweep, NoSweep) as e:
+        raise UsageError(str(e)) from None
+    finally:
+        engine.dispose()
+
+
 @app.command()
 @_guard
 def report(
     name: Annotated[
         str,
         typer.Argument(
-            help="table1, fig1 … fig7, aggregate, claims, goals, mask, all or benchmark."
+            help="table1, fig1 … fig7, aggregate, claims, goals, mask, paired, all or benchmark."
         ),
     ],
     fmt: Annotated[
@@ -392,7 +394,26 @@ def report(
     db: DbOption = None,
     config: ConfigOption = None,
     env: Annotated[
-        list[str] | None, typer.Option("--env", help="mask: domain(s), comma-separated.")
+        list[str] | None,
+        typer.Option("--env", help="mask: domain(s), comma-separated; paired: one domain."),
+    ] = None,
+    param: Annotated[
+        str | None, typer.Option("--param", help="paired: the swept knob (as `sweep --param`).")
+    ] = None,
+    baseline: Annotated[
+        str | None, typer.Option("--baseline", help="paired: the knob's reference value.")
+    ] = None,
+    algo: Annotated[
+        list[str] | None,
+        typer.Option("--algo", help="paired: algorithm(s), comma-separated (default: all)."),
+    ] = None,
+    where: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--where",
+            metavar="KNOB=VALUE",
+            help="paired: only runs with this knob value, to pick one of two sweeps.",
+        ),
     ] = None,
     episodes: Annotated[
         int, typer.Option("--episodes", help="mask: recorded test episodes per seed.")
@@ -437,8 +458,11 @@ def report(
         else:
             typer.echo(text)
         return
+    if name == "paired":
+        typer.echo(_paired_report(db, env, algo, param, baseline, where, deploy))
+        return
     if env:
-        raise UsageError("--env applies to 'report mask' only")
+        raise UsageError("--env applies to 'report mask' and 'report paired' only")
     if name not in REPORTS:
         raise UsageError(f"unknown report {name!r} (available: {', '.join(REPORTS)}, mask)")
     if style not in STYLES:

@@ -1,12 +1,11 @@
-"""scripts/paired_sweep.py: a swept knob's values against its baseline, paired by seed, and
+"""`safecli report paired`: a swept knob's values against its baseline, paired by seed, and
 only the runs that differ from the baseline in that knob alone."""
 
 from __future__ import annotations
 
 import subprocess
-import sys
 
-from tests.conftest import REPO, TINY_TOML, run_cli
+from tests.conftest import TINY_TOML, run_cli
 
 
 def test_a_sweep_paired_against_its_baseline_value(tmp_path):
@@ -19,13 +18,9 @@ def test_a_sweep_paired_against_its_baseline_value(tmp_path):
         out = run_cli("sweep", "continuum", "--param", param, "--values", values, *common,
                       "--db", db, "-q", env=env)  # fmt: skip
         assert out.returncode == 0, out.stderr
-    script = REPO / "scripts" / "paired_sweep.py"
 
     def paired(*extra: str) -> subprocess.CompletedProcess:
-        return subprocess.run(
-            [sys.executable, str(script), "--db", db, "--env", "continuum", *extra],
-            capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
-        )  # fmt: skip
+        return run_cli("report", "paired", "--db", db, "--env", "continuum", *extra, env=env)
 
     def target_update_values(stdout: str) -> list[str]:
         return sorted(
@@ -44,7 +39,7 @@ def test_a_sweep_paired_against_its_baseline_value(tmp_path):
     assert target_update_values(res.stdout) == ["| 100", "| 50"], res.stdout
     res = paired("--param", "gamma", "--baseline", "0.99")
     assert res.returncode != 0 and "no finished sweep of gamma" in res.stderr
-    res = paired("--param", "lr", "--baseline", "0.001", "--phase", "final_rule")
+    res = paired("--param", "lr", "--baseline", "0.001", "--deploy", "rule")
     assert res.returncode != 0 and "with phase final_rule" in res.stderr  # DQN has no rule
     # --where picks the sweep: lr's runs with target_update = 50 hold one lr value only
     res = paired("--param", "lr", "--baseline", "0.0005", "--where", "target_update=50")

@@ -1,23 +1,19 @@
-"""One switch measured alone: each value of a swept knob against its baseline value, paired
-by seed, per algorithm (what `safecli sweep ENV --param KNOB --values …` trained).
-
-    python scripts/paired_sweep.py --db sqlite:///results/ablate.db --env urban \
-        --param safety_loss --baseline squared [--algos two-dqn] [--phase final_rule] \
-        [--where stage1_behaviour=allowed-reward]
+"""``safecli report paired``: one switch measured alone — each value of a swept knob
+against its baseline value, paired by seed, per algorithm (what ``safecli sweep ENV
+--param KNOB --values …`` trained).
 
 Runs are told apart by the knob's value in their stored configuration (``config_json``:
 the algorithm's settings, else the training settings), so one database can hold several
 sweeps of one domain. Per (algorithm, value): the seeds, the final evaluation's unsafe %
-(``--phase``; of episodes not started in a terminal region) and return, the unsafe % of every real
-training episode (phase ``rollout``, Two-DQN's stage 1 included), each as a mean over
-seeds with a 95 % Student-t interval; then the paired difference value − baseline on the
-shared seeds (mean, 95 % t interval, one-sided paired t test that the value is safer) —
-`safecli.report.paired.paired_comparison`, as every report uses.
+(of episodes not started in a terminal region; ``--deploy`` picks which final
+evaluation) and return, the unsafe % of every real training episode (phase ``rollout``,
+Two-DQN's stage 1 included), each as a mean over seeds with a 95 % Student-t interval;
+then the paired difference value − baseline on the shared seeds (mean, 95 % t interval,
+one-sided paired t test that the value is safer) — `safecli.report.paired`.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 
@@ -28,7 +24,6 @@ from safecli.config import AlgoSettings, TrainSettings
 from safecli.report.paired import paired_comparison
 from safecli.report.stats import t_mean_ci
 from safecli.report.unsafe_rates import seed_unsafe_rates
-from safecli.store.engine import make_engine
 from safecli.store.queries import metrics_frame, runs_frame
 
 
@@ -57,6 +52,10 @@ class AmbiguousSweep(ValueError):
     """More than one sweep of the knob fits equally well: the caller must pick one."""
 
 
+class NoSweep(ValueError):
+    """No finished sweep of the knob with that baseline and final evaluation."""
+
+
 def differing_knobs(rests: list[str]) -> list[str]:
     """The settings (``section.knob``) whose values differ between stored configurations."""
     parsed = [json.loads(r) for r in rests]
@@ -69,14 +68,8 @@ def differing_knobs(rests: list[str]) -> list[str]:
     return sorted(names) or ["settings outside algo_settings and train"]
 
 
-# The final evaluations a run may hold: its last iterate, that iterate under the preset's
-# deploy rule, its best checkpoint, and that checkpoint under the deploy rule
-# (`safecli report table1 --deploy last|rule|best|best-rule`).
-FINAL_PHASES = ("final", "final_rule", "final_best", "final_best_rule")
-
-
 def per_seed(
-    db: str,
+    engine,
     env: str,
     param: str,
     baseline: str,
@@ -88,10 +81,8 @@ def per_seed(
     alone (so another sweep's runs in the same database are left out). ``where`` (knob →
     value) keeps to runs with those values: which sweep, where two sweep the same knob
     from different settings."""
-    engine = make_engine(db, create=False)
     m = metrics_frame(engine, envs=[env], finished_only=True)
     runs = runs_frame(engine, with_config=True)
-    engine.dispose()
     runs = runs[runs["env"] == env]
     if algos:
         runs = runs[runs["algo"].isin(algos)]
@@ -179,38 +170,13 @@ def _fmt(p) -> str:
     return f"{p.diff_mean:+.3g} [{p.diff_ci[0]:+.3g}, {p.diff_ci[1]:+.3g}]"
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--db", required=True)
-    ap.add_argument("--env", required=True)
-    ap.add_argument("--param", required=True)
-    ap.add_argument("--baseline", required=True, help="the knob's reference value")
-    ap.add_argument("--algos", default=None, help="comma-separated; default: every swept one")
-    ap.add_argument("--where", action="append", default=[], metavar="KNOB=VALUE",
-                    help="only runs with this knob value (repeatable)")  # fmt: skip
-    ap.add_argument("--phase", default="final", choices=FINAL_PHASES,
-                    help="which final evaluation (default: final, the last iterate)")  # fmt: skip
-    args = ap.parse_args()
-    where = {}
-    for item in args.where:
-        knob, eq, value = item.partition("=")
-        if not eq:
-            ap.error(f"--where {item!r}: expected KNOB=VALUE")
-        where[knob] = value
-    algos = args.algos.split(",") if args.algos else None
-    try:
-        baseline = args.baseline.lower()
-        df = per_seed(args.db, args.env, args.param, baseline, args.phase, where, algos)
-    except AmbiguousSweep as err:
-        raise SystemExit(f"paired_sweep: {err}") from None
+def paired_report(engine, env: str, param: str, baseline: str, **selection) -> str:
+    """The Markdown tables of `per_seed`'s swept algorithms (``selection``: its ``phase``,
+    ``where`` and ``algos``); `NoSweep` if there is none."""
+    baseline = baseline.lower()
+    df = per_seed(engine, env, param, baseline, **selection)
     df = df[df.groupby("algo")["value"].transform("nunique") > 1]  # swept algorithms only
+    phase = selection.get("phase", "final")
     if df.empty:
-        raise SystemExit(
-            f"no finished sweep of {args.param} on {args.env} with phase {args.phase} in {args.db}"
-        )
-    print(f"### {args.env}: {args.param} (baseline {args.baseline}), phase {args.phase}")
-    print(table(df, args.baseline.lower()))
-
-
-if __name__ == "__main__":
-    main()
+        raise NoSweep(f"no finished sweep of {param} on {env} with phase {phase}")
+    return f"### {env}: {param} (baseline {baseline}), phase {phase}\n" + table(df, baseline)
