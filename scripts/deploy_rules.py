@@ -21,21 +21,16 @@ import sys
 
 import numpy as np
 import pandas as pd
-from sqlalchemy import text
 
 from safecli.report.stats import t_mean_ci
 from safecli.runner.reevaluate import reevaluate
 from safecli.store.engine import make_engine
 from safecli.store.paths import results_dir_for
-
-
-def _done(engine) -> pd.DataFrame:
-    with engine.connect() as c:
-        return pd.read_sql(text("SELECT * FROM evaluations"), c)
+from safecli.store.queries import evaluations_frame, runs_frame
 
 
 def sweep(engine, db, runs, rules, thetas, episodes, eval_seed, deploy) -> pd.DataFrame:
-    done = _done(engine)
+    done = evaluations_frame(engine)
     done = done[done["checkpoint"].fillna("last") == deploy]  # NULL: the last iterate
     results = results_dir_for(db)
     for run in runs.itertuples():
@@ -59,7 +54,7 @@ def sweep(engine, db, runs, rules, thetas, episodes, eval_seed, deploy) -> pd.Da
                     f"/{row['episodes']}, return {row['return_mean']:.3f}",
                     file=sys.stderr,
                 )
-    ev = _done(engine)
+    ev = evaluations_frame(engine)
     ev = ev[ev["checkpoint"].fillna("last") == deploy]
     ev = ev[ev["run_id"].isin(runs["id"]) & (ev["episodes"] == episodes)]
     ev = ev[ev["eval_seed"] == eval_seed].assign(rule=ev["mask_rule"].fillna("absolute"))
@@ -116,10 +111,7 @@ def main() -> None:
     ap.add_argument("--csv")
     a = ap.parse_args()
     engine = make_engine(a.db)
-    with engine.connect() as c:
-        runs = pd.read_sql(
-            text("SELECT id, env, algo, preset, seed, status, config_hash FROM runs"), c
-        )
+    runs = runs_frame(engine).rename(columns={"run_id": "id"})
     runs = runs[(runs["env"] == a.env) & runs["algo"].isin(a.algo.split(","))]
     runs = runs[runs["status"] == "finished"]
     if a.preset:

@@ -58,3 +58,23 @@ def test_a_sweep_paired_against_its_baseline_value(tmp_path):
     assert len(res.stderr.strip().splitlines()) == 1
     res = paired("--param", "target_update", "--baseline", "100", "--where", "lr=0.0005")
     assert res.returncode == 0 and target_update_values(res.stdout) == ["| 100", "| 50"], res.stdout
+
+
+def test_presets_paired_against_a_baseline_preset(tmp_path):
+    """``--param preset`` pairs whole configurations, named by their preset, by seed."""
+    cfg = tmp_path / "experiments.toml"
+    text = TINY_TOML.replace("train_steps = 600", "train_steps = 300")
+    cfg.write_text(text + "[presets.slow.defaults]\nlr = 0.0005\n")
+    db = f"sqlite:///{tmp_path / 'r.db'}"
+    env = {"SAFECLI_RESULTS": str(tmp_path / "res")}
+    for preset in ("tiny", "slow"):
+        out = run_cli("run", "--env", "continuum", "--algo", "dqn", "--seeds", "2", "--preset",
+                      preset, "--config", str(cfg), "--db", db, "-q", env=env)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+    res = run_cli("report", "paired", "--db", db, "--env", "continuum", "--param", "preset",
+                  "--baseline", "tiny", env=env)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rows = {line.split(" | ")[0]: line for line in res.stdout.splitlines() if line[:3] == "| s"}
+    rows |= {line.split(" | ")[0]: line for line in res.stdout.splitlines() if line[:3] == "| t"}
+    assert set(rows) == {"| slow", "| tiny"}, res.stdout
+    assert rows["| tiny"].count("—") == 4 and rows["| slow"].split(" | ")[1] == "0,1"

@@ -68,6 +68,9 @@ def differing_knobs(rests: list[str]) -> list[str]:
     return sorted(names) or ["settings outside algo_settings and train"]
 
 
+PRESET = "preset"  # the `param` that pairs presets rather than one knob's values
+
+
 def per_seed(
     engine,
     env: str,
@@ -80,7 +83,8 @@ def per_seed(
     """Per seed of each run that differs from its algorithm's baseline run in ``param``
     alone (so another sweep's runs in the same database are left out). ``where`` (knob →
     value) keeps to runs with those values: which sweep, where two sweep the same knob
-    from different settings."""
+    from different settings. ``param="preset"`` pairs whole configurations instead, named
+    by the preset they ran under, each algorithm at each θ a cell of its own."""
     m = metrics_frame(engine, envs=[env], finished_only=True)
     runs = runs_frame(engine, with_config=True)
     runs = runs[runs["env"] == env]
@@ -89,8 +93,13 @@ def per_seed(
     for knob, wanted in (where or {}).items():
         values = [knob_value(c, knob)[0] for c in runs["config_json"]]
         runs = runs[[v == str(wanted).lower() for v in values]]
-    parsed = [knob_value(c, param) for c in runs["config_json"]]
-    runs = runs.assign(value=[v for v, _ in parsed], rest=[r for _, r in parsed])
+    if param == PRESET:
+        pairs = zip(runs["algo"], runs["theta"], strict=True)
+        cells = [a if pd.isna(t) else f"{a} θ={t:g}" for a, t in pairs]
+        runs = runs.assign(algo=cells, value=runs["preset"].str.lower(), rest="")
+    else:
+        parsed = [knob_value(c, param) for c in runs["config_json"]]
+        runs = runs.assign(value=[v for v, _ in parsed], rest=[r for _, r in parsed])
     # The sweep, per algorithm: the rest-of-configuration that holds the baseline value and
     # the most other values of the knob (runs of another sweep differ in their rest).
     spread = runs.groupby(["algo", "rest"])["value"].agg(
@@ -109,7 +118,7 @@ def per_seed(
             )
     sweep_rest = spread.groupby("algo")["rest"].last()
     runs = runs[runs["rest"] == runs["algo"].map(sweep_rest)]
-    m = m.merge(runs[["run_id", "value"]], on="run_id")
+    m = m.drop(columns="algo").merge(runs[["run_id", "algo", "value"]], on="run_id")
     rows = []
     for (algo, value), g in m.groupby(["algo", "value"], sort=False):
         final = g[g["phase"] == phase]
@@ -159,7 +168,8 @@ def table(df: pd.DataFrame, baseline: str) -> str:
                 dl = paired_comparison(
                     v["learning_unsafe_pct"].to_dict(), base["learning_unsafe_pct"].to_dict()
                 )
-                row += [_fmt(du), f"{du.p_better:.3g}", _fmt(dr), _fmt(dl)]
+                p_safer = "—" if du.p_better is None else f"{du.p_better:.3g}"  # too few seeds
+                row += [_fmt(du), p_safer, _fmt(dr), _fmt(dl)]
             lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 

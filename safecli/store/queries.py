@@ -6,7 +6,7 @@ import pandas as pd
 from sqlalchemy import Engine, select
 
 from safecli.store.runs import is_interrupted, utcnow
-from safecli.store.schema import Metric, Run
+from safecli.store.schema import Evaluation, Metric, Run
 
 RUN_COLUMNS = [
     Run.id.label("run_id"),
@@ -98,3 +98,9 @@ def metrics_frame(
     query = query.order_by(Run.env, Run.algo, Run.theta, Run.seed, Metric.phase, Metric.step)
     with engine.connect() as conn:
         return pd.read_sql(query, conn)
+
+
+def evaluations_frame(engine: Engine) -> pd.DataFrame:
+    """Every re-evaluation of a kept policy (`safecli evaluate`), one row each."""
+    with engine.connect() as conn:
+        return pd.read_sql(select(Evaluation).order_by(Evaluation.id), conn)
