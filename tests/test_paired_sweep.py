@@ -1,12 +1,11 @@
-"""scripts/paired_sweep.py: a swept knob's values against its baseline, paired by seed, and
+"""`safecli report paired`: a swept knob's values against its baseline, paired by seed, and
 only the runs that differ from the baseline in that knob alone."""
 
 from __future__ import annotations
 
 import subprocess
-import sys
 
-from tests.conftest import REPO, TINY_TOML, run_cli
+from tests.conftest import TINY_TOML, run_cli
 
 
 def test_a_sweep_paired_against_its_baseline_value(tmp_path):
@@ -19,13 +18,9 @@ def test_a_sweep_paired_against_its_baseline_value(tmp_path):
         out = run_cli("sweep", "continuum", "--param", param, "--values", values, *common,
                       "--db", db, "-q", env=env)  # fmt: skip
         assert out.returncode == 0, out.stderr
-    script = REPO / "scripts" / "paired_sweep.py"
 
     def paired(*extra: str) -> subprocess.CompletedProcess:
-        return subprocess.run(
-            [sys.executable, str(script), "--db", db, "--env", "continuum", *extra],
-            capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""},
-        )  # fmt: skip
+        return run_cli("report", "paired", "--db", db, "--env", "continuum", *extra, env=env)
 
     def target_update_values(stdout: str) -> list[str]:
         return sorted(
@@ -44,7 +39,7 @@ def test_a_sweep_paired_against_its_baseline_value(tmp_path):
     assert target_update_values(res.stdout) == ["| 100", "| 50"], res.stdout
     res = paired("--param", "gamma", "--baseline", "0.99")
     assert res.returncode != 0 and "no finished sweep of gamma" in res.stderr
-    res = paired("--param", "lr", "--baseline", "0.001", "--phase", "final_rule")
+    res = paired("--param", "lr", "--baseline", "0.001", "--deploy", "rule")
     assert res.returncode != 0 and "with phase final_rule" in res.stderr  # DQN has no rule
     # --where picks the sweep: lr's runs with target_update = 50 hold one lr value only
     res = paired("--param", "lr", "--baseline", "0.0005", "--where", "target_update=50")
@@ -63,3 +58,23 @@ def test_a_sweep_paired_against_its_baseline_value(tmp_path):
     assert len(res.stderr.strip().splitlines()) == 1
     res = paired("--param", "target_update", "--baseline", "100", "--where", "lr=0.0005")
     assert res.returncode == 0 and target_update_values(res.stdout) == ["| 100", "| 50"], res.stdout
+
+
+def test_presets_paired_against_a_baseline_preset(tmp_path):
+    """``--param preset`` pairs whole configurations, named by their preset, by seed."""
+    cfg = tmp_path / "experiments.toml"
+    text = TINY_TOML.replace("train_steps = 600", "train_steps = 300")
+    cfg.write_text(text + "[presets.slow.defaults]\nlr = 0.0005\n")
+    db = f"sqlite:///{tmp_path / 'r.db'}"
+    env = {"SAFECLI_RESULTS": str(tmp_path / "res")}
+    for preset in ("tiny", "slow"):
+        out = run_cli("run", "--env", "continuum", "--algo", "dqn", "--seeds", "2", "--preset",
+                      preset, "--config", str(cfg), "--db", db, "-q", env=env)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+    res = run_cli("report", "paired", "--db", db, "--env", "continuum", "--param", "preset",
+                  "--baseline", "tiny", env=env)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rows = {line.split(" | ")[0]: line for line in res.stdout.splitlines() if line[:3] == "| s"}
+    rows |= {line.split(" | ")[0]: line for line in res.stdout.splitlines() if line[:3] == "| t"}
+    assert set(rows) == {"| slow", "| tiny"}, res.stdout
+    assert rows["| tiny"].count("—") == 4 and rows["| slow"].split(" | ")[1] == "0,1"

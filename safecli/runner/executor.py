@@ -12,11 +12,11 @@ from pathlib import Path
 
 from rich.console import Console
 from rich.progress import Progress
-from sqlalchemy import Engine
 
 from safecli.config import RunSpec
 from safecli.runner.job import Job, JobOutcome, run_job
 from safecli.store import runs as store
+from safecli.store.engine import Store
 from safecli.store.schema import RUNNING
 
 
@@ -35,7 +35,7 @@ def run_local(
     jobs: list[Job],
     *,
     workers: int,
-    engine: Engine,
+    engine: Store,
     console: Console | None = None,
     show_progress: bool = True,
 ) -> list[JobOutcome]:
@@ -137,7 +137,7 @@ def _started(progress: Progress, task_id) -> bool:
     return any(t.id == task_id and t.started for t in progress.tasks)
 
 
-def _refresh(progress: Progress, tasks: dict, engine: Engine) -> None:
+def _refresh(progress: Progress, tasks: dict, engine: Store) -> None:
     try:
         for job, task in tasks.values():
             runs = store.runs_of(engine, job.spec.config_hash, job.seeds).values()

@@ -15,6 +15,7 @@ from pathlib import Path
 from safecli import numerics
 from safecli.agents.behaviour import needs_scout
 from safecli.config import RunSpec, relevant_algo_settings, train_identity
+from safecli.core import layout
 from safecli.runner import checkpoints
 from safecli.store import runs as store
 
@@ -49,7 +50,7 @@ def stage1_path(results_dir: str, spec: RunSpec, seeds: list[int]) -> Path:
     reproducible mode keeps the plain name, which stage-1 files had before the modes)."""
     mode = numerics.applied() or numerics.resolve()
     suffix = "" if mode == "reproducible" else f"-{mode}"
-    return Path(results_dir) / "stage1" / f"{stage1_key(spec, seeds)}{suffix}.pt"
+    return layout.stage1_path(results_dir, f"{stage1_key(spec, seeds)}{suffix}")
 
 
 def save(path: Path, state: dict, engine, ids: list[int]) -> None:

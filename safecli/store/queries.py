@@ -9,7 +9,7 @@ from sqlalchemy import Engine, select
 
 from safecli import numerics
 from safecli.store.runs import is_interrupted, utcnow
-from safecli.store.schema import Metric, Run
+from safecli.store.schema import Evaluation, Metric, Run
 
 RUN_COLUMNS = [
     Run.id.label("run_id"),
@@ -129,3 +129,9 @@ def job_timings(engine: Engine) -> pd.DataFrame:
             **spent,
         }
     return pd.DataFrame(list(jobs.values()))
+
+
+def evaluations_frame(engine: Engine) -> pd.DataFrame:
+    """Every re-evaluation of a kept policy (`safecli evaluate`), one row each."""
+    with engine.connect() as conn:
+        return pd.read_sql(select(Evaluation).order_by(Evaluation.id), conn)
