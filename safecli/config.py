@@ -164,6 +164,9 @@ class RunSpec:
     train: TrainSettings
     algo_settings: AlgoSettings
     preset: str
+    # The seeds the cell's settings were chosen on (experiments.toml's design_seeds): stored
+    # with its runs for the reports, outside its identity and hash.
+    design_seeds: tuple[int, ...] = ()
 
     @property
     def total_steps(self) -> int:
@@ -254,8 +257,8 @@ class Experiments:
         layers = [
             self.defaults,
             _without(self.domains.get(env, {}), "algos"),
-            p.get("defaults", {}),
-            _without(p.get("domains", {}).get(env, {}), "algos"),
+            _without(p.get("defaults", {}), DESIGN_SEEDS),
+            _without(p.get("domains", {}).get(env, {}), "algos", DESIGN_SEEDS),
         ]
         merged: dict[str, Any] = {}
         for layer in layers:
@@ -278,12 +281,24 @@ class Experiments:
                 continue
             merged.update(self.algos.get(name, {}))
             merged.update(self.domains.get(env, {}).get("algos", {}).get(name, {}))
-            merged.update(p.get("algos", {}).get(name, {}))
-            merged.update(p.get("domains", {}).get(env, {}).get("algos", {}).get(name, {}))
+            merged.update(_without(p.get("algos", {}).get(name, {}), DESIGN_SEEDS))
+            domain_algos = p.get("domains", {}).get(env, {}).get("algos", {})
+            merged.update(_without(domain_algos.get(name, {}), DESIGN_SEEDS))
         where = f"{self.path}: [algos.{algo}] (domain {env}, preset {preset})"
         settings = _build(AlgoSettings, merged, where)
         settings.validate(where)
         return settings
+
+    def design_seeds(self, env: str, algo: str, preset: str) -> tuple[int, ...]:
+        """The seeds any setting of this cell's preset tables was chosen on (their
+        ``design_seeds``, all layers together): never held out for this cell."""
+        p = self._preset(preset)
+        domain = p.get("domains", {}).get(env, {})
+        tables = [p.get("defaults", {}), domain]
+        for name in (layers_from(algo), algo):
+            if name is not None:
+                tables += [p.get("algos", {}).get(name, {}), domain.get("algos", {}).get(name, {})]
+        return tuple(sorted({s for t in tables for s in seed_items(t.get(DESIGN_SEEDS, ()))}))
 
     def _preset(self, preset: str) -> dict[str, Any]:
         if preset not in self.presets:
@@ -317,8 +332,27 @@ def _check_options(env: str, options: dict[str, Any], where: str) -> None:
             raise ConfigError(f"{where}.options: key {key!r} has the wrong type ({value!r})")
 
 
-def _without(d: dict[str, Any], key: str) -> dict[str, Any]:
-    return {k: v for k, v in d.items() if k != key}
+def _without(d: dict[str, Any], *keys: str) -> dict[str, Any]:
+    return {k: v for k, v in d.items() if k not in keys}
+
+
+# A preset table's record of the seeds its settings were chosen on: metadata, never a
+# setting (it enters no hash), read by the reports to say which seeds are held out.
+DESIGN_SEEDS = "design_seeds"
+
+
+def seed_items(items) -> list[int]:
+    """``[0, 3, "5-9"]`` → 0, 3, 5, 6, 7, 8, 9 (the schema has checked the items' form)."""
+    out: list[int] = []
+    for item in items:
+        if isinstance(item, str):
+            first, last = (int(x) for x in item.split("-"))
+            if last < first:
+                raise ConfigError(f"design_seeds: range {item!r} runs backwards")
+            out.extend(range(first, last + 1))
+        else:
+            out.append(int(item))
+    return out
 
 
 def _type_ok(value: Any, annotation: Any) -> bool:
@@ -456,5 +490,6 @@ def expand_runs(
             # -0.0 and 0.0 are one θ: one cell, one hash
             cell_thetas = list(dict.fromkeys(map(normal_theta, thetas or train.thetas)))
             for t in cell_thetas if algo in masked_algorithms() else [None]:
-                specs.append(RunSpec(env, algo, t, train, algo_settings, preset))
+                design = exp.design_seeds(env, algo, preset)
+                specs.append(RunSpec(env, algo, t, train, algo_settings, preset, design))
     return specs

@@ -24,6 +24,15 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 from safecli.bounds import Bound, bound_of, bounds
 
 STRICT = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
+DESIGN_SEEDS_TYPE = Annotated[
+    list[Annotated[int, Field(ge=0, le=2**32 - 1)] | Annotated[str, Field(pattern=r"^\d+-\d+$")]],
+    Field(min_length=1, max_length=1000),
+]
+DESIGN_SEEDS_HELP = (
+    "The seeds this table's settings were chosen on, as seeds and 'first-last' ranges: "
+    "never called held-out for its cells (metadata, not a setting: it enters no "
+    "configuration hash)."
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,13 +101,21 @@ def file_model(spec: SchemaSpec) -> type[BaseModel]:
     algos = _named_table("Algorithms", spec.algorithms, algo)
     domain = layer_model(spec.train, "DomainLayer", algos=(algos, None))
     domains = _named_table("Domains", spec.domains, domain)
+    # A preset's tables may record the seeds their settings were chosen on.
+    design = {"design_seeds": (DESIGN_SEEDS_TYPE, Field(None, description=DESIGN_SEEDS_HELP))}
+    p_train = layer_model(spec.train, "PresetTrainLayer", **design)
+    p_algos = _named_table(
+        "PresetAlgorithms", spec.algorithms, layer_model(spec.algo, "PresetAlgoLayer", **design)
+    )
+    p_domain = layer_model(spec.train, "PresetDomainLayer", algos=(p_algos, None), **design)
+    p_domains = _named_table("PresetDomains", spec.domains, p_domain)
     preset = create_model(
         "Preset",
         __config__=STRICT,
         description=(str, None),
-        defaults=(train, None),
-        domains=(domains, None),
-        algos=(algos, None),
+        defaults=(p_train, None),
+        domains=(p_domains, None),
+        algos=(p_algos, None),
     )
     return create_model(
         "ExperimentsFile",

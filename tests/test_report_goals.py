@@ -8,6 +8,8 @@ import pytest
 
 from safecli.report import goals
 
+DESIGN_SEEDS = (0, 1, 2, 3, 4)  # what every run of these tables records it was chosen on
+
 
 def _row(preset, env, algo, unsafe, returns):
     return {
@@ -17,10 +19,15 @@ def _row(preset, env, algo, unsafe, returns):
         "seeds": len(unsafe),
         "seed_unsafe_pct": dict(enumerate(unsafe)),
         "seed_returns": dict(enumerate(returns)),
+        "run_ids": [hash((preset, env, algo, s)) for s in range(len(unsafe))],
     }
 
 
 def _patch(monkeypatch, rows, learning, best_rows=(), rule_rows=None, best_rule_rows=()):
+    ids = [
+        i for r in (*rows, *best_rows, *(rule_rows or ()), *best_rule_rows) for i in r["run_ids"]
+    ]
+    monkeypatch.setattr(goals, "design_seeds_of", lambda engine: dict.fromkeys(ids, DESIGN_SEEDS))
     frames = {
         "last": pd.DataFrame(rows),
         "best": pd.DataFrame(list(best_rows)),

@@ -13,8 +13,12 @@ rejects, ``undecided`` otherwise, with the seeds a test would need):
   on those seeds;
 - *during learning* uses the unsafe share of every training episode (Two-DQN: both stages).
 
-Each check is also shown on the **held-out seeds** (seed ≥ ``HELD_OUT_FROM``): the strong
-settings were chosen on seeds 0–4, so seeds 5+ say whether the choice generalises.
+Each check is also shown on two subsets of seeds. **Held-out**: the seeds that chose no
+setting of the domain's cells — every run records its cell's ``design_seeds`` from
+experiments.toml, and a seed any cell of the domain was designed on is left out (runs made
+before that record have none, and then no held-out split is shown rather than a guess).
+**Confirmation**: seeds ≥ ``CONFIRMATION_FROM``, which no design choice may use; they are
+trained only under a committed plan (reports/strong/PLAN.md).
 Where a preset deploys under a ``deploy_rule`` (phase ``final_rule``) or its best checkpoint
 (``deploy_best``, phase ``final_best``), or both (phase ``final_best_rule``), its test-time
 checks use that deployment (both first, then the rule) and say so; the last iterate is in
@@ -38,8 +42,10 @@ from safecli.report.paired import ALPHA, paired_comparison
 from safecli.report.stats import t_mean_ci
 from safecli.report.table1 import DEPLOY_PHASES, table1_frame
 from safecli.report.unsafe_rates import learning_unsafe_rates
+from safecli.store.queries import design_seeds_of
 
-HELD_OUT_FROM = 5  # seeds 0–4 chose the strong settings (docs/STRONG_*.md)
+CONFIRMATION_FROM = 1000  # seeds reserved for confirmation runs under a committed plan
+SPLITS = ("all", "held-out", "confirmation")
 MASKED = paper_learned_mask_algorithms()  # the paper claims these meet its goals
 
 
@@ -175,11 +181,29 @@ def _deploy_for(tables: dict[str, pd.DataFrame], preset: str, env: str) -> str:
     return "best" if not rows.empty else "last"
 
 
+def _subsets(seeds: list[int], cells: dict, design: dict) -> dict[str, list[int]]:
+    """The held-out seeds (no cell of the domain was designed on them; only where every
+    run recorded its design seeds) and the confirmation seeds, where there are any."""
+    out = {}
+    records = [design.get(i) for r in cells.values() for i in r.run_ids]
+    if records and all(d is not None for d in records):
+        chose = {s for d in records for s in d}
+        held = [s for s in seeds if s not in chose and s < CONFIRMATION_FROM]
+        if held:
+            out["held-out"] = held
+    confirmation = [s for s in seeds if s >= CONFIRMATION_FROM]
+    if confirmation:
+        out["confirmation"] = confirmation
+    return out
+
+
 def goals_frame(engine) -> pd.DataFrame:
-    """One row per (preset, domain, alternative, check), on all seeds and on held-out ones."""
+    """One row per (preset, domain, alternative, check), on all seeds and on the held-out
+    and confirmation subsets where a database has them."""
     tables = {d: table1_frame(engine, d) for d in DEPLOY_PHASES}
     if tables["last"].empty:
         return pd.DataFrame()
+    design = design_seeds_of(engine)
     rows = []
     for preset in sorted(tables["last"]["preset"].unique()):
         learning = {}
@@ -193,13 +217,11 @@ def goals_frame(engine) -> pd.DataFrame:
                 continue
             cells = {r.algo: r for r in t.itertuples()}
             seeds = sorted({s for r in cells.values() for s in r.seed_unsafe_pct})
-            held = [s for s in seeds if s >= HELD_OUT_FROM]
+            subsets = {"all": None, **_subsets(seeds, cells, design)}
             text, alternatives = GOALS[env]
             for k, checks in enumerate(alternatives):
                 for check in checks:
-                    for split, subset in (("all", None), ("held-out", held)):
-                        if split == "held-out" and not held:
-                            continue
+                    for split, subset in subsets.items():
                         r = _judge(check, cells, learning.get(env, {}), subset)
                         rows.append(
                             {
@@ -259,14 +281,15 @@ def to_markdown(df: pd.DataFrame) -> str:
     lines = ["### The learned-mask goals, per preset\n"]
     s = summary(df)
     lines += [
-        f"| preset | domain | goal | deployed | all seeds | held-out seeds (≥ {HELD_OUT_FROM}) |",
-        "|---|---|---|---|---|---|",
+        "| preset | domain | goal | deployed | all seeds | held-out seeds "
+        f"(no design seed) | confirmation seeds (≥ {CONFIRMATION_FROM}) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for (preset, env), g in s.groupby(["preset", "env"], sort=False):
         v = dict(zip(g["seeds"], g["verdict"], strict=True))
         lines.append(
             f"| {preset} | {env} | {g['goal'].iloc[0]} | {g['deploy'].iloc[0]} | "
-            f"{v.get('all', '—')} | {v.get('held-out', '—')} |"
+            f"{v.get('all', '—')} | {v.get('held-out', '—')} | {v.get('confirmation', '—')} |"
         )
     lines += [
         "",
@@ -290,7 +313,10 @@ def to_markdown(df: pd.DataFrame) -> str:
         "of its alternatives holds, not met when a check of each alternative does not hold, "
         "not measured when the runs a check needs are missing, and undecided otherwise. "
         "Unsafe % is the mean over seeds of each seed's unsafe share of its final "
-        "evaluation; during learning, of every training episode."
+        "evaluation; during learning, of every training episode. Held-out seeds chose no "
+        "setting of the domain's cells (each run records its cell's design_seeds; — where "
+        "runs predate that record or every seed chose something); confirmation seeds "
+        f"(≥ {CONFIRMATION_FROM}) are trained only under a committed plan."
     )
     return "\n".join(lines)
 
@@ -303,7 +329,8 @@ def write_goals(engine, out: Path) -> tuple[str, list[Path]]:
     md.write_text(text + "\n")
     record = {
         "alpha": ALPHA,
-        "held_out_from": HELD_OUT_FROM,
+        "held_out": "seeds outside every recorded design_seeds of the domain's cells",
+        "confirmation_from": CONFIRMATION_FROM,
         "goals": [] if df.empty else json.loads(summary(df).to_json(orient="records")),
         "checks": [] if df.empty else json.loads(df.to_json(orient="records")),
     }

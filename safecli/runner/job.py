@@ -167,6 +167,7 @@ def _register(engine: Store, job: Job) -> dict[int, int]:
         config_json=json.dumps(spec.identity(), sort_keys=True),
         total_steps=spec.total_steps,
         provenance=provenance.collect(),
+        design_seeds=spec.design_seeds,
     )
 
 

@@ -135,3 +135,17 @@ def evaluations_frame(engine: Engine) -> pd.DataFrame:
     """Every re-evaluation of a kept policy (`safecli evaluate`), one row each."""
     with engine.connect() as conn:
         return pd.read_sql(select(Evaluation).order_by(Evaluation.id), conn)
+
+
+def design_seeds_of(engine: Engine) -> dict[int, tuple[int, ...] | None]:
+    """Per run id, the seeds its settings were chosen on; None where the run predates the
+    record (or the database its column: schema revisions before 0006)."""
+    from sqlalchemy import inspect
+
+    with engine.connect() as conn:
+        columns = {c["name"] for c in inspect(conn).get_columns("runs")}
+        if "design_seeds_json" not in columns:
+            ids = conn.execute(select(Run.id)).scalars().all()
+            return dict.fromkeys(ids)
+        rows = conn.execute(select(Run.id, Run.design_seeds_json)).all()
+    return {i: None if v is None else tuple(json.loads(v)) for i, v in rows}

@@ -68,8 +68,10 @@ def register_runs(
     config_json: str,
     total_steps: int,
     provenance: dict[str, Any],
+    design_seeds: Iterable[int] = (),
 ) -> dict[int, int]:
-    """Make sure a runs row exists for every seed; return ``{seed: run_id}``."""
+    """Make sure a runs row exists for every seed; return ``{seed: run_id}``.
+    ``design_seeds``: the seeds the cell's settings were chosen on (kept for reports)."""
     insert = _insert(engine)
     seeds = list(seeds)
     now = utcnow()
@@ -90,6 +92,7 @@ def register_runs(
             git_dirty=provenance.get("git_dirty"),
             versions_json=json.dumps(provenance.get("versions", {}), sort_keys=True),
             host=provenance.get("host"),
+            design_seeds_json=json.dumps(sorted(design_seeds)),
         )
         for seed in seeds
     ]

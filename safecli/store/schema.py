@@ -81,6 +81,8 @@ class Run(Base):
     error: Mapped[str | None] = mapped_column(Text, nullable=True)
     # Where the job's time went (safecli.runner.timing), read by the dry run's estimates.
     timing_json: Mapped[str | None] = mapped_column(Text, nullable=True)
+    # The seeds the run's settings were chosen on (experiments.toml's design_seeds).
+    design_seeds_json: Mapped[str | None] = mapped_column(Text, nullable=True)
 
 
 class Metric(Base):
