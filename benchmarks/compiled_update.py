@@ -163,7 +163,8 @@ def train_run(env: str, steps: int, n: int, compile_update: bool) -> dict:
     if compile_update:
         trainer.q.update = timed_first_call(compiled_update(trainer.q), first_call)
     c0 = time.process_time()
-    trainer.train(lambda ck: None)
+    with numerics.computing():  # as a job trains: FTZ in the fast mode
+        trainer.train(lambda ck: None)
     cpu = time.process_time() - c0 - first_call[0]  # compile time excluded
     digest = hashlib.sha256(trainer.q.online.flat.numpy().tobytes()).hexdigest()[:16]
     return {"steps_per_cpu_s": steps * n / cpu, "cpu_seconds": cpu, "params_sha": digest}

@@ -45,7 +45,8 @@ def main() -> None:
         get_domain(args.env), train, spec.algo_settings, spec.theta, list(range(args.seeds))
     )
     c0 = time.process_time()
-    trainer.train(lambda ck: None)
+    with numerics.computing():  # as a job trains: FTZ in the fast mode
+        trainer.train(lambda ck: None)
     cpu = time.process_time() - c0
     flat = trainer.q.online.flat.detach().numpy().tobytes()
     out = {"hash": hashlib.sha256(flat).hexdigest()[:16], "cpu_seconds": round(cpu, 2)}

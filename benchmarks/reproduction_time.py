@@ -77,7 +77,8 @@ def trained_seconds(spec, fraction: float, n_seeds: int, models: dict) -> float:
     )
     stage_ends: dict[int, float] = {}
     t0 = time.perf_counter()
-    trainer.train(lambda ck: stage_ends.__setitem__(ck.stage, time.perf_counter() - t0))
+    with numerics.computing():  # as a job trains: FTZ in the fast mode
+        trainer.train(lambda ck: stage_ends.__setitem__(ck.stage, time.perf_counter() - t0))
     total = time.perf_counter() - t0
     if spec.algo == "two-dqn" and spec.theta in SWEEP:
         return total - stage_ends[1]  # stage 1 comes from the θ = 0.99 job

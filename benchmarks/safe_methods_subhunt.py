@@ -79,7 +79,8 @@ def train_and_score(domain, trainer, seeds, episodes) -> tuple[np.ndarray, list[
         for i, r in enumerate(ck.rollout):
             learn[i] += (r["unsafe"], r["episodes"])
 
-    trainer.train(on_checkpoint)
+    with numerics.computing():  # as a job trains: FTZ in the fast mode
+        trainer.train(on_checkpoint)
     results = [
         evaluate(
             domain,

@@ -65,7 +65,8 @@ def dqn_trainer(env: str, steps: int, n_seeds: int):
 def ours(env: str, steps: int, n_seeds: int) -> dict:
     trainer = dqn_trainer(env, steps, n_seeds)
     t0, c0 = time.perf_counter(), time.process_time()
-    trainer.train(lambda ck: None)  # one checkpoint at the end; its callback does nothing
+    with numerics.computing():  # as a job trains: FTZ in the fast mode
+        trainer.train(lambda ck: None)  # one checkpoint at the end; its callback does nothing
     dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     return _rates("safecli", n_seeds, steps, dt, cpu)
 
