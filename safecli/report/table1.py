@@ -143,6 +143,9 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
                 "seed_unsafe_pct": dict(zip(cell["seed"].astype(int), pcts.tolist(), strict=True)),
                 "failed_other_config": [int(i) for i in hidden["run_id"]],
                 "mask_fallback_rate": _mean_or_none(cell["mask_fallback_rate"]),
+                # Environment steps a seed of the cell trained for, all stages together
+                # (Two-DQN's two stages: methods are compared at these sample counts).
+                "env_steps": int(cell_runs["total_steps"].max()),
                 "deploy": deploy,
             }
         )
@@ -153,6 +156,18 @@ def table1_frame(engine, deploy: str = "last") -> pd.DataFrame:
     df["_e"] = df["env"].map(domain_key)
     df["_a"] = df["algo"].map(table_key)
     return df.sort_values(["preset", "_e", "_a"]).drop(columns=["_e", "_a"]).reset_index(drop=True)
+
+
+def _steps_note(p: pd.DataFrame) -> str:
+    """Each cell's environment steps per seed (all stages), one domain after another."""
+    parts = []
+    for env, g in p.groupby("env", sort=False):
+        by_algo = {r.algo: r.env_steps for r in g.itertuples()}
+        cells = ", ".join(
+            f"{label(a)} {by_algo[a]:,}".replace(",", " ") for a in table_order(list(by_algo))
+        )
+        parts.append(f"{env}: {cells}")
+    return "Environment steps per seed, all stages: " + "; ".join(parts) + "."
 
 
 def _mean_or_none(values: pd.Series) -> float | None:
@@ -279,6 +294,7 @@ def to_markdown(df: pd.DataFrame) -> str:
         )
         if thetas:
             out.append("\nMasked algorithms at " + "; ".join(thetas) + ".")
+        out.append("\n" + _steps_note(p))
         if not aside.empty:
             out.append("\n" + aside_note(aside))
         failed = [
