@@ -15,7 +15,7 @@ from safecli.diagnostics.diagnose import Budget, diagnose
 from safecli.diagnostics.policy import PolicyView
 from safecli.domains import get_domain
 from safecli.report.select import one_cell_per_algo
-from safecli.runner.policies import LAST, load_policy, policy_path
+from safecli.runner.policies import LAST, load_policy, policy_path, run_identity
 
 MASKED = ("two-dqn", "joint-dqn", "vi-dqn")
 RATE_KEYS = ("pairs", "vi_unsafe_pairs", "false_safe", "vi_safe_pairs", "false_unsafe")
@@ -120,7 +120,7 @@ def diagnose_cells(
             if not path.exists():
                 entry["runs"].append({"run_id": int(r.run_id), "seed": int(r.seed), "kept": False})
                 continue
-            view = PolicyView(load_policy(path, results_dir=results_dir))
+            view = PolicyView(load_policy(path, results_dir=results_dir, expect=run_identity(r)))
             truth = None
             if view.learned_mask and has_ground_truth(env):
                 if env not in truths:

@@ -12,7 +12,18 @@ only, so it loads with ``torch.load(weights_only=True)``:
   critics' reward units (its policy is greedy on ``Q_r − λ·Q_c``, not on Q_r), else absent;
 - ``mask``: ``"network"`` (the P_safe above), ``"groundtruth"`` (VI-DQN: the domain's
   value-iteration P_safe, recomputed from the model or its cache) or None (plain DQN);
-- ``spec_json``: domain, algorithm, θ, seed, γ, domain options and the run's identity.
+- ``spec_json``: domain, algorithm, θ, seed, γ, domain options and the run's identity;
+- ``header``: whose file it is — run id, algorithm, configuration hash — and the SHA-256
+  of everything above (`content_digest`).
+
+A kept file is not trusted blindly: loading it for a run (`load_policy` with ``expect``)
+checks that it reads as a policy file, that its checksum matches and that its header names
+that run, its algorithm and its configuration. A 0-byte, truncated, random or bit-flipped
+file, or another run's file copied over it, is a `PolicyFileError`: one line naming the
+file, and nothing is evaluated with it. Files kept before the header existed (format 1)
+still load: their ``spec_json`` names the run, algorithm and configuration, which are
+checked the same way; only the checksum is missing, so damage inside the tensors can go
+unnoticed there (torch's own zip reader still refuses a truncated or random file).
 
 `load_policy` turns a file into a `Policy`: ``q_values(obs)``, ``p_safe(obs, state)``
 and ``act(obs, theta)``, the paper's deployed rule — argmax of the action values (Q, or
@@ -23,6 +34,7 @@ Tabular-safety keeps no file: its policy is a 1.28 M × 6 table (30 MB), not a n
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -38,7 +50,14 @@ from safecli.agents.lagrangian import lagrangian_values
 from safecli.agents.mask_rules import RiskBudget, allowed_by_rule
 from safecli.agents.networks import StackedMLP
 
-FORMAT = 1  # bump when the file's layout changes
+FORMAT = 2  # bump when the file's layout changes (2: the integrity header)
+READABLE_FORMATS = (1, 2)  # 1: kept before the header; identity checked, no checksum
+IDENTITY = ("run_id", "algo", "config_hash")  # what a header names, checked against the run
+
+
+class PolicyFileError(ValueError):
+    """A kept policy file that is damaged, not a policy, or another run's; the message is
+    one line naming the file."""
 
 
 LAST, BEST = "last", "best"  # which of a run's networks a kept file holds
@@ -101,15 +120,55 @@ def policy_state(
     return state
 
 
+def content_digest(state: dict) -> str:
+    """SHA-256 of a policy state's content (everything but its header): every tensor's
+    dtype, shape and bytes and every other value's repr, keys in sorted order, so the same
+    content always gives the same digest whatever the file's zip layout."""
+    h = hashlib.sha256()
+
+    def feed(value: Any) -> None:
+        if isinstance(value, torch.Tensor):
+            t = value.detach().cpu().contiguous()
+            h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
+            h.update(t.numpy().tobytes())
+        elif isinstance(value, dict):
+            h.update(f"D{len(value)}".encode())
+            for k in sorted(value, key=str):
+                h.update(f"K{k!r}".encode())
+                feed(value[k])
+        elif isinstance(value, list | tuple):
+            h.update(f"L{len(value)}".encode())
+            for v in value:
+                feed(v)
+        else:
+            h.update(f"V{value!r}".encode())
+
+    feed({k: v for k, v in state.items() if k != "header"})
+    return h.hexdigest()
+
+
+def with_header(state: dict) -> dict:
+    """``state`` with its integrity header: whose file it is, and its content's checksum."""
+    body = {k: v for k, v in state.items() if k != "header"}
+    body["format"] = FORMAT
+    meta = json.loads(body["spec_json"])
+    header = {k: meta[k] for k in IDENTITY}
+    header["sha256"] = content_digest(body)
+    return {**body, "header": header}
+
+
 def save(path: Path, state: dict) -> None:
-    """Atomic: a temporary name, fsync, rename."""
+    """Atomic: a temporary name, fsync, rename; the file carries its integrity header."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        torch.save(state, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            torch.save(with_header(state), f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _rebuild(d: dict[str, Any]) -> StackedMLP:
@@ -236,14 +295,82 @@ class Deployment:
         return actions, {"fallback": fallback, "removed": p.shape[-1] - allowed.sum(-1)}
 
 
-def load_policy(path: str | Path, *, results_dir: str | Path | None = None) -> Policy:
-    """Load a kept policy file. ``results_dir``: where VI-DQN's ground truth is cached
-    (default: the folder holding ``policies/``)."""
+def read_state(path: str | Path, expect: dict[str, Any] | None = None) -> dict:
+    """The checked content of a kept policy file, or `PolicyFileError` naming it.
+
+    ``expect``: what the file must belong to, any of ``run_id``, ``algo`` and
+    ``config_hash`` (the run's row); a file whose header names another is refused."""
     path = Path(path)
-    state = torch.load(path, weights_only=True)
-    if state.get("format") != FORMAT:
-        raise ValueError(f"{path}: policy file of another format ({state.get('format')})")
-    policy = from_state(state)
+    remedy = "remove the run (safecli runs rm) and train it again"
+    try:
+        if path.stat().st_size == 0:
+            raise PolicyFileError(f"kept policy {path} is empty (0 bytes); {remedy}")
+        state = torch.load(path, weights_only=True)  # never code from a file: tensors only
+    except PolicyFileError:
+        raise
+    except OSError as e:
+        raise PolicyFileError(f"kept policy {path} cannot be read: {e.strerror}") from None
+    except Exception:  # noqa: BLE001 - torch's many ways of saying "not a file I wrote"
+        raise PolicyFileError(
+            f"kept policy {path} is damaged (truncated or not a policy file); {remedy}"
+        ) from None
+    fmt = state.get("format") if isinstance(state, dict) else None
+    if fmt not in READABLE_FORMATS:
+        what = "not a policy file" if fmt is None else f"written in another format ({fmt})"
+        raise PolicyFileError(f"kept policy {path} is {what}; {remedy}")
+    try:
+        meta = json.loads(state["spec_json"])
+        claimed = {k: meta[k] for k in IDENTITY}
+        header = state.get("header")
+        if fmt >= 2:
+            if not isinstance(header, dict) or header.get("sha256") != content_digest(state):
+                raise PolicyFileError(
+                    f"kept policy {path} is damaged (checksum mismatch); {remedy}"
+                )
+            if {k: header.get(k) for k in IDENTITY} != claimed:
+                raise PolicyFileError(f"kept policy {path}: its header and content disagree")
+    except PolicyFileError:
+        raise
+    except (KeyError, TypeError, ValueError):
+        raise PolicyFileError(f"kept policy {path} is not a policy file; {remedy}") from None
+    if any(claimed.get(k) != v for k, v in (expect or {}).items()):
+        raise PolicyFileError(
+            f"kept policy {path} belongs to {_who(claimed, expect)}, not "
+            f"{_who(expect, expect)} (copied or moved from another run); nothing was used"
+        )
+    return state
+
+
+def _who(identity: dict[str, Any], keys) -> str:
+    """``run 3 (dqn, config 1a2b…)`` with the parts named in ``keys``."""
+    parts = [str(identity[k]) for k in ("algo",) if k in keys]
+    parts += [f"config {identity['config_hash']}" for k in ("config_hash",) if k in keys]
+    run = f"run {identity['run_id']}" if "run_id" in keys else "a run"
+    return run + (f" ({', '.join(parts)})" if parts else "")
+
+
+def run_identity(run) -> dict[str, Any]:
+    """What a kept file of ``run`` must name: a `Run` record or a runs-frame row."""
+    run_id = run.id if hasattr(run, "id") else run.run_id
+    return {"run_id": int(run_id), "algo": run.algo, "config_hash": run.config_hash}
+
+
+def load_policy(
+    path: str | Path,
+    *,
+    results_dir: str | Path | None = None,
+    expect: dict[str, Any] | None = None,
+) -> Policy:
+    """Load a kept policy file, checked (`read_state`; ``expect``: the run it must belong
+    to). ``results_dir``: where VI-DQN's ground truth is cached (default: the folder
+    holding ``policies/``)."""
+    path = Path(path)
+    try:
+        policy = from_state(read_state(path, expect))
+    except PolicyFileError:
+        raise
+    except (KeyError, TypeError, ValueError, IndexError, RuntimeError):
+        raise PolicyFileError(f"kept policy {path}: its networks do not rebuild") from None
     if policy.mask == "groundtruth":
         from safecli.groundtruth import load_or_solve
 
@@ -271,4 +398,4 @@ def load_run_policy(run_id: int, db: str | None = None) -> Policy:
     path = policy_path(results, run_id)
     if not path.exists():
         raise FileNotFoundError(f"run {run_id} kept no policy ({path} does not exist)")
-    return load_policy(path, results_dir=results)
+    return load_policy(path, results_dir=results, expect={"run_id": int(run_id)})

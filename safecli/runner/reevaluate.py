@@ -20,7 +20,7 @@ from safecli.core.seeding import Stream, stream_seed
 from safecli.domains import get_domain
 from safecli.domains.base import OUTCOME_NAMES, RowRNG
 from safecli.runner.evaluation import evaluate
-from safecli.runner.policies import LAST, Policy, load_policy, policy_path
+from safecli.runner.policies import LAST, Policy, load_policy, policy_path, run_identity
 from safecli.store import runs as store
 from safecli.store.runs import METRIC_FIELDS, utcnow
 from safecli.store.schema import FINISHED, Run
@@ -54,7 +54,7 @@ def run_policy(
         else:
             why = "no file"
         raise PolicyUnavailable(f"run {run_id} kept no {checkpoint} policy ({path}: {why})")
-    return run, load_policy(path, results_dir=results_dir)
+    return run, load_policy(path, results_dir=results_dir, expect=run_identity(run))
 
 
 def check_theta_for(policy: Policy, theta: float | None) -> None:
