@@ -18,6 +18,8 @@ from urllib.parse import quote
 
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 from typer.testing import CliRunner
@@ -194,3 +196,41 @@ def test_mask_and_scrub_hide_each_form(url, password):
     _assert_hidden("mask_url", masked, password)
     message = f"could not connect to {url}: password {password} rejected ({quote(password)})"
     _assert_hidden("scrub", scrub(message, url), password)
+
+
+# ---- masking by URL component (no server needed) ------------------------------------------
+SECRET_TEXT = st.text(
+    alphabet=st.characters(codec="ascii", exclude_categories=("Cc",)), min_size=1, max_size=12
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(password=SECRET_TEXT, key_pass=SECRET_TEXT, key=st.sampled_from(["sslpassword", "password",
+       "SSLPassword", "oauth_client_secret"]))  # fmt: skip
+def test_masking_replaces_exactly_the_secret_components(password, key_pass, key):
+    url = (
+        f"postgresql+psycopg://user:{quote(password, safe='')}@db.example:5432/plugin"
+        f"?sslmode=require&{key}={quote(key_pass, safe='')}&application_name=p"
+    )
+    want = (
+        "postgresql+psycopg://user:***@db.example:5432/plugin"
+        f"?sslmode=require&{key}=***&application_name=p"
+    )
+    assert mask_url(url) == want
+    assert scrub(f"cannot reach {url}: timeout", url) == f"cannot reach {want}: timeout"
+
+
+@settings(max_examples=200, deadline=None)
+@given(password=st.text(alphabet="plugin", min_size=1, max_size=3))
+def test_scrub_never_edits_a_word_that_merely_contains_the_password(password):
+    url = f"postgresql://u:{password}@h/db"
+    message = "plugin loading failed; see the plugins folder"
+    assert scrub(message, url) == message
+
+
+def test_a_password_quoted_alone_by_a_driver_is_still_masked():
+    url = "postgresql://u:hunter2@h/db?sslpassword=keypass"
+    message = "auth failed (password hunter2); key passphrase keypass rejected: host=h password=x"
+    out = scrub(message, url)
+    assert "hunter2" not in out and "keypass" not in out and "password=x" not in out
+    assert out.startswith("auth failed (password ***)")

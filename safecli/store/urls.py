@@ -1,13 +1,16 @@
-"""Database URLs as users type them: where a password can hide, and how to never show it.
+"""Database URLs as users type them: where a secret can hide, and how to never show it.
 
-A libpq/SQLAlchemy URL carries a password in three ways: the userinfo
-(``postgresql://user:pw@host/db``, possibly percent-encoded), a ``password=`` query
-parameter (``postgresql://user@host/db?password=pw``), and a raw ``@`` inside the
-userinfo's password (``user:p@ss@host``), which SQLAlchemy's parser splits at the *first*
-``@`` and so would show half of the password as the host. Masking works on the text as
-typed rather than on SQLAlchemy's rendering, so every one of these is hidden; `scrub`
-removes the same secrets from any message that might quote them (a driver error, a parse
-error that repeats the URL).
+A libpq/SQLAlchemy URL carries secrets in two components: the userinfo's password
+(``postgresql://user:pw@host/db``, possibly percent-encoded, possibly holding a raw ``@``
+that SQLAlchemy's parser would split at) and query parameters that libpq reads as secrets
+(``password=``, ``sslpassword=`` — the passphrase of the client key — and
+``oauth_client_secret=``, any case). Masking replaces exactly those components of the URL
+as typed, and nothing else: a password ``p`` never turns ``plugin`` into ``***lugin``.
+
+`scrub` cleans a message that may quote a URL (a driver or parse error): every URL in it
+is masked by component, every ``password=…``-style libpq parameter in conninfo form too,
+and a password of the given URLs quoted on its own is masked where it stands as a whole
+token — never inside a longer word.
 """
 
 from __future__ import annotations
@@ -16,8 +19,16 @@ import re
 from urllib.parse import quote, quote_plus, unquote, unquote_plus
 
 MASK = "***"
-_QUERY_PASSWORD = re.compile(r"(?i)([?&]password=)([^&#]*)")
+# libpq's connection parameters that hold secrets (PostgreSQL docs, "Parameter Key
+# Words"); ``passwd`` is the MySQL drivers' spelling. Paths (sslkey, passfile) are not.
+SECRET_PARAMS = ("password", "sslpassword", "oauth_client_secret", "passwd")
+_KEYS = "|".join(SECRET_PARAMS)
+_QUERY_SECRET = re.compile(rf"(?i)([?&](?:{_KEYS})=)([^&#]*)")
 _QUERY_START = re.compile(r"[?&][A-Za-z_]+=")
+# A URL inside a message: a scheme, ://, and everything up to white space or a quote.
+_URL_IN_TEXT = re.compile(r"[A-Za-z][A-Za-z0-9+.\-]*://[^\s'\"<>`]+")
+# libpq's conninfo form, ``host=h password=pw`` or ``password='p w'``.
+_CONNINFO_SECRET = re.compile(rf"(?i)\b((?:{_KEYS})\s*=\s*)('(?:[^'\\]|\\.)*'|[^\s'\"]+)")
 
 
 def _userinfo_span(url: str) -> tuple[int, int] | None:
@@ -40,19 +51,17 @@ def _userinfo_span(url: str) -> tuple[int, int] | None:
 
 
 def mask_url(url: str) -> str:
-    """``url`` with every password form replaced by ``***``; nothing else changes."""
+    """``url`` with its userinfo password and each secret query parameter replaced by
+    ``***``; every other character stays as it was."""
     text = str(url)
     span = _userinfo_span(text)
     if span is not None and span[1] > span[0]:
         text = text[: span[0]] + MASK + text[span[1] :]
-    text = _QUERY_PASSWORD.sub(lambda m: m.group(1) + MASK, text)
-    for secret in url_secrets(url):
-        text = text.replace(secret, MASK)
-    return text
+    return _QUERY_SECRET.sub(lambda m: m.group(1) + (MASK if m.group(2) else ""), text)
 
 
 def url_secrets(url) -> list[str]:
-    """Every spelling of every password ``url`` carries (raw, decoded, encoded), longest
+    """Every spelling of every secret ``url`` carries (raw, decoded, encoded), longest
     first, so replacing them in order never leaves a tail of a longer one behind."""
     raw: list[str] = []
     text = str(url)
@@ -60,13 +69,13 @@ def url_secrets(url) -> list[str]:
     if password:
         raw.append(str(password))
     query = getattr(url, "query", None)
-    if query:
-        value = query.get("password")
-        raw.extend([value] if isinstance(value, str) else list(value or ()))
+    for key, value in (query or {}).items():
+        if str(key).lower() in SECRET_PARAMS:
+            raw.extend([value] if isinstance(value, str) else list(value or ()))
     span = _userinfo_span(text)
     if span is not None:
         raw.append(text[span[0] : span[1]])
-    raw.extend(m.group(2) for m in _QUERY_PASSWORD.finditer(text))
+    raw.extend(m.group(2) for m in _QUERY_SECRET.finditer(text))
     out: set[str] = set()
     for secret in raw:
         if not secret:
@@ -78,17 +87,46 @@ def url_secrets(url) -> list[str]:
     return sorted(out, key=len, reverse=True)
 
 
+def _whole_token(secret: str) -> re.Pattern:
+    """``secret`` where it is not part of a longer word or number."""
+    return re.compile(rf"(?<![A-Za-z0-9_]){re.escape(secret)}(?![A-Za-z0-9_])")
+
+
 def scrub(message: str, *urls) -> str:
-    """``message`` with each URL shown masked and each of their passwords replaced."""
+    """``message`` with each URL in it masked by component (`mask_url`); outside the URLs,
+    each libpq secret parameter in conninfo form masked, and each secret of ``urls``
+    masked where it stands as a whole token (a driver quoting it alone)."""
+    message = str(message)
     for url in urls:
         if url is None:
             continue
-        text = str(url)
-        if text:
-            message = message.replace(text, mask_url(text))
-        for secret in url_secrets(url):
-            message = message.replace(secret, MASK)
-    return message
+        for form in {str(url), _rendered(url)} - {""}:
+            message = message.replace(form, mask_url(form))
+    secrets = [s for url in urls if url is not None for s in url_secrets(url)]
+    out, last = [], 0
+    for m in _URL_IN_TEXT.finditer(message):
+        out += [_scrub_text(message[last : m.start()], secrets), mask_url(m.group(0))]
+        last = m.end()
+    out.append(_scrub_text(message[last:], secrets))
+    return "".join(out)
+
+
+def _scrub_text(text: str, secrets: list[str]) -> str:
+    """Text that holds no URL: conninfo secrets, and whole-token secrets."""
+    text = _CONNINFO_SECRET.sub(lambda m: m.group(1) + MASK, text)
+    for secret in secrets:
+        text = _whole_token(secret).sub(MASK, text)
+    return text
+
+
+def _rendered(url) -> str:
+    """How SQLAlchemy prints ``url`` in full (it may re-encode what the user typed)."""
+    try:
+        from sqlalchemy.engine import make_url
+
+        return make_url(str(url)).render_as_string(hide_password=False)
+    except Exception:  # noqa: BLE001 - not a URL SQLAlchemy reads: nothing to add
+        return ""
 
 
 def password_needs_encoding(url: str) -> bool:
