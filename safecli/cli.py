@@ -51,8 +51,20 @@ app = typer.Typer(
 
 
 @app.callback()
-def _main(version: VersionOption = False) -> None:
+def _main(
+    version: VersionOption = False,
+    debug: Annotated[
+        bool,
+        typer.Option(
+            "--debug", help="On a fault, show the Python traceback (also: SAFECLI_DEBUG=1)."
+        ),
+    ] = False,
+) -> None:
     """Safe RL with learned safety masks: train, evaluate, and report (Zhan et al.)."""
+    if debug:
+        from safecli.cli_faults import DEBUG_ENV
+
+        os.environ[DEBUG_ENV] = "1"
 
 
 # What `status --json` and `runs list` show of each run (runs list adds its id).
@@ -152,14 +164,17 @@ def _expand(exp, pairs: list[tuple[str, list[str]]], preset: str, thetas: list[f
 
 
 def _guard(fn):
-    """Turn expected failures into one line on stderr and exit code 2."""
+    """Bad input: one line on stderr, exit code 2. A fault (anything else): one line,
+    exit code 1, the traceback only with --debug (safecli.cli_faults)."""
     import functools
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        from safecli import cli_faults
+        from safecli.cli_usage import CLICK_CONTROL
         from safecli.domains.registry import UnknownDomainError
         from safecli.runner.interrupts import exit_code, install_sigterm_handler
-        from safecli.store.engine import StoreError
+        from safecli.store.engine import StoreError, resolve_url
 
         install_sigterm_handler()  # SIGTERM stops like Ctrl-C: runs released, a message
         try:
@@ -174,6 +189,12 @@ def _guard(fn):
                 "to resume them from their last checkpoint",
                 exit_code(e),
             )
+        except CLICK_CONTROL:  # typer.Exit and friends: not faults
+            raise
+        except Exception as e:  # a fault, not bad input (an EOFError is no Ctrl-C either)
+            if cli_faults.debugging():
+                raise
+            fail(cli_faults.fault_message(e, resolve_url(kwargs.get("db"))), 1)
 
     return wrapper
 
@@ -460,8 +481,6 @@ def report(
             )
     except TrackedFileError as e:
         raise UsageError(str(e)) from None
-    except KeyError as e:
-        raise UsageError(str(e.args[0])) from None
     target = out or reports_dir_for(db)
     if as_json:  # stdout: the JSON alone; what the report says goes to stderr
         if printed:

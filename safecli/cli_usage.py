@@ -19,6 +19,10 @@ import typer.core
 _exc = sys.modules[typer.BadParameter.__module__]
 
 
+# Click's control flow (exit codes, aborts, usage errors): passed through, never a fault.
+CLICK_CONTROL = (typer.Exit, typer.Abort, _exc.ClickException)
+
+
 def one_line(message: str) -> str:
     return " ".join(str(message).split())
 

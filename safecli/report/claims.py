@@ -181,6 +181,8 @@ def claims_frame(engine, table: pd.DataFrame) -> tuple[str | None, pd.DataFrame]
                 "verdict": f"undecided: no value-iteration solution ({type(e).__name__})",
             }
         )
+    if not rows:  # finished runs, but no pair to compare (only DQN, say): nothing decided
+        return preset, pd.DataFrame()
     df = pd.DataFrame(rows)
     return preset, df.sort_values(["claim"], kind="stable").reset_index(drop=True)
 
@@ -229,10 +231,17 @@ def _num(v, digits=3) -> str:
 
 
 def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
-    if df.empty:
+    if df.empty and preset is None:
         return "Claims: no finished runs in this database yet."
     lines = [f"### Verdict per claim — preset `{preset}`\n"]
-    lines += _summary_markdown(df)
+    if df.empty:  # runs, but none of the pairs a claim compares
+        lines.append(
+            "Nothing to compare yet: each claim compares finished runs of two algorithms "
+            "(a masked one and DQN, or two θ of one) on the same domain.\n"
+        )
+        df = pd.DataFrame({"claim": pd.Series(dtype=int)})
+    else:
+        lines += _summary_markdown(df)
     for claim, text in CLAIMS.items():
         sub = df[df["claim"] == claim]
         lines.append(f"**Claim {claim}.** {text}\n")

@@ -273,7 +273,7 @@ def to_markdown(df: pd.DataFrame) -> str:
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in df.itertuples():
-        need = r.seeds_needed
+        need = getattr(r, "seeds_needed", None)  # absent where no check was measured
         need = "—" if need is None or need != need else str(int(need))
         lines.append(
             f"| {r.preset} | {r.env} | {r.goal_check} | {r.seeds} | {r.n} | "
