@@ -85,6 +85,13 @@ def make_engine(url: str | None = None, *, create: bool = True, check: bool = Tr
         raise StoreError(f"cannot reach database {shown}: {_first_line(e, url)}") from None
     if check:
         ensure_schema(engine, create=create)
+    elif parsed.get_backend_name() != "sqlite":  # SQLite: probed read-only above
+        try:
+            with engine.connect() as conn:
+                _check_not_foreign(conn, shown)
+        except StoreError:
+            engine.dispose()
+            raise
     return engine
 
 
@@ -147,12 +154,22 @@ _SCHEMA_LOCK_KEY = 0x5AFEC11
 _OWN_EXTRA = {"alembic_version"}
 
 
+# What every safecli database has held since its first schema: one that claims a safecli
+# schema version (schema_info, alembic_version) without these is another application's.
+_CORE_COLUMNS = {
+    "schema_info": {"key", "value"},
+    "runs": {"id", "config_hash", "seed", "env", "algo", "status"},
+}
+
+
 def _check_not_foreign(conn, shown: str) -> bool:
     """Refuse a database that another application uses; True if it holds safecli's schema.
 
-    Looked at before anything is created: a table safecli does not make, a table of
-    safecli's name without safecli's columns, or rows in safecli's tables without a schema
-    row all mean the database is not (only) safecli's."""
+    The one test every command runs (read-only) before it writes anything, `db upgrade`
+    included: a table safecli does not make, a table of safecli's name without safecli's
+    columns, a schema record (schema_info, alembic_version) without safecli's core tables,
+    or rows in safecli's tables without a schema record all mean the database is not
+    (only) safecli's."""
     inspector = inspect(conn)
     names = {n for n in inspector.get_table_names() if not n.startswith("sqlite_")}
     ours = set(Base.metadata.tables)
@@ -162,12 +179,29 @@ def _check_not_foreign(conn, shown: str) -> bool:
             f"database {shown} holds tables safecli did not make ({', '.join(foreign[:5])}); "
             "use an empty database or a new file"
         )
+
+    def lacks_core(name: str) -> bool:
+        return name not in names or not _CORE_COLUMNS[name] <= {
+            c["name"] for c in inspector.get_columns(name)
+        }
+
+    if "schema_info" in names and lacks_core("schema_info"):
+        raise StoreError(
+            f"database {shown}: table 'schema_info' is not safecli's (columns differ); "
+            "use an empty database or a new file"
+        )
     versioned = (
         "schema_info" in names
         and conn.execute(select(SchemaInfo.value).where(SchemaInfo.key == "schema_version")).first()
         is not None
     ) or "alembic_version" in names
     if versioned:
+        missing = [name for name in _CORE_COLUMNS if lacks_core(name)]
+        if missing:
+            raise StoreError(
+                f"database {shown} has a schema record but no safecli {missing[0]!r} table: "
+                "another application's database; use an empty database or a new file"
+            )
         return True  # an older revision may lack later columns: migrations, not refusal
     for name in sorted(names & ours):
         have = {c["name"] for c in inspector.get_columns(name)}
