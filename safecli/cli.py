@@ -113,9 +113,14 @@ def _echo_json(payload) -> None:
 
 
 def _engine(db: str | None, *, create: bool = True, check: bool = True):
+    """The store; a command that writes (``create``) is refused a read-only one up front."""
+    from safecli.store.dbfile import require_writable
     from safecli.store.engine import make_engine
 
-    return make_engine(db, create=create, check=check)
+    engine = make_engine(db, create=create, check=check)
+    if create and check:
+        require_writable(engine)
+    return engine
 
 
 def _resolve_envs(names: list[str]) -> list[str]:
@@ -938,6 +943,7 @@ def db_upgrade(db: DbOption = None) -> None:
     """Migrate the database to this safecli's schema (Alembic); a SQLite file is copied to
     <results>/backups/ first."""
     from safecli.store import migrations
+    from safecli.store.dbfile import require_writable
     from safecli.store.engine import mask_url, resolve_url
 
     engine = _engine(db, check=False)
@@ -950,6 +956,7 @@ def db_upgrade(db: DbOption = None) -> None:
     if st.current is not None and not st.pending:
         typer.echo(f"{shown} is at revision {st.current}, the newest")
         return
+    require_writable(engine)  # before the backup: a read-only store gets neither
     if st.current is not None:
         backup = migrations.backup_sqlite(engine, _results_dir(db) / "backups", st.current)
         if backup is not None:

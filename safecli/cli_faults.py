@@ -48,8 +48,9 @@ def _describe(e: BaseException) -> str:
 
     from safecli.runner.checkpoints import CheckpointWriteError
     from safecli.runner.policies import PolicyFileError
+    from safecli.store.dbfile import ReadOnlyDatabase
 
-    if isinstance(e, PolicyFileError | CheckpointWriteError):
+    if isinstance(e, PolicyFileError | CheckpointWriteError | ReadOnlyDatabase):
         return str(e)
     if isinstance(e, SQLAlchemyError):
         return database_error(e)

@@ -51,3 +51,40 @@ class DatabaseFile:
                 f"database file {self.path} was replaced during the run; "
                 "rows written since went to the old file"
             )
+
+
+class ReadOnlyDatabase(RuntimeError):
+    """The database cannot be written (a fault, exit 1); the message is one line."""
+
+
+def require_writable(engine: Engine) -> None:
+    """Refuse, before any work or backup, a database this process cannot write: a write
+    that is rolled back at once (SQLite: set ``user_version`` to itself; PostgreSQL: a
+    read-only transaction, e.g. a standby). Without it a command would find out only at
+    its first write, after the driver's retries and with SQL text to show."""
+    from sqlalchemy import text
+    from sqlalchemy.exc import OperationalError
+
+    from safecli.store.engine import mask_url
+
+    shown = mask_url(str(engine.url))
+    with engine.connect() as conn:
+        try:
+            if engine.dialect.name == "sqlite":
+                version = conn.exec_driver_sql("PRAGMA user_version").scalar()
+                conn.exec_driver_sql(f"PRAGMA user_version = {int(version)}")
+                read_only = False
+            elif engine.dialect.name == "postgresql":
+                read_only = conn.execute(text("SHOW transaction_read_only")).scalar() == "on"
+            else:
+                read_only = False
+        except OperationalError as e:
+            if "readonly" not in str(e.orig).replace(" ", "").lower():
+                raise
+            read_only = True
+        finally:
+            conn.rollback()
+    if read_only:
+        where = sqlite_path(engine.url)
+        why = f"check the permissions of {where} and its folder" if where else "a read-only server"
+        raise ReadOnlyDatabase(f"database {shown} is read-only: nothing was changed ({why})")
