@@ -112,11 +112,18 @@ def _echo_json(payload) -> None:
     typer.echo(json.dumps(payload, indent=2, default=float))
 
 
-def _engine(db: str | None, *, create: bool = True, check: bool = True):
-    """The store; a command that writes (``create``) is refused a read-only one up front."""
+def _engine(db: str | None, *, create: bool = True, check: bool = True, existing: bool = False):
+    """The store; a command that writes (``create``) is refused a read-only one up front.
+    ``existing``: a command about runs already made (evaluate, runs rm, db upgrade) never
+    creates a database, so a mistyped path is one line, not a new empty file."""
     from safecli.store.dbfile import require_writable
-    from safecli.store.engine import make_engine
+    from safecli.store.engine import StoreError, make_engine, mask_url, parse_url, resolve_url
+    from safecli.store.urls import sqlite_path
 
+    if existing:
+        file = sqlite_path(parse_url(resolve_url(db)))
+        if file and not Path(file).is_file():
+            raise StoreError(f"no database at {mask_url(resolve_url(db))}")
     engine = make_engine(db, create=create, check=check)
     if create and check:
         require_writable(engine)
@@ -243,6 +250,11 @@ def _train(
         env_option=env_option,
     )
     validation.choice(executor, "--executor", ("local", "ray"))
+    if executor == "ray":
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:  # before any database or folder is made
+            raise UsageError("--executor ray needs the ray package: pip install 'safecli[ray]'")
     exp = _load_config(config, sets)
     envs = _resolve_envs(given.envs)
     pairs = _resolve_algos(given.algos or default_algos or [], envs)
@@ -441,7 +453,7 @@ def report(
 
     validation.database(db, writes=False)
     if out is not None:
-        validation.writable_dir(out, "--out")
+        validation.writable_dir(out, "--out", create_parents=False)
     if name == "mask":
         if min(episodes, pairs, rollouts) < 1:
             raise UsageError("--episodes, --pairs and --rollouts must be at least 1")
@@ -682,6 +694,7 @@ def export(
     one directory per run."""
     from safecli.export import export as write_export
 
+    validation.writable_dir(out, "--out", create_parents=False)
     engine = _engine(db, create=False)
     for path in write_export(engine, fmt.value, out):
         typer.echo(f"export: wrote {path}")
@@ -734,7 +747,7 @@ def evaluate(
     theta = _finished_policy_checks(theta, episodes)
     if mask_rule is not None and mask_rule not in DEPLOY_RULES:
         raise UsageError(f"--mask-rule {mask_rule!r}: expected one of {', '.join(DEPLOY_RULES)}")
-    engine = _engine(db)
+    engine = _engine(db, existing=True)
     try:
         row = reevaluate(
             engine,
@@ -760,7 +773,14 @@ def evaluate(
         f"run {run_id}{th}: {row['episodes']} episodes, return {row['return_mean']:.3f}, "
         f"goal {row['goal']}, unsafe {row['unsafe']} ({unsafe:.2f} %), timeout {row['timeout']}"
     )
-    typer.echo(f"safecli: stored as evaluation {row['evaluation_id']}", err=True)
+    if row["repeat"]:
+        typer.echo(
+            f"safecli: a repeat of evaluation {row['evaluation_id']} (the same settings and "
+            "episodes): its stored numbers, not stored again; --eval-seed N draws fresh ones",
+            err=True,
+        )
+    else:
+        typer.echo(f"safecli: stored as evaluation {row['evaluation_id']}", err=True)
 
 
 @app.command()
@@ -789,6 +809,8 @@ def watch(
         raise UsageError("--frames must be >= 1")
     if gif is not None and gif.suffix.lower() != ".gif":
         raise UsageError(f"--gif {gif}: the file name must end in .gif")
+    if gif is not None:
+        validation.writable_file(gif, "--gif")
     engine = _engine(db, create=False)
     results = _results_dir(db)
     suffix = "" if deploy == KeptNetwork.last else f"-{deploy.value}"
@@ -875,7 +897,7 @@ def runs_retry(
 
     if jobs < 1:
         raise UsageError("--jobs must be >= 1")
-    engine = _engine(db)
+    engine = _engine(db, existing=True)
     try:
         df = select_runs(engine, run_ids)
         refuse_live(df, "retry")
@@ -915,7 +937,7 @@ def runs_rm(
     """Remove runs with their metrics, arrays, evaluations, kept policies and checkpoints."""
     from safecli.store.manage import RunSelectionError, refuse_live, remove_runs, select_runs
 
-    engine = _engine(db)
+    engine = _engine(db, existing=True)
     try:
         df = select_runs(engine, run_ids)
         refuse_live(df, "remove")
@@ -946,7 +968,7 @@ def db_upgrade(db: DbOption = None) -> None:
     from safecli.store.dbfile import require_writable
     from safecli.store.engine import mask_url, resolve_url
 
-    engine = _engine(db, check=False)
+    engine = _engine(db, check=False, existing=True)
     with engine.connect() as conn:
         try:
             st = migrations.status(conn)
@@ -988,8 +1010,9 @@ def config_schema(
     if out is None:
         typer.echo(text, nl=False)
         return
-    validation.writable_dir(out.parent if str(out.parent) else Path("."), "--out")
-    out.write_text(text, encoding="utf-8")
+    from safecli.report.output import write_text_atomic
+
+    write_text_atomic(validation.writable_file(out, "--out"), text)
     typer.echo(f"safecli: wrote {out}", err=True)
 
 

@@ -21,7 +21,8 @@ DbOption = Annotated[
         "--db",
         envvar="SAFECLI_DB",
         show_envvar=True,
-        help="SQLAlchemy URL of the result store (default: sqlite:///results/safecli.db).",
+        help="SQLAlchemy URL of the result store (default: sqlite:///results/safecli.db). "
+        "A new SQLite file's folder must exist; only the default results/ is created.",
         show_default=False,
     ),
 ]

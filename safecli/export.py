@@ -6,6 +6,10 @@
 - ``tensorboard``: one event-file directory per run, ``<env>/<algo>[-theta<θ>]/seed<S>-run<ID>``
   (so TensorBoard's run selector groups seeds of one cell), scalars ``<phase>/<metric>``
   at the env step, with the unsafe and goal shares as percentages of decided episodes.
+
+Every export is written as reports are (`safecli.report.output.Staged`): in full in a
+temporary folder beside ``out``, then renamed into place, so a full disk or a kill leaves
+the previous export (or none), never a truncated ``metrics.csv``.
 """
 
 from __future__ import annotations
@@ -55,16 +59,26 @@ def export(engine, fmt: str, out: Path) -> list[Path]:
         raise ValueError(f"unknown export format {fmt!r} (available: {', '.join(FORMATS)})")
     require(fmt)
     df = export_frame(engine)
-    out.mkdir(parents=True, exist_ok=True)
-    if fmt == "csv":
-        path = out / "metrics.csv"
-        df.to_csv(path, index=False)
-        return [path]
-    if fmt == "parquet":
-        path = out / "metrics.parquet"
-        df.to_parquet(path, index=False)
-        return [path]
-    return _tensorboard(df, out)
+    from safecli.report.output import Staged
+
+    out = Path(out)
+    stage = Staged(out)
+    try:
+        if fmt == "csv":
+            df.to_csv(stage.tmp / "metrics.csv", index=False)
+        elif fmt == "parquet":
+            df.to_parquet(stage.tmp / "metrics.parquet", index=False)
+        else:
+            dirs = _tensorboard(df, stage.tmp)
+        _, targets = stage.files()
+        # A re-export replaces a run's event files (new names), never appends to them.
+        stale = {old for t in targets for old in t.parent.glob("events.out.tfevents.*")}
+        written = stage.commit()
+        for old in stale - set(written):
+            old.unlink(missing_ok=True)
+    finally:
+        stage.discard()
+    return written if fmt != "tensorboard" else [out / d.relative_to(stage.tmp) for d in dirs]
 
 
 def run_dir(row) -> str:
@@ -80,8 +94,6 @@ def _tensorboard(df: pd.DataFrame, out: Path) -> list[Path]:
         first = g.iloc[0]
         path = out / run_dir(first)
         dirs.append(path)
-        for old in path.glob("events.out.tfevents.*"):  # a re-export replaces, not appends
-            old.unlink()
         with SummaryWriter(log_dir=str(path)) as w:
             w.add_text("config", "```\n" + _pretty(first["config_json"]) + "\n```", 0)
             for r in g.sort_values(["phase", "step"]).itertuples():

@@ -93,9 +93,15 @@ def choice(value: str, option: str, allowed: Iterable[str]) -> str:
     return value
 
 
-def writable_dir(path: Path, what: str) -> Path:
-    """A folder that exists and is writable, or can be made inside one that is."""
+def writable_dir(path: Path, what: str, *, create_parents: bool = True) -> Path:
+    """A folder that exists and is writable, or can be made inside one that is.
+
+    ``create_parents=False`` (a folder the user named, ``--out``): only the last part may
+    be missing — a mistyped parent is an error, not a tree made at the filesystem root.
+    Writability is probed with an unnamed temporary file, so a pseudo file system
+    (/proc, /sys) or a read-only mount is caught even for root, and nothing is left."""
     path = Path(path)
+    _check_name_lengths(path, what)
     probe = path
     while not probe.exists():
         if probe.parent == probe:
@@ -104,9 +110,47 @@ def writable_dir(path: Path, what: str) -> Path:
     if probe.exists() and not probe.is_dir():
         where = "" if probe == path else f" (its parent {probe} is a file)"
         raise BadInput(f"{what} {path}: not a folder{where}")
-    if not os.access(probe, os.W_OK | os.X_OK):
+    if not create_parents and probe not in (path, path.parent):
+        raise BadInput(
+            f"{what} {path}: the folder {path.parent} does not exist; create it first "
+            "or name a folder inside an existing one"
+        )
+    if not os.access(probe, os.W_OK | os.X_OK) or not _can_create_in(probe):
         raise BadInput(f"{what} {path}: not writable ({probe} is read-only for this user)")
     return path
+
+
+def writable_file(path: Path, what: str) -> Path:
+    """A file to write: not a folder, a sane name, in a folder that exists (or whose
+    parent does) and is writable."""
+    path = Path(path)
+    if path.is_dir():
+        raise BadInput(f"{what} {path}: is a folder; give a file name")
+    _check_name_lengths(path, what)
+    writable_dir(path.parent if str(path.parent) else Path("."), what, create_parents=False)
+    return path
+
+
+def _check_name_lengths(path: Path, what: str) -> None:
+    limit = 255  # NAME_MAX of Linux, macOS and Windows file systems alike
+    for part in path.parts:
+        if len(os.fsencode(part)) > limit:
+            raise BadInput(
+                f"{what}: a name in {path} is {len(os.fsencode(part))} bytes long, more than "
+                f"a file system allows ({limit}); use a shorter name"
+            )
+    if len(os.fsencode(str(path))) > 4000:
+        raise BadInput(f"{what}: the path is longer than a file system allows; use a shorter one")
+
+
+def _can_create_in(folder: Path) -> bool:
+    import tempfile
+
+    try:
+        with tempfile.TemporaryFile(dir=folder):  # O_TMPFILE on Linux: never has a name
+            return True
+    except OSError:
+        return False
 
 
 def database(db: str | None, *, writes: bool) -> str:
@@ -132,6 +176,13 @@ def database(db: str | None, *, writes: bool) -> str:
         if target.is_dir():
             raise BadInput(f"--db {mask_url(url)}: {target} is a folder, not a database file")
         if writes and not target.exists():
+            from safecli.store.engine import DEFAULT_DB
+
+            if url != DEFAULT_DB and not target.parent.is_dir():  # a typo, not a new study
+                raise BadInput(
+                    f"--db {mask_url(url)}: the folder {target.parent} does not exist; create "
+                    "it first (only the default results/ folder is made for you)"
+                )
             writable_dir(target.parent, "--db: the database's folder")
     return url
 

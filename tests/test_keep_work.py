@@ -244,7 +244,7 @@ def test_watch_writes_a_gif(trained, tmp_path):
 
 # ---- dry run, quick preset, results folder ----------------------------------------------------
 def test_quick_dry_run_plans_small_runs_and_writes_nothing(tmp_path):
-    db = tmp_path / "sub" / "q.db"
+    db = tmp_path / "q.db"  # a new database's folder must exist (see --db)
     res = run_cli(
         "run", "--env", "all", "--algo", "all", "--preset", "quick", "--dry-run",
         "--db", f"sqlite:///{db}", "--config", str(REPO / "experiments.toml"),

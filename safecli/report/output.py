@@ -48,6 +48,52 @@ def git_tracked(paths: list[Path]) -> list[Path]:
     return [p for p in inside if p.relative_to(root).as_posix() in tracked]
 
 
+class Staged:
+    """A temporary folder beside ``out`` to write into (`staged`); ``targets``: where its
+    files went once moved into ``out``."""
+
+    def __init__(self, out: Path):
+        self.out = Path(out)
+        self.out.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.tmp-", dir=self.out.parent))
+        self.targets: list[Path] = []
+
+    def files(self) -> tuple[list[Path], list[Path]]:
+        """The files written so far (``index.html`` last: it points at the others) and the
+        paths they will have in ``out``."""
+        made = sorted(p for p in self.tmp.rglob("*") if p.is_file())
+        made.sort(key=lambda p: p.name == "index.html")
+        return made, [self.out / p.relative_to(self.tmp) for p in made]
+
+    def commit(self) -> list[Path]:
+        """Move everything into ``out``: a new folder in one rename, an existing one file by
+        file (each an atomic rename), so no reader ever sees a truncated file."""
+        made, self.targets = self.files()
+        if not self.out.exists():
+            self.tmp.rename(self.out)
+        else:
+            for src, dst in zip(made, self.targets, strict=True):
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(src, dst)
+        return self.targets
+
+    def discard(self) -> None:
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+def write_text_atomic(path: Path, text: str) -> Path:
+    """One text file, written the way reports are: in full beside it, then renamed."""
+    path = Path(path)
+    stage = Staged(path)  # only its temporary folder: the one file is renamed by hand
+    try:
+        (stage.tmp / path.name).write_text(text, encoding="utf-8")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(stage.tmp / path.name, path)
+    finally:
+        stage.discard()
+    return path
+
+
 def write_report(
     name: str,
     engine,
@@ -59,15 +105,10 @@ def write_report(
     config: Path | None = None,
 ) -> tuple[str, list[Path]]:
     """Render report ``name`` into ``out``; return (text to print, files written)."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    stage = Staged(out)
     try:
-        text = render(name, engine, tmp, formats, deploy, config)
-        made = sorted(p for p in tmp.rglob("*") if p.is_file())
-        # index.html last: it points at the others.
-        made.sort(key=lambda p: p.name == "index.html")
-        targets = [out / p.relative_to(tmp) for p in made]
+        text = render(name, engine, stage.tmp, formats, deploy, config)
+        _, targets = stage.files()
         if not explicit:
             tracked = git_tracked(targets)
             if tracked:
@@ -75,12 +116,7 @@ def write_report(
                     f"would overwrite {len(tracked)} file(s) tracked by git in {out} "
                     f"(e.g. {tracked[0]}); pass --out {out} to write there on purpose"
                 )
-        if not out.exists():
-            tmp.rename(out)
-        else:
-            for src, dst in zip(made, targets, strict=True):
-                dst.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(src, dst)
+        targets = stage.commit()
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return text.replace(str(tmp), str(out)), targets
+        stage.discard()
+    return text.replace(str(stage.tmp), str(out)), targets

@@ -3,7 +3,8 @@
 A re-evaluation runs the kept policy (optionally at another θ) for N episodes drawn from
 ``SeedSequence([seed, 3, eval_seed])`` — never the final evaluation's stream
 ``[seed, 2]`` unless asked for that exactly — and stores the summary as a new row of the
-``evaluations`` table; the run's own final numbers are never touched. ``checkpoint``
+``evaluations`` table; the run's own final numbers are never touched. The same settings
+asked for again give the same episodes, so the stored row is reused, not duplicated. ``checkpoint``
 picks the kept network: the last iterate, or the best checkpoint a ``deploy_best`` run
 also keeps.
 """
@@ -83,6 +84,17 @@ def reevaluate(
     if episodes is None:
         episodes = int(json.loads(run.config_json)["train"]["final_episodes"])
     used_theta = policy.theta if theta is None else float(theta)
+    key = {
+        "run_id": run_id,
+        "theta": used_theta if policy.masked else None,
+        "mask_rule": mask_rule,
+        "checkpoint": None if checkpoint == LAST else checkpoint,  # NULL: the last iterate
+        "eval_seed": eval_seed,
+        "episodes": episodes,
+    }
+    stored = stored_evaluation(engine, key)
+    if stored is not None:  # the same episodes of the same policy: the same numbers
+        return stored
     t0 = time.time()
     result = evaluate(
         get_domain(run.env),
@@ -94,17 +106,35 @@ def reevaluate(
     )
     row = {k: result[k] for k in METRIC_FIELDS if k in result and k not in ("stage",)}
     row.pop("extra_json", None)
-    row.update(
-        run_id=run_id,
-        theta=used_theta if policy.masked else None,
-        mask_rule=mask_rule,
-        checkpoint=None if checkpoint == LAST else checkpoint,  # NULL: the last iterate
-        eval_seed=eval_seed,
-        created_at=utcnow(),
-        wall_seconds=time.time() - t0,
-    )
+    row.update(key, created_at=utcnow(), wall_seconds=time.time() - t0)
     row["evaluation_id"] = store.add_evaluation(engine, row)
     row["created_at"] = row["created_at"].isoformat()
+    row["repeat"] = False
+    return row
+
+
+def stored_evaluation(engine, key: dict) -> dict | None:
+    """The evaluation already stored for exactly these settings (run, θ, rule, kept
+    network, evaluation stream, episodes), as `reevaluate` returns it with ``repeat``
+    True; None if there is none. Evaluating again would draw the same episodes with the
+    same policy, so a repeated call reuses the row instead of storing a duplicate."""
+    from sqlalchemy import select
+    from sqlalchemy.orm import Session
+
+    from safecli.store.schema import Evaluation
+
+    where = [
+        getattr(Evaluation, k).is_(None) if v is None else getattr(Evaluation, k) == v
+        for k, v in key.items()
+    ]
+    with Session(engine) as s:
+        ev = s.execute(select(Evaluation).where(*where).order_by(Evaluation.id)).scalars().first()
+        if ev is None:
+            return None
+        row = {c.name: getattr(ev, c.name) for c in Evaluation.__table__.columns}
+    row["evaluation_id"] = row.pop("id")
+    row["created_at"] = row["created_at"].isoformat()
+    row["repeat"] = True
     return row
 
 
@@ -163,5 +193,10 @@ def write_gif(path: Path, frames: list[np.ndarray], fps: int) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.gif")
     images = [Image.fromarray(f) for f in frames]
-    images[0].save(tmp, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
-    tmp.replace(path)
+    try:
+        images[0].save(
+            tmp, save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0
+        )
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)  # a failed write leaves no half file behind
