@@ -32,25 +32,77 @@ def _prev(path: Path) -> Path:
     return path.with_name(path.name + ".prev")
 
 
+class _WriteRecorder:
+    """A binary file that remembers the OS error of a failed write: torch's zip writer
+    turns it into a bare ``RuntimeError: … unexpected pos …``, which names no cause."""
+
+    def __init__(self, f):
+        self.f, self.error = f, None
+
+    def write(self, data) -> int:
+        try:
+            return self.f.write(data)
+        except OSError as e:
+            self.error = self.error or e
+            raise
+
+    def flush(self) -> None:
+        self.f.flush()
+
+    def __getattr__(self, name):
+        return getattr(self.f, name)
+
+
+def torch_save(obj, tmp: Path) -> None:
+    """``torch.save`` to ``tmp`` and fsync; a failed write raises the OS's error (ENOSPC,
+    EDQUOT …), not torch's text."""
+    with open(tmp, "wb") as raw:
+        f = _WriteRecorder(raw)
+        try:
+            torch.save(obj, f)
+            f.flush()
+        except RuntimeError:
+            if f.error is not None:
+                raise f.error from None
+            raise
+        os.fsync(raw.fileno())
+
+
+def write_error(path: Path, what: str, e: BaseException) -> BaseException:
+    """The one-line error for a file that could not be written: the path, the OS's reason
+    and, for a full disk, the disk."""
+    if not isinstance(e, OSError) or e.errno is None:
+        return e
+    code = errno.errorcode.get(e.errno, str(e.errno))
+    where = ""
+    if e.errno in (errno.ENOSPC, errno.EDQUOT):
+        import shutil
+
+        try:
+            free = shutil.disk_usage(path.parent).free
+            where = f"; the disk holding {path.parent} is full ({free / 2**20:.1f} MiB free)"
+        except OSError:
+            where = f"; the disk holding {path.parent} is full"
+    return CheckpointWriteError(
+        e.errno, f"cannot write {what} {path}: {os.strerror(e.errno)} ({code}){where}"
+    )
+
+
 def save_atomic(path: Path, state: dict) -> None:
     """Write to a temporary name, fsync, then rename: a kill leaves the old file intact.
 
-    On failure the temporary file is removed and the OS's reason (e.g. ENOSPC) raised."""
+    On failure the temporary file is removed and the OS's reason (e.g. ENOSPC) raised,
+    naming the disk."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
     try:
-        with open(tmp, "wb") as f:
-            torch.save({**state, "format": FORMAT}, f)
-            f.flush()
-            os.fsync(f.fileno())
+        torch_save({**state, "format": FORMAT}, tmp)
     except BaseException as e:
+        error = write_error(path, "checkpoint", e)  # the free space before the cleanup
         tmp.unlink(missing_ok=True)
-        if isinstance(e, OSError) and e.errno is not None:
-            code = errno.errorcode.get(e.errno, str(e.errno))
-            raise CheckpointWriteError(
-                e.errno, f"cannot write checkpoint {path}: {os.strerror(e.errno)} ({code})"
-            ) from None
-        raise
+        if error is e:
+            raise
+        raise error from None
     if path.exists():
         os.replace(path, _prev(path))
     os.replace(tmp, path)

@@ -161,12 +161,13 @@ def save(path: Path, state: dict) -> None:
     """Atomic: a temporary name, fsync, rename; the file carries its integrity header."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    from safecli.runner.checkpoints import torch_save, write_error
+
     try:
-        with open(tmp, "wb") as f:
-            torch.save(with_header(state), f)
-            f.flush()
-            os.fsync(f.fileno())
+        torch_save(with_header(state), tmp)
         os.replace(tmp, path)
+    except OSError as e:
+        raise write_error(path, "kept policy", e) from None
     finally:
         tmp.unlink(missing_ok=True)
 
