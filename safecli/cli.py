@@ -239,6 +239,10 @@ def _train(
     default_thetas: list[float] | None = None,
 ) -> None:
     """Check everything (nothing is written before), expand the cells, run, print."""
+    from safecli.runner.interrupts import interrupts_deferred
+
+    with interrupts_deferred():  # Ctrl-C inside torch's (pybind11) import would abort
+        import torch  # noqa: F401
     given = validation.check_training_inputs(
         envs=env,
         algos=algo,

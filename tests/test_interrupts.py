@@ -3,8 +3,14 @@ not printed as an ignored traceback and lost: it reaches the main thread, which 
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
 import subprocess
 import sys
+import time
+
+import pytest
 
 from tests.conftest import REPO
 
@@ -36,3 +42,54 @@ def test_interrupt_inside_a_finaliser_reaches_the_main_thread():
     )
     assert res.stdout.strip() == "delivered", res.stderr
     assert "Traceback" not in res.stderr
+
+
+# ---- Ctrl-C while `--jobs 2` is still starting its worker processes ------------------------
+def _children(pid: int) -> list[int]:
+    try:
+        tasks = os.listdir(f"/proc/{pid}/task")
+        found = []
+        for tid in tasks:
+            with open(f"/proc/{pid}/task/{tid}/children") as f:
+                found += [int(c) for c in f.read().split()]
+        return found
+    except OSError:
+        return []
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/task"), reason="reads /proc (Linux)")
+def test_ctrl_c_while_worker_processes_start_stops_everything_within_seconds(tmp_path):
+    from tests.conftest import TINY_TOML
+
+    (tmp_path / "experiments.toml").write_text(TINY_TOML)
+    argv = [sys.executable, "-m", "safecli.cli", "run", "--env", "continuum", "--algo",
+            "dqn,two-dqn", "--preset", "tiny", "--seeds", "2", "--jobs", "2", "-q",
+            "--config", str(tmp_path / "experiments.toml"),
+            "--db", f"sqlite:///{tmp_path / 'r.db'}"]  # fmt: skip
+    proc = subprocess.Popen(
+        argv, cwd=REPO, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while not _children(proc.pid) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert proc.poll() is None and _children(proc.pid), "no worker process started"
+        os.killpg(proc.pid, signal.SIGINT)  # a terminal's Ctrl-C: the whole process group
+        t0 = time.monotonic()
+        _, err = proc.communicate(timeout=60)
+        stopped_in = time.monotonic() - t0
+        for _ in range(100):  # and no worker outlives the command
+            try:
+                os.killpg(proc.pid, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.1)
+        else:
+            pytest.fail("a worker process outlived the interrupted command")
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert stopped_in < 20, stopped_in
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err

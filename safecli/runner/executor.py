@@ -18,6 +18,8 @@ from safecli.config import RunSpec
 from safecli.runner.job import Job, JobOutcome, run_job
 from safecli.store import runs as store
 
+POLLER_WAIT_S = 2.0
+
 
 def plan_jobs(
     specs: list[RunSpec], seeds: list[int], db_url: str, results_dir: str | Path
@@ -94,8 +96,8 @@ def _with_progress(jobs, engine, console, show, body: Callable[[], list[JobOutco
             result = body()
         finally:
             stop.set()
-            poller.join()
-            _refresh(progress, tasks, engine)
+            poller.join(POLLER_WAIT_S)  # an interrupt never waits on a slow store query
+        _refresh(progress, tasks, engine)  # the final counts, after a normal end only
     return result
 
 

@@ -3,14 +3,23 @@
 SIGTERM (a scheduler's cancel, ``kill``) is turned into `Terminated`, a `KeyboardInterrupt`,
 so both take the same path: workers stop, runs are released, and the command says how to
 resume. The exit code follows the shell's convention (130 for SIGINT, 143 for SIGTERM).
+
+`interrupts_deferred` holds both back over a few steps that must not be cut in half (a
+worker process being started and put on the list of those to stop, an extension module
+being imported — a KeyboardInterrupt inside pybind11's import code aborts the process),
+then stops the command as usual.
 """
 
 from __future__ import annotations
 
 import _thread
+import contextlib
 import signal
 import sys
 import threading
+
+DEFERRED = (signal.SIGINT, signal.SIGTERM)
+BLOCKED = {signal.SIGINT}  # what a process started while deferred inherits blocked
 
 
 class Terminated(KeyboardInterrupt):
@@ -48,3 +57,31 @@ def install_sigterm_handler() -> None:
 
 def exit_code(e: KeyboardInterrupt) -> int:
     return getattr(e, "exit_code", 130)
+
+
+@contextlib.contextmanager
+def interrupts_deferred():
+    """SIGINT and SIGTERM wait until the block ends, then take their usual course.
+
+    The handlers record the signal instead of raising (another thread may receive it, and
+    Python would raise in the main thread all the same); SIGINT is also blocked, so a
+    process started meanwhile begins with it blocked (a worker unblocks it once it has
+    set its own handlers). Outside the main thread: no effect (Python's rule)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    arrived: list[int] = []
+    handlers: dict = {}
+    mask = None
+    try:
+        for sig in DEFERRED:
+            handlers[sig] = signal.signal(sig, lambda n, _f: arrived.append(n))
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, BLOCKED)
+        yield
+    finally:
+        if mask is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+        if arrived:
+            signal.raise_signal(arrived[0])  # now through the command's own handler

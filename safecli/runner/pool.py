@@ -9,7 +9,13 @@ One process per job (rather than a `ProcessPoolExecutor`) so that:
   ``STOP_GRACE_S`` are killed and their runs released here.
 
 Workers ignore SIGINT: a terminal's Ctrl-C reaches the whole process group, and the parent
-alone decides how to stop them, so no worker prints a traceback of its own.
+alone decides how to stop them, so no worker prints a traceback of its own. A worker is
+started with SIGINT and SIGTERM deferred in the parent, and SIGINT blocked — inherited —
+in the new process until it has set its handlers: an interrupt in the first seconds, while
+workers are still starting, never kills one halfway through its start-up or lands before
+the parent knows the process it must stop. Stopping is bounded: releasing the stopped
+workers' runs waits at most ``RELEASE_WAIT_S`` for the store (else they go stale and
+resume later).
 """
 
 from __future__ import annotations
@@ -19,15 +25,18 @@ import multiprocessing
 import os
 import signal
 import socket
+import threading
 import time
 from multiprocessing.connection import wait
 
 from sqlalchemy import Engine
 
+from safecli.runner.interrupts import BLOCKED, interrupts_deferred
 from safecli.runner.job import Job, JobOutcome, run_job
 from safecli.runner.job_queue import JobQueue
 
 STOP_GRACE_S = 5.0
+RELEASE_WAIT_S = 5.0  # an interrupted command never waits longer on the store than this
 WAITING_POLL_S = 2.0  # how often a pool with waiting jobs looks for their stage 1
 
 
@@ -51,6 +60,7 @@ def _worker(job: Job, conn) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # → KeyboardInterrupt
     try:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, BLOCKED)  # started blocked: handlers set
         outcome = run_job(job)  # releases its runs on KeyboardInterrupt
     except KeyboardInterrupt:
         os._exit(130)
@@ -90,9 +100,10 @@ def run_pool(jobs: list[Job], workers: int, engine: Engine) -> list[JobOutcome]:
                 index, job = item
                 recv, send = ctx.Pipe(duplex=False)
                 proc = ctx.Process(target=_worker, args=(job, send), daemon=True)
-                proc.start()
-                send.close()
-                running[proc.sentinel] = (index, job, proc, recv)
+                with interrupts_deferred():  # taken after, with the worker on the list
+                    proc.start()
+                    send.close()
+                    running[proc.sentinel] = (index, job, proc, recv)
             # Wake now and then while jobs wait on a stage 1 that is still training.
             for sentinel in wait(list(running), timeout=WAITING_POLL_S if queue else None):
                 index, job, proc, recv = running.pop(sentinel)
@@ -121,6 +132,14 @@ def _stop(procs, engine: Engine) -> None:
     from safecli.store.runs import release_owned
 
     host = socket.gethostname()
-    # A store away now is no reason to hang: the runs go stale and resume later.
-    with contextlib.suppress(Exception):
-        release_owned(engine, [f"{host}:{proc.pid}" for proc in procs])
+    owners = [f"{host}:{proc.pid}" for proc in procs]
+
+    def release() -> None:
+        with contextlib.suppress(Exception):
+            release_owned(engine, owners)
+
+    # A store that is away or locked now is no reason to hang: the runs go stale and
+    # resume later, so the release gets a few seconds and no more.
+    releaser = threading.Thread(target=release, daemon=True)
+    releaser.start()
+    releaser.join(RELEASE_WAIT_S)
