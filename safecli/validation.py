@@ -124,9 +124,9 @@ def writable_file(path: Path, what: str) -> Path:
     """A file to write: not a folder, a sane name, in a folder that exists (or whose
     parent does) and is writable."""
     path = Path(path)
+    _check_name_lengths(path, what)  # first: looking at a too-long name is an OS error
     if path.is_dir():
         raise BadInput(f"{what} {path}: is a folder; give a file name")
-    _check_name_lengths(path, what)
     writable_dir(path.parent if str(path.parent) else Path("."), what, create_parents=False)
     return path
 
