@@ -126,7 +126,7 @@ def _engine(db: str | None, *, create: bool = True, check: bool = True, existing
             raise StoreError(f"no database at {mask_url(resolve_url(db))}")
     engine = make_engine(db, create=create, check=check)
     if create and check:
-        require_writable(engine)
+        require_writable(engine, mask_url(resolve_url(db)))
     return engine
 
 
@@ -982,7 +982,7 @@ def db_upgrade(db: DbOption = None) -> None:
     if st.current is not None and not st.pending:
         typer.echo(f"{shown} is at revision {st.current}, the newest")
         return
-    require_writable(engine)  # before the backup: a read-only store gets neither
+    require_writable(engine, shown)  # before the backup: a read-only store gets neither
     if st.current is not None:
         backup = migrations.backup_sqlite(engine, _results_dir(db) / "backups", st.current)
         if backup is not None:

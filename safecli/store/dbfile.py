@@ -57,7 +57,7 @@ class ReadOnlyDatabase(RuntimeError):
     """The database cannot be written (a fault, exit 1); the message is one line."""
 
 
-def require_writable(engine: Engine) -> None:
+def require_writable(engine: Engine, shown: str | None = None) -> None:
     """Refuse, before any work or backup, a database this process cannot write: a write
     that is rolled back at once (SQLite: set ``user_version`` to itself; PostgreSQL: a
     read-only transaction, e.g. a standby). Without it a command would find out only at
@@ -67,7 +67,7 @@ def require_writable(engine: Engine) -> None:
 
     from safecli.store.engine import mask_url
 
-    shown = mask_url(str(engine.url))
+    shown = shown or mask_url(str(engine.url))  # ``shown``: the URL as the user typed it
     with engine.connect() as conn:
         try:
             if engine.dialect.name == "sqlite":
