@@ -139,9 +139,11 @@ def test_an_internal_error_is_exit_1_with_one_line_and_debug_shows_it(db, monkey
     assert isinstance(debug.exception, TypeError)
 
 
-def test_a_read_only_database_is_one_line_and_nothing_changes(db, tmp_path):
+def test_a_read_only_database_is_one_line_and_nothing_changes(db, tmp_path, tiny_config):
     url = f"sqlite:///file:{db}?mode=ro&uri=true"  # read-only even for root
-    for argv in (["runs", "rm", "1", "--yes"], ["evaluate", "1", "--episodes", "2"]):
+    train = ["run", "--env", "continuum", "--algo", "dqn", "--preset", "tiny", "--seed", "5",
+             "-q", "--config", str(tiny_config)]  # fmt: skip
+    for argv in (["runs", "rm", "1", "--yes"], ["evaluate", "1", "--episodes", "2"], train):
         before = _tree(tmp_path)
         res = _invoke(*argv, "--db", url)
         assert res.exit_code == 1, (argv, res.stderr)

@@ -131,6 +131,10 @@ def run_specs(
     url = resolve_url(db)
     # Fails here, before any work, if the store is unusable; a dry run creates nothing.
     engine = plan_engine(url) if dry_run else make_engine(url)
+    if not dry_run:
+        from safecli.store.dbfile import require_writable
+
+        require_writable(engine, mask_url(url))  # before any job: one line, not one per job
     planned = []
     for spec in specs:
         seeds = seeds_for(spec, n_seeds, seeds_override)
