@@ -1026,9 +1026,11 @@ def main() -> None:
     except SystemExit:
         raise
     except Exception as e:  # last resort: never a traceback for the user
-        if os.environ.get("SAFECLI_DEBUG"):
+        from safecli import cli_faults
+
+        if cli_faults.debugging():
             raise
-        typer.echo(f"safecli: error: {type(e).__name__}: {e}", err=True)
+        typer.echo(f"safecli: error: {cli_faults.fault_message(e)}", err=True)
         sys.exit(1)
 
 
