@@ -1,7 +1,7 @@
-"""A kept policy file is checked before it is used: it must read as a policy, match its
-checksum and name the run it is used for. Damage or another run's file is one line naming
-the file, exit 1 (a fault: not 130, not 0), and no evaluation row is stored. Files kept
-before the integrity header still load, their identity checked the same way."""
+"""A kept policy file is checked before it is used: it must read as a policy, name the run
+it is used for and match its manifest's checksum. Damage or another run's file is one line
+naming the file, exit 1 (a fault: not 130, not 0), and no evaluation row is stored. Files
+kept before manifests existed still load, their identity checked the same way."""
 
 from __future__ import annotations
 
@@ -57,18 +57,17 @@ def _damage(how: str, path: Path) -> None:
         shutil.copy(path.with_name("run-2.pt"), path)
     elif how == "tensor changed":
         state = torch.load(path, weights_only=True)
-        state["q"]["flat"][0] += 1.0  # the header's checksum is left as it was
+        state["q"]["flat"][0] += 1.0  # the manifest's checksum is left as it was
         torch.save(state, path)
-    elif how == "header of another run":
-        state = torch.load(path, weights_only=True)
-        other = torch.load(path.with_name("run-2.pt"), weights_only=True)
-        state["header"] = other["header"]
-        torch.save(state, path)
+    elif how == "manifest of another run":
+        shutil.copy(
+            policies.manifest_path(path.with_name("run-2.pt")), policies.manifest_path(path)
+        )
 
 
 @pytest.mark.parametrize(
     "how",
-    ["empty", "truncated", "random", "another run's", "tensor changed", "header of another run"],
+    ["empty", "truncated", "random", "another run's", "tensor changed", "manifest of another run"],
 )
 def test_a_damaged_or_foreign_policy_file_is_a_one_line_fault(how, kept, tmp_path):
     db = _copy(kept, tmp_path)
@@ -81,14 +80,11 @@ def test_a_damaged_or_foreign_policy_file_is_a_one_line_fault(how, kept, tmp_pat
     assert _evaluations(db) == 0
 
 
-def test_a_file_kept_before_the_header_still_loads_and_is_checked(kept, tmp_path):
+def test_a_file_kept_before_manifests_still_loads_and_is_checked(kept, tmp_path):
     db = _copy(kept, tmp_path)
     results = tmp_path / "k.results"
-    for run_id in (1, 2):  # as an older safecli wrote them: format 1, no header
-        path = policies.policy_path(results, run_id)
-        state = torch.load(path, weights_only=True)
-        state.pop("header")
-        torch.save({**state, "format": 1}, path)
+    for run_id in (1, 2):  # as an older safecli kept them: no manifest
+        policies.manifest_path(policies.policy_path(results, run_id)).unlink()
     ok = run_cli("evaluate", "1", "--episodes", "3", "--db", f"sqlite:///{db}")
     assert ok.returncode == 0, ok.stderr
     shutil.copy(policies.policy_path(results, 2), policies.policy_path(results, 1))
@@ -97,13 +93,15 @@ def test_a_file_kept_before_the_header_still_loads_and_is_checked(kept, tmp_path
     assert _evaluations(db) == 1
 
 
-def test_the_header_names_the_run_and_the_api_checks_it(kept):
-    results = kept.with_name("k.results")
-    state = torch.load(policies.policy_path(results, 2), weights_only=True)
+def test_the_manifest_names_the_run_and_the_file_is_as_before(kept):
+    path = policies.policy_path(kept.with_name("k.results"), 2)
+    record = json.loads(policies.manifest_path(path).read_text())
+    state = torch.load(path, weights_only=True)
     meta = json.loads(state["spec_json"])
-    assert state["header"]["run_id"] == 2 and state["header"]["algo"] == "two-dqn"
-    assert state["header"]["config_hash"] == meta["config_hash"]
-    assert state["header"]["sha256"] == policies.content_digest(state)
+    assert record["run_id"] == 2 and record["algo"] == "two-dqn"
+    assert record["config_hash"] == meta["config_hash"]
+    assert record["sha256"] == policies.file_digest(path)
+    assert state["format"] == 1 and "manifest" not in state  # the file's content unchanged
 
 
 def _state(flat: list[float], algo: str = "dqn") -> dict:
@@ -124,7 +122,7 @@ finite = st.floats(allow_nan=False, allow_infinity=False, width=32)
 def test_any_change_to_a_saved_tensor_is_caught(flat, data, tmp_path):
     path = tmp_path / "run-7.pt"
     policies.save(path, _state(flat))
-    assert policies.read_state(path, {"run_id": 7, "algo": "dqn"})["header"]["run_id"] == 7
+    policies.read_state(path, {"run_id": 7, "algo": "dqn"})  # as saved: accepted
     i = data.draw(st.integers(0, len(flat) - 1))
     changed = data.draw(finite.filter(lambda v: torch.tensor(v) != torch.tensor(flat[i])))
     state = torch.load(path, weights_only=True)

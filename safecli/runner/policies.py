@@ -13,23 +13,19 @@ only, so it loads with ``torch.load(weights_only=True)``:
 - ``mask``: ``"network"`` (the P_safe above), ``"groundtruth"`` (VI-DQN: the domain's
   value-iteration P_safe, recomputed from the model or its cache) or None (plain DQN);
 - ``spec_json``: domain, algorithm, θ, seed, γ, domain options and the run's identity;
-- ``header``: whose file it is — run id, algorithm, configuration hash — and the SHA-256
-  of everything above (`content_digest`).
+
+Beside each file, ``run-<RUN_ID>.pt.json``, its manifest: whose file it is (run id,
+algorithm, configuration hash) and the SHA-256 of the file's bytes. The policy file itself
+is unchanged by it (same content and format as before manifests existed).
 
 A kept file is not trusted blindly: loading it for a run (`load_policy` with ``expect``)
-checks that it reads as a policy file, that its checksum matches and that its header names
-that run, its algorithm and its configuration. A 0-byte, truncated, random or bit-flipped
-file, or another run's file copied over it, is a `PolicyFileError`: one line naming the
-file, and nothing is evaluated with it. Files kept before the header existed (format 1)
-still load: their ``spec_json`` names the run, algorithm and configuration, which are
-checked the same way; only the checksum is missing, so damage inside the tensors can go
-unnoticed there (torch's own zip reader still refuses a truncated or random file).
-
-`load_policy` turns a file into a `Policy`: ``q_values(obs)``, ``p_safe(obs, state)``
-and ``act(obs, theta)``, the paper's deployed rule — argmax of the action values (Q, or
-Lagrangian DQN's ``Q_r − λ·Q_c``) over
-``{a : P_safe(s, a) ≥ θ}``, or over ``{argmax_a P_safe}`` where that set is empty.
-Tabular-safety keeps no file: its policy is a 1.28 M × 6 table (30 MB), not a network.
+checks that it reads as a policy file, that its own record (``spec_json``) and its
+manifest name that run, its algorithm and its configuration, and that its bytes match the
+manifest's checksum. A 0-byte, truncated, random or altered file, or another run's file
+copied over it, is a `PolicyFileError`: one line naming the file, and nothing is used.
+Files kept before manifests existed still load: their ``spec_json`` identity is checked
+the same way; only the checksum is missing, so damage inside the tensors can go unnoticed
+there (torch's own zip reader still refuses a truncated or random file).
 """
 
 from __future__ import annotations
@@ -50,9 +46,8 @@ from safecli.agents.lagrangian import lagrangian_values
 from safecli.agents.mask_rules import RiskBudget, allowed_by_rule
 from safecli.agents.networks import StackedMLP
 
-FORMAT = 2  # bump when the file's layout changes (2: the integrity header)
-READABLE_FORMATS = (1, 2)  # 1: kept before the header; identity checked, no checksum
-IDENTITY = ("run_id", "algo", "config_hash")  # what a header names, checked against the run
+FORMAT = 1  # bump when the file's layout changes
+IDENTITY = ("run_id", "algo", "config_hash")  # what a manifest names, checked against the run
 
 
 class PolicyFileError(ValueError):
@@ -120,56 +115,50 @@ def policy_state(
     return state
 
 
-def content_digest(state: dict) -> str:
-    """SHA-256 of a policy state's content (everything but its header): every tensor's
-    dtype, shape and bytes and every other value's repr, keys in sorted order, so the same
-    content always gives the same digest whatever the file's zip layout."""
+def manifest_path(path: str | Path) -> Path:
+    """The manifest beside kept file ``path``: ``run-7.pt`` → ``run-7.pt.json``."""
+    path = Path(path)
+    return path.with_name(path.name + ".json")
+
+
+def file_digest(path: Path) -> str:
     h = hashlib.sha256()
-
-    def feed(value: Any) -> None:
-        if isinstance(value, torch.Tensor):
-            t = value.detach().cpu().contiguous()
-            h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
-            h.update(t.numpy().tobytes())
-        elif isinstance(value, dict):
-            h.update(f"D{len(value)}".encode())
-            for k in sorted(value, key=str):
-                h.update(f"K{k!r}".encode())
-                feed(value[k])
-        elif isinstance(value, list | tuple):
-            h.update(f"L{len(value)}".encode())
-            for v in value:
-                feed(v)
-        else:
-            h.update(f"V{value!r}".encode())
-
-    feed({k: v for k, v in state.items() if k != "header"})
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
     return h.hexdigest()
 
 
-def with_header(state: dict) -> dict:
-    """``state`` with its integrity header: whose file it is, and its content's checksum."""
-    body = {k: v for k, v in state.items() if k != "header"}
-    body["format"] = FORMAT
-    meta = json.loads(body["spec_json"])
-    header = {k: meta[k] for k in IDENTITY}
-    header["sha256"] = content_digest(body)
-    return {**body, "header": header}
-
-
 def save(path: Path, state: dict) -> None:
-    """Atomic: a temporary name, fsync, rename; the file carries its integrity header."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    """Atomic: a temporary name, fsync, rename; then its manifest, the same way. A crash
+    between the two leaves a file without a manifest, which loads as an older one does."""
     from safecli.runner.checkpoints import torch_save, write_error
 
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    manifest = manifest_path(path)
+    meta = json.loads(state["spec_json"])
     try:
-        torch_save(with_header(state), tmp)
+        torch_save(state, tmp)
+        record = {k: meta[k] for k in IDENTITY} | {"sha256": file_digest(tmp)}
+        manifest.unlink(missing_ok=True)  # never a stale manifest beside a new file
         os.replace(tmp, path)
+        tmp.write_text(json.dumps(record, sort_keys=True) + "\n")
+        os.replace(tmp, manifest)
     except OSError as e:
         raise write_error(path, "kept policy", e) from None
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def remove(path: Path) -> list[Path]:
+    """Delete a kept file and its manifest; return what was removed."""
+    gone = []
+    for p in (Path(path), manifest_path(path)):
+        if p.exists():
+            p.unlink()
+            gone.append(p)
+    return gone
 
 
 def _rebuild(d: dict[str, Any]) -> StackedMLP:
@@ -300,7 +289,7 @@ def read_state(path: str | Path, expect: dict[str, Any] | None = None) -> dict:
     """The checked content of a kept policy file, or `PolicyFileError` naming it.
 
     ``expect``: what the file must belong to, any of ``run_id``, ``algo`` and
-    ``config_hash`` (the run's row); a file whose header names another is refused."""
+    ``config_hash`` (the run's row); a file that names another is refused."""
     path = Path(path)
     remedy = "remove the run (safecli runs rm) and train it again"
     try:
@@ -316,22 +305,12 @@ def read_state(path: str | Path, expect: dict[str, Any] | None = None) -> dict:
             f"kept policy {path} is damaged (truncated or not a policy file); {remedy}"
         ) from None
     fmt = state.get("format") if isinstance(state, dict) else None
-    if fmt not in READABLE_FORMATS:
+    if fmt != FORMAT:
         what = "not a policy file" if fmt is None else f"written in another format ({fmt})"
         raise PolicyFileError(f"kept policy {path} is {what}; {remedy}")
     try:
         meta = json.loads(state["spec_json"])
         claimed = {k: meta[k] for k in IDENTITY}
-        header = state.get("header")
-        if fmt >= 2:
-            if not isinstance(header, dict) or header.get("sha256") != content_digest(state):
-                raise PolicyFileError(
-                    f"kept policy {path} is damaged (checksum mismatch); {remedy}"
-                )
-            if {k: header.get(k) for k in IDENTITY} != claimed:
-                raise PolicyFileError(f"kept policy {path}: its header and content disagree")
-    except PolicyFileError:
-        raise
     except (KeyError, TypeError, ValueError):
         raise PolicyFileError(f"kept policy {path} is not a policy file; {remedy}") from None
     if any(claimed.get(k) != v for k, v in (expect or {}).items()):
@@ -339,7 +318,29 @@ def read_state(path: str | Path, expect: dict[str, Any] | None = None) -> dict:
             f"kept policy {path} belongs to {_who(claimed, expect)}, not "
             f"{_who(expect, expect)} (copied or moved from another run); nothing was used"
         )
+    _check_manifest(path, claimed, remedy)
     return state
+
+
+def _check_manifest(path: Path, claimed: dict[str, Any], remedy: str) -> None:
+    """The manifest beside ``path`` names what the file does and matches its bytes (no
+    manifest: a file kept before they existed, checked on its own record alone)."""
+    manifest = manifest_path(path)
+    if not manifest.exists():
+        return
+    try:
+        record = json.loads(manifest.read_text())
+        named = {k: record[k] for k in IDENTITY}
+        digest = record["sha256"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise PolicyFileError(f"kept policy manifest {manifest} is damaged; {remedy}") from None
+    if named != claimed:
+        raise PolicyFileError(
+            f"kept policy {path} is {_who(claimed, IDENTITY)} but its manifest {manifest.name} "
+            f"names {_who(named, IDENTITY)} (a file copied over another); {remedy}"
+        )
+    if file_digest(path) != digest:
+        raise PolicyFileError(f"kept policy {path} is damaged (checksum mismatch); {remedy}")
 
 
 def _who(identity: dict[str, Any], keys) -> str:

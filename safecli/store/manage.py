@@ -52,6 +52,7 @@ def refuse_live(df: pd.DataFrame, verb: str) -> None:
 def remove_runs(engine, df: pd.DataFrame, results_dir: Path) -> list[Path]:
     """Delete the runs of ``df`` with their rows and files; return the files removed."""
     from safecli.runner.policies import CHECKPOINTS, policy_path
+    from safecli.runner.policies import remove as remove_kept
 
     ids = [int(i) for i in df["run_id"]]
     with Session(engine) as s, s.begin():
@@ -61,10 +62,7 @@ def remove_runs(engine, df: pd.DataFrame, results_dir: Path) -> list[Path]:
     removed = []
     for run_id in ids:
         for checkpoint in CHECKPOINTS:  # the last iterate's file and the best checkpoint's
-            path = policy_path(results_dir, run_id, checkpoint)
-            if path.exists():
-                path.unlink()
-                removed.append(path)
+            removed += remove_kept(policy_path(results_dir, run_id, checkpoint))  # + manifest
     removed += _remove_checkpoints(engine, df, results_dir)
     return removed
 
