@@ -18,7 +18,7 @@ from urllib.parse import quote
 
 import pandas as pd
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
@@ -217,6 +217,8 @@ def test_masking_replaces_exactly_the_secret_components(password, key_pass, key)
         f"?sslmode=require&{key}=***&application_name=p"
     )
     assert mask_url(url) == want
+    # A secret that is itself a word of the message is masked there too (by design).
+    assume({password, key_pass}.isdisjoint({"cannot", "reach", "timeout"}))
     assert scrub(f"cannot reach {url}: timeout", url) == f"cannot reach {want}: timeout"
 
 

@@ -118,20 +118,9 @@ def stored_evaluation(engine, key: dict) -> dict | None:
     network, evaluation stream, episodes), as `reevaluate` returns it with ``repeat``
     True; None if there is none. Evaluating again would draw the same episodes with the
     same policy, so a repeated call reuses the row instead of storing a duplicate."""
-    from sqlalchemy import select
-    from sqlalchemy.orm import Session
-
-    from safecli.store.schema import Evaluation
-
-    where = [
-        getattr(Evaluation, k).is_(None) if v is None else getattr(Evaluation, k) == v
-        for k, v in key.items()
-    ]
-    with Session(engine) as s:
-        ev = s.execute(select(Evaluation).where(*where).order_by(Evaluation.id)).scalars().first()
-        if ev is None:
-            return None
-        row = {c.name: getattr(ev, c.name) for c in Evaluation.__table__.columns}
+    row = store.find_evaluation(engine, key)
+    if row is None:
+        return None
     row["evaluation_id"] = row.pop("id")
     row["created_at"] = row["created_at"].isoformat()
     row["repeat"] = True

@@ -315,6 +315,19 @@ def add_evaluation(engine: Engine, row: dict[str, Any]) -> int:
 
 
 @retrying
+def find_evaluation(engine: Engine, key: dict[str, Any]) -> dict[str, Any] | None:
+    """The first stored evaluation whose columns equal ``key`` (None matches NULL), as a
+    dict of its columns; None if there is none."""
+    where = [
+        getattr(Evaluation, k).is_(None) if v is None else getattr(Evaluation, k) == v
+        for k, v in key.items()
+    ]
+    with Session(engine) as s:
+        ev = s.execute(select(Evaluation).where(*where).order_by(Evaluation.id)).scalars().first()
+        return None if ev is None else {c.name: getattr(ev, c.name) for c in ev.__table__.columns}
+
+
+@retrying
 def stage_rows(engine: Engine, run_ids: list[int], stage: int) -> list[list[dict[str, Any]]]:
     """Each run's metric rows of one training stage (metric fields, step, phase), in the
     order they were written: what Two-DQN's shared stage 1 hands to every θ-run."""
