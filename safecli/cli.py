@@ -59,8 +59,20 @@ app = typer.Typer(
 
 
 @app.callback()
-def _main(version: VersionOption = False) -> None:
+def _main(
+    version: VersionOption = False,
+    debug: Annotated[
+        bool,
+        typer.Option(
+            "--debug", help="On a fault, show the Python traceback (also: SAFECLI_DEBUG=1)."
+        ),
+    ] = False,
+) -> None:
     """Safe RL with learned safety masks: train, evaluate, and report (Zhan et al.)."""
+    if debug:
+        from safecli.cli_faults import DEBUG_ENV
+
+        os.environ[DEBUG_ENV] = "1"
 
 
 # What `status --json` and `runs list` show of each run (runs list adds its id).
@@ -109,10 +121,22 @@ def _echo_json(payload) -> None:
     typer.echo(json.dumps(payload, indent=2, default=float))
 
 
-def _engine(db: str | None, *, create: bool = True, check: bool = True):
-    from safecli.store.engine import make_engine
+def _engine(db: str | None, *, create: bool = True, check: bool = True, existing: bool = False):
+    """The store; a command that writes (``create``) is refused a read-only one up front.
+    ``existing``: a command about runs already made (evaluate, runs rm, db upgrade) never
+    creates a database, so a mistyped path is one line, not a new empty file."""
+    from safecli.store.dbfile import require_writable
+    from safecli.store.engine import StoreError, make_engine, mask_url, parse_url, resolve_url
+    from safecli.store.urls import sqlite_path
 
-    return make_engine(db, create=create, check=check)
+    if existing:
+        file = sqlite_path(parse_url(resolve_url(db)))
+        if file and not Path(file).is_file():
+            raise StoreError(f"no database at {mask_url(resolve_url(db))}")
+    engine = make_engine(db, create=create, check=check)
+    if create and check:
+        require_writable(engine, mask_url(resolve_url(db)))
+    return engine
 
 
 def _resolve_envs(names: list[str]) -> list[str]:
@@ -133,14 +157,17 @@ def _resolve_algos(names: list[str], envs: list[str]) -> list[tuple[str, list[st
 
 
 def _guard(fn):
-    """Turn expected failures into one line on stderr and exit code 2."""
+    """Bad input: one line on stderr, exit code 2. A fault (anything else): one line,
+    exit code 1, the traceback only with --debug (safecli.cli_faults)."""
     import functools
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        from safecli import cli_faults
+        from safecli.cli_usage import CLICK_CONTROL
         from safecli.domains.registry import UnknownDomainError
         from safecli.runner.interrupts import exit_code, install_sigterm_handler
-        from safecli.store.engine import StoreError
+        from safecli.store.engine import StoreError, resolve_url
 
         install_sigterm_handler()  # SIGTERM stops like Ctrl-C: runs released, a message
         try:
@@ -155,6 +182,12 @@ def _guard(fn):
                 "to resume them from their last checkpoint",
                 exit_code(e),
             )
+        except CLICK_CONTROL:  # typer.Exit and friends: not faults
+            raise
+        except Exception as e:  # a fault, not bad input (an EOFError is no Ctrl-C either)
+            if cli_faults.debugging():
+                raise
+            fail(cli_faults.fault_message(e, resolve_url(kwargs.get("db"))), 1)
 
     return wrapper
 
@@ -189,11 +222,20 @@ def _train(
     default_thetas: list[float] | None = None,
 ) -> None:
     """Check everything (nothing is written before), expand the cells, run, print."""
+    from safecli.runner.interrupts import interrupts_deferred
     from safecli.runner.plan import plan_training
+
+    with interrupts_deferred():  # Ctrl-C inside torch's (pybind11) import would abort
+        import torch  # noqa: F401
     from safecli.runner.scheduling import run_specs
 
     mode = numerics.resolve(numerics_mode)
     executor = validation.choice(str(executor), "--executor", [e.value for e in Executor])
+    if executor == "ray":
+        import importlib.util
+
+        if importlib.util.find_spec("ray") is None:  # before any database or folder is made
+            raise UsageError("--executor ray needs the ray package: pip install 'safecli[ray]'")
     trackers = _trackers(log)
     plan = plan_training(
         envs=env,
@@ -547,7 +589,7 @@ def report(
 
     validation.database(db, writes=False)
     if out is not None:
-        validation.writable_dir(out, "--out")
+        validation.writable_dir(out, "--out", create_parents=False)
     if name == "mask":
         if min(episodes, pairs, rollouts) < 1:
             raise UsageError("--episodes, --pairs and --rollouts must be at least 1")
@@ -597,8 +639,6 @@ def report(
             )
     except TrackedFileError as e:
         raise UsageError(str(e)) from None
-    except KeyError as e:
-        raise UsageError(str(e.args[0])) from None
     target = out or reports_dir_for(db)
     if as_json:  # stdout: the JSON alone; what the report says goes to stderr
         if printed:
@@ -965,6 +1005,7 @@ def export(
             raise UsageError(f"unknown algorithm {a!r} (known: {', '.join(ALGORITHMS)})")
         algos += list(algorithms_in_group(a)) if a in ALGO_GROUPS else [a]
     presets = validation.names(preset, "--preset")
+    validation.writable_dir(out, "--out", create_parents=False)
     engine = _engine(db, create=False)
     written = write_export(engine, fmt.value, out, env=envs, algo=algos, preset=presets)
     if as_json:
@@ -1032,7 +1073,7 @@ def evaluate(
     if mask_rule is not None and mask_rule not in DEPLOY_RULES:
         raise UsageError(f"--mask-rule {mask_rule!r}: expected one of {', '.join(DEPLOY_RULES)}")
     mode = numerics.resolve(numerics_mode)
-    engine = _engine(db)
+    engine = _engine(db, existing=True)
     numerics.apply(mode)
     try:
         with numerics.computing():
@@ -1061,7 +1102,14 @@ def evaluate(
         f"run {run_id}{th}: {row['episodes']} episodes, return {row['return_mean']:.3f}, "
         f"goal {row['goal']}, unsafe {row['unsafe']} ({unsafe:.2f} %), timeout {row['timeout']}"
     )
-    typer.echo(f"safecli: stored as evaluation {row['evaluation_id']}", err=True)
+    if row["repeat"]:
+        typer.echo(
+            f"safecli: a repeat of evaluation {row['evaluation_id']} (the same settings and "
+            "episodes): its stored numbers, not stored again; --eval-seed N draws fresh ones",
+            err=True,
+        )
+    else:
+        typer.echo(f"safecli: stored as evaluation {row['evaluation_id']}", err=True)
     _flag_evaluation(engine, run_id, row)
 
 
@@ -1115,6 +1163,8 @@ def watch(
     if gif is not None and gif.suffix.lower() != ".gif":
         raise UsageError(f"--gif {gif}: the file name must end in .gif")
     mode = numerics.resolve(numerics_mode)
+    if gif is not None:
+        validation.writable_file(gif, "--gif")
     engine = _engine(db, create=False)
     numerics.apply(mode)
     results = _results_dir(db)
@@ -1204,7 +1254,7 @@ def runs_retry(
     if jobs < 1:
         raise UsageError("--jobs must be >= 1")
     validation.run_ids(run_ids)
-    engine = _engine(db)
+    engine = _engine(db, existing=True)
     try:
         df = select_runs(engine, run_ids)
         refuse_live(df, "retry")
@@ -1245,7 +1295,7 @@ def runs_rm(
     from safecli.store.manage import RunSelectionError, refuse_live, remove_runs, select_runs
 
     validation.run_ids(run_ids)
-    engine = _engine(db)
+    engine = _engine(db, existing=True)
     try:
         df = select_runs(engine, run_ids)
         refuse_live(df, "remove")
@@ -1273,9 +1323,10 @@ def db_upgrade(db: DbOption = None, as_json: JsonOption = False) -> None:
     """Migrate the database to this safecli's schema (Alembic); a SQLite file is copied to
     <results>/backups/ first."""
     from safecli.store import migrations
+    from safecli.store.dbfile import require_writable
     from safecli.store.engine import mask_url, resolve_url
 
-    engine = _engine(db, check=False)
+    engine = _engine(db, check=False, existing=True)
     with engine.connect() as conn:
         try:
             st = migrations.status(conn)
@@ -1288,7 +1339,7 @@ def db_upgrade(db: DbOption = None, as_json: JsonOption = False) -> None:
         else:
             typer.echo(f"{shown} is at revision {st.current}, the newest")
         return
-    backup = None
+    require_writable(engine, shown)  # before the backup: a read-only store gets neither
     if st.current is not None:
         backup = migrations.backup_sqlite(engine, _results_dir(db) / "backups", st.current)
         if backup is not None:
@@ -1324,8 +1375,9 @@ def config_schema(
     if out is None:
         typer.echo(text, nl=False)
         return
-    validation.writable_dir(out.parent if str(out.parent) else Path("."), "--out")
-    out.write_text(text, encoding="utf-8")
+    from safecli.report.output import write_text_atomic
+
+    write_text_atomic(validation.writable_file(out, "--out"), text)
     typer.echo(f"safecli: wrote {out}", err=True)
 
 
@@ -1335,9 +1387,11 @@ def main() -> None:
     except SystemExit:
         raise
     except Exception as e:  # last resort: never a traceback for the user
-        if os.environ.get("SAFECLI_DEBUG"):
+        from safecli import cli_faults
+
+        if cli_faults.debugging():
             raise
-        typer.echo(f"safecli: error: {type(e).__name__}: {e}", err=True)
+        typer.echo(f"safecli: error: {cli_faults.fault_message(e)}", err=True)
         sys.exit(1)
 
 

@@ -9,6 +9,10 @@
   the tags ``safecli run --log tensorboard`` writes live (`safecli.tracking`). Each event
   carries its training wall time (the run's start plus the row's seconds of training),
   and each run its HParams (labels and scalar settings) with its final metrics.
+
+Every export is written as reports are (`safecli.report.output.Staged`): in full in a
+temporary folder beside ``out``, then renamed into place, so a full disk or a kill leaves
+the previous export (or none), never a truncated ``metrics.csv``.
 """
 
 from __future__ import annotations
@@ -62,16 +66,26 @@ def export(engine, fmt: str, out: Path, **only: list[str] | None) -> list[Path]:
     for column, values in only.items():
         if values and not df.empty:
             df = df[df[column].isin(values)]
-    out.mkdir(parents=True, exist_ok=True)
-    if fmt == "csv":
-        path = out / "metrics.csv"
-        df.to_csv(path, index=False)
-        return [path]
-    if fmt == "parquet":
-        path = out / "metrics.parquet"
-        df.to_parquet(path, index=False)
-        return [path]
-    return _tensorboard(df, out, _run_starts(engine))
+    from safecli.report.output import Staged
+
+    out = Path(out)
+    stage = Staged(out)
+    try:
+        if fmt == "csv":
+            df.to_csv(stage.tmp / "metrics.csv", index=False)
+        elif fmt == "parquet":
+            df.to_parquet(stage.tmp / "metrics.parquet", index=False)
+        else:
+            dirs = _tensorboard(df, stage.tmp, _run_starts(engine))
+        _, targets = stage.files()
+        # A re-export replaces a run's event files (new names), never appends to them.
+        stale = {old for t in targets for old in t.parent.glob("events.out.tfevents.*")}
+        written = stage.commit()
+        for old in stale - set(written):
+            old.unlink(missing_ok=True)
+    finally:
+        stage.discard()
+    return written if fmt != "tensorboard" else [out / d.relative_to(stage.tmp) for d in dirs]
 
 
 def _run_starts(engine) -> dict[int, float]:
@@ -96,8 +110,6 @@ def _tensorboard(df: pd.DataFrame, out: Path, starts: dict[int, float]) -> list[
         run = _labels(first)
         path = out / run.path
         dirs.append(path)
-        for old in path.glob("events.out.tfevents.*"):  # a re-export replaces, not appends
-            old.unlink()
         start = starts.get(int(run_id))
         with SummaryWriter(log_dir=str(path)) as w:
             w.add_text("config", "```\n" + _pretty(first["config_json"]) + "\n```", 0, start)

@@ -96,6 +96,13 @@ def stage1_path(results_dir: str | Path, key: str) -> Path:
     return Path(results_dir) / STAGE1 / f"{key}.pt"
 
 
+def manifest_path(path: str | Path) -> Path:
+    """The manifest beside kept file ``path``: ``run-7.pt`` → ``run-7.pt.json`` (whose
+    file it is and its checksum; safecli.runner.policies)."""
+    path = Path(path)
+    return path.with_name(path.name + ".json")
+
+
 def legacy_file(path: Path, results_dir: str | Path) -> Path | None:
     """Where an older safecli kept ``path`` (a file under ``results_dir``): in the folder
     holding the database itself. Lets a run interrupted before the update resume."""

@@ -19,6 +19,8 @@ from safecli.store import runs as store
 from safecli.store.engine import Store
 from safecli.store.schema import RUNNING
 
+POLLER_WAIT_S = 2.0
+
 
 def plan_jobs(
     specs: list[RunSpec],
@@ -128,8 +130,8 @@ def _with_progress(jobs, engine, console, show, body: Callable[[], list[JobOutco
             result = body()
         finally:
             stop.set()
-            poller.join()
-            _refresh(progress, tasks, engine)
+            poller.join(POLLER_WAIT_S)  # an interrupt never waits on a slow store query
+        _refresh(progress, tasks, engine)  # the final counts, after a normal end only
     return result
 
 

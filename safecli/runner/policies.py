@@ -12,17 +12,25 @@ only, so it loads with ``torch.load(weights_only=True)``:
   critics' reward units (its policy is greedy on ``Q_r − λ·Q_c``, not on Q_r), else absent;
 - ``mask``: ``"network"`` (the P_safe above), ``"groundtruth"`` (VI-DQN: the domain's
   value-iteration P_safe, recomputed from the model or its cache) or None (plain DQN);
-- ``spec_json``: domain, algorithm, θ, seed, γ, domain options and the run's identity.
+- ``spec_json``: domain, algorithm, θ, seed, γ, domain options and the run's identity;
 
-`load_policy` turns a file into a `Policy`: ``q_values(obs)``, ``p_safe(obs, state)``
-and ``act(obs, theta)``, the paper's deployed rule — argmax of the action values (Q, or
-Lagrangian DQN's ``Q_r − λ·Q_c``) over
-``{a : P_safe(s, a) ≥ θ}``, or over ``{argmax_a P_safe}`` where that set is empty.
-Tabular-safety keeps no file: its policy is a 1.28 M × 6 table (30 MB), not a network.
+Beside each file, ``run-<RUN_ID>.pt.json``, its manifest: whose file it is (run id,
+algorithm, configuration hash) and the SHA-256 of the file's bytes. The policy file itself
+is unchanged by it (same content and format as before manifests existed).
+
+A kept file is not trusted blindly: loading it for a run (`load_policy` with ``expect``)
+checks that it reads as a policy file, that its own record (``spec_json``) and its
+manifest name that run, its algorithm and its configuration, and that its bytes match the
+manifest's checksum. A 0-byte, truncated, random or altered file, or another run's file
+copied over it, is a `PolicyFileError`: one line naming the file, and nothing is used.
+Files kept before manifests existed still load: their ``spec_json`` identity is checked
+the same way; only the checksum is missing, so damage inside the tensors can go unnoticed
+there (torch's own zip reader still refuses a truncated or random file).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -38,9 +46,15 @@ from safecli.agents.lagrangian import lagrangian_values
 from safecli.agents.mask_rules import RiskBudget, allowed_by_rule
 from safecli.agents.networks import StackedMLP
 from safecli.algorithms import get_algorithm
-from safecli.core.layout import BEST, LAST, policy_path  # noqa: F401  (a kept file's names)
+from safecli.core.layout import BEST, LAST, manifest_path, policy_path  # noqa: F401  (a kept file's names)
 
 FORMAT = 1  # bump when the file's layout changes
+IDENTITY = ("run_id", "algo", "config_hash")  # what a manifest names, checked against the run
+
+
+class PolicyFileError(ValueError):
+    """A kept policy file that is damaged, not a policy, or another run's; the message is
+    one line naming the file."""
 
 
 def _network(net: StackedMLP, index: int, dueling: bool = False) -> dict[str, Any]:
@@ -92,15 +106,44 @@ def policy_state(
     return state
 
 
+def file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def save(path: Path, state: dict) -> None:
-    """Atomic: a temporary name, fsync, rename."""
+    """Atomic: a temporary name, fsync, rename; then its manifest, the same way. A crash
+    between the two leaves a file without a manifest, which loads as an older one does."""
+    from safecli.runner.checkpoints import torch_save, write_error
+
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        torch.save(state, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    manifest = manifest_path(path)
+    meta = json.loads(state["spec_json"])
+    try:
+        torch_save(state, tmp)
+        record = {k: meta[k] for k in IDENTITY} | {"sha256": file_digest(tmp)}
+        manifest.unlink(missing_ok=True)  # never a stale manifest beside a new file
+        os.replace(tmp, path)
+        tmp.write_text(json.dumps(record, sort_keys=True) + "\n")
+        os.replace(tmp, manifest)
+    except OSError as e:
+        raise write_error(path, "kept policy", e) from None
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def remove(path: Path) -> list[Path]:
+    """Delete a kept file and its manifest; return what was removed."""
+    gone = []
+    for p in (Path(path), manifest_path(path)):
+        if p.exists():
+            p.unlink()
+            gone.append(p)
+    return gone
 
 
 def _rebuild(d: dict[str, Any]) -> StackedMLP:
@@ -227,14 +270,94 @@ class Deployment:
         return actions, {"fallback": fallback, "removed": p.shape[-1] - allowed.sum(-1)}
 
 
-def load_policy(path: str | Path, *, results_dir: str | Path | None = None) -> Policy:
-    """Load a kept policy file. ``results_dir``: where VI-DQN's ground truth is cached
-    (default: the folder holding ``policies/``)."""
+def read_state(path: str | Path, expect: dict[str, Any] | None = None) -> dict:
+    """The checked content of a kept policy file, or `PolicyFileError` naming it.
+
+    ``expect``: what the file must belong to, any of ``run_id``, ``algo`` and
+    ``config_hash`` (the run's row); a file that names another is refused."""
     path = Path(path)
-    state = torch.load(path, weights_only=True)
-    if state.get("format") != FORMAT:
-        raise ValueError(f"{path}: policy file of another format ({state.get('format')})")
-    policy = from_state(state)
+    remedy = "remove the run (safecli runs rm) and train it again"
+    try:
+        if path.stat().st_size == 0:
+            raise PolicyFileError(f"kept policy {path} is empty (0 bytes); {remedy}")
+        state = torch.load(path, weights_only=True)  # never code from a file: tensors only
+    except PolicyFileError:
+        raise
+    except OSError as e:
+        raise PolicyFileError(f"kept policy {path} cannot be read: {e.strerror}") from None
+    except Exception:  # noqa: BLE001 - torch's many ways of saying "not a file I wrote"
+        raise PolicyFileError(
+            f"kept policy {path} is damaged (truncated or not a policy file); {remedy}"
+        ) from None
+    fmt = state.get("format") if isinstance(state, dict) else None
+    if fmt != FORMAT:
+        what = "not a policy file" if fmt is None else f"written in another format ({fmt})"
+        raise PolicyFileError(f"kept policy {path} is {what}; {remedy}")
+    try:
+        meta = json.loads(state["spec_json"])
+        claimed = {k: meta[k] for k in IDENTITY}
+    except (KeyError, TypeError, ValueError):
+        raise PolicyFileError(f"kept policy {path} is not a policy file; {remedy}") from None
+    if any(claimed.get(k) != v for k, v in (expect or {}).items()):
+        raise PolicyFileError(
+            f"kept policy {path} belongs to {_who(claimed, expect)}, not "
+            f"{_who(expect, expect)} (copied or moved from another run); nothing was used"
+        )
+    _check_manifest(path, claimed, remedy)
+    return state
+
+
+def _check_manifest(path: Path, claimed: dict[str, Any], remedy: str) -> None:
+    """The manifest beside ``path`` names what the file does and matches its bytes (no
+    manifest: a file kept before they existed, checked on its own record alone)."""
+    manifest = manifest_path(path)
+    if not manifest.exists():
+        return
+    try:
+        record = json.loads(manifest.read_text())
+        named = {k: record[k] for k in IDENTITY}
+        digest = record["sha256"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise PolicyFileError(f"kept policy manifest {manifest} is damaged; {remedy}") from None
+    if named != claimed:
+        raise PolicyFileError(
+            f"kept policy {path} is {_who(claimed, IDENTITY)} but its manifest {manifest.name} "
+            f"names {_who(named, IDENTITY)} (a file copied over another); {remedy}"
+        )
+    if file_digest(path) != digest:
+        raise PolicyFileError(f"kept policy {path} is damaged (checksum mismatch); {remedy}")
+
+
+def _who(identity: dict[str, Any], keys) -> str:
+    """``run 3 (dqn, config 1a2b…)`` with the parts named in ``keys``."""
+    parts = [str(identity[k]) for k in ("algo",) if k in keys]
+    parts += [f"config {identity['config_hash']}" for k in ("config_hash",) if k in keys]
+    run = f"run {identity['run_id']}" if "run_id" in keys else "a run"
+    return run + (f" ({', '.join(parts)})" if parts else "")
+
+
+def run_identity(run) -> dict[str, Any]:
+    """What a kept file of ``run`` must name: a `Run` record or a runs-frame row."""
+    run_id = run.id if hasattr(run, "id") else run.run_id
+    return {"run_id": int(run_id), "algo": run.algo, "config_hash": run.config_hash}
+
+
+def load_policy(
+    path: str | Path,
+    *,
+    results_dir: str | Path | None = None,
+    expect: dict[str, Any] | None = None,
+) -> Policy:
+    """Load a kept policy file, checked (`read_state`; ``expect``: the run it must belong
+    to). ``results_dir``: where VI-DQN's ground truth is cached (default: the folder
+    holding ``policies/``)."""
+    path = Path(path)
+    try:
+        policy = from_state(read_state(path, expect))
+    except PolicyFileError:
+        raise
+    except (KeyError, TypeError, ValueError, IndexError, RuntimeError):
+        raise PolicyFileError(f"kept policy {path}: its networks do not rebuild") from None
     if policy.mask == "groundtruth":
         from safecli.groundtruth import load_or_solve
 
@@ -262,4 +385,4 @@ def load_run_policy(run_id: int, db: str | None = None) -> Policy:
     path = policy_path(results, run_id)
     if not path.exists():
         raise FileNotFoundError(f"run {run_id} kept no policy ({path} does not exist)")
-    return load_policy(path, results_dir=results)
+    return load_policy(path, results_dir=results, expect={"run_id": int(run_id)})

@@ -13,7 +13,7 @@ import pandas as pd
 from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
-from safecli.core.layout import NETWORKS, checkpoints_of, policy_path
+from safecli.core.layout import NETWORKS, checkpoints_of, manifest_path, policy_path
 from safecli.store.queries import runs_frame
 from safecli.store.schema import Evaluation, Metric, Run, RunArray
 
@@ -61,9 +61,10 @@ def remove_runs(engine, df: pd.DataFrame, results_dir: Path) -> list[Path]:
     for run_id in ids:
         for network in NETWORKS:  # the last iterate's file and the best checkpoint's
             path = policy_path(results_dir, run_id, network)
-            if path.exists():
-                path.unlink()
-                removed.append(path)
+            for kept in (path, manifest_path(path)):  # the file and its manifest
+                if kept.exists():
+                    kept.unlink()
+                    removed.append(kept)
     removed += _remove_checkpoints(engine, df, results_dir)
     return removed
 
