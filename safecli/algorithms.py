@@ -49,6 +49,10 @@ _STAGE1 = (
 )
 
 
+# MaskablePPO's knobs (the PPO rows; defaults and why in safecli/config.py).
+_PPO = ("ppo_n_steps", "ppo_batch_size", "ppo_n_epochs", "ppo_lr")
+
+
 @dataclass(frozen=True)
 class AlgorithmSpec:
     name: str  # CLI name, e.g. "two-dqn"
@@ -71,6 +75,8 @@ class AlgorithmSpec:
     # checks Theorem 1 on Sub Hunt, it is not a deep-RL competitor).
     in_table1: bool = True
     description: str = ""
+    # Modules of optional dependencies its trainer imports (sb3_contrib for the PPO rows).
+    requires: tuple[str, ...] = ()
 
     @property
     def trainer_cls(self) -> type:
@@ -78,8 +84,9 @@ class AlgorithmSpec:
         return getattr(importlib.import_module(module), name)
 
     def installed(self) -> bool:
-        """Its trainer's module exists in this install."""
-        return importlib.util.find_spec(self.trainer_path.partition(":")[0]) is not None
+        """Its trainer's module and the optional dependencies it needs exist in this install."""
+        modules = (self.trainer_path.partition(":")[0], *self.requires)
+        return all(importlib.util.find_spec(m) is not None for m in modules)
 
     def applies_to(self, env: str) -> bool:
         """Can it run on domain ``env`` here (its domain list, its model, its module)?"""
@@ -199,6 +206,48 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             shares_stage1=True,
             layers_from="two-dqn",
             description="DQN trained unmasked, Two-DQN's learned mask applied at test time only",
+        ),
+        # sb3-contrib's MaskablePPO through SafetyMaskWrapper (docs/BENCHMARK_METHODS.md);
+        # `pip install safecli[ppo]`.
+        AlgorithmSpec(
+            name="ppo",
+            trainer_path="safecli.agents.ppo:MaskablePPOTrainer",
+            label="PPO",
+            colour="tab:olive",
+            table_order=8,
+            plot_order=8,
+            masked=False,
+            knobs=_PPO,
+            requires=("sb3_contrib",),
+            description="PPO (sb3-contrib's MaskablePPO, every action allowed)",
+        ),
+        AlgorithmSpec(
+            name="ppo-vi-shield",
+            trainer_path="safecli.agents.ppo:MaskablePPOVIShield",
+            label="PPO + VI shield",
+            colour="tab:pink",
+            table_order=9,
+            plot_order=9,
+            masked=True,
+            knobs=_PPO,
+            needs_model=True,
+            requires=("sb3_contrib",),
+            description="MaskablePPO masked by the value-iteration P_safe ≥ θ",
+        ),
+        AlgorithmSpec(
+            name="ppo-learned-shield",
+            trainer_path="safecli.agents.ppo:MaskablePPOLearnedShield",
+            label="PPO + learned shield",
+            colour="darkslateblue",
+            table_order=10,
+            plot_order=10,
+            masked=True,
+            # Two-DQN's stage 1 (its mask rule aside: PPO masks by the absolute θ only).
+            knobs=(*(k for k in _STAGE1 if k != "mask_rule"), *_PPO),
+            shares_stage1=True,
+            layers_from="two-dqn",
+            requires=("sb3_contrib",),
+            description="Two-DQN's stage 1 learns P_safe, then MaskablePPO masked by it",
         ),
     ]
 }

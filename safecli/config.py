@@ -176,6 +176,15 @@ class AlgoSettings:
     # "budget" (a risk budget per episode), at `deploy_theta` (None: the run's θ).
     deploy_rule: str = ""
     deploy_theta: float | None = None
+    # sb3-contrib's MaskablePPO (ppo, ppo-vi-shield, ppo-learned-shield): SB3's defaults for
+    # the learning rate, minibatch and epochs; a rollout of 500 steps, not SB3's 2048, so
+    # that every domain's checkpoint_every is a whole number of rollouts (a checkpoint then
+    # falls between two updates and resumes exactly), with a minibatch of 50 that divides it
+    # (SB3 warns about, and trains, a truncated last minibatch otherwise).
+    ppo_n_steps: int = 500
+    ppo_batch_size: int = 50
+    ppo_n_epochs: int = 10
+    ppo_lr: float = 3e-4
 
     def validate(self, where: str) -> None:
         for name in (
@@ -214,6 +223,10 @@ class AlgoSettings:
             raise ConfigError(f"{where}.mask_after_goals must be >= 0")
         if self.penalty < 0 or self.lagrange_lr < 0 or not 0.0 <= self.budget <= 1.0:
             raise ConfigError(f"{where}: penalty, lagrange_lr >= 0 and budget in [0, 1]")
+        if min(self.ppo_n_steps, self.ppo_batch_size, self.ppo_n_epochs) < 1 or self.ppo_lr <= 0:
+            raise ConfigError(f"{where}: ppo_n_steps, ppo_batch_size, ppo_n_epochs, ppo_lr > 0")
+        if self.ppo_batch_size > self.ppo_n_steps:
+            raise ConfigError(f"{where}.ppo_batch_size must be <= ppo_n_steps")
 
 
 def check_theta(theta: float, where: str = "theta") -> float:

@@ -10,8 +10,11 @@ only, so it loads with ``torch.load(weights_only=True)``:
   Joint-DQN, the deploy shield), else None;
 - ``cost``: Lagrangian DQN's cost critic ``Q_c`` and its final multiplier λ in the
   critics' reward units (its policy is greedy on ``Q_r − λ·Q_c``, not on Q_r), else absent;
-- ``mask``: ``"network"`` (the P_safe above), ``"groundtruth"`` (VI-DQN: the domain's
-  value-iteration P_safe, recomputed from the model or its cache) or None (plain DQN);
+- ``actor``: the PPO methods' policy network (its linear layers' weights and biases and
+  the activation between them; ``q`` is then None), else absent;
+- ``mask``: ``"network"`` (the P_safe above), ``"groundtruth"`` (VI-DQN and PPO + VI
+  shield: the domain's value-iteration P_safe, recomputed from the model or its cache) or
+  None (plain DQN, PPO);
 - ``spec_json``: domain, algorithm, θ, seed, γ, domain options and the run's identity.
 
 `load_policy` turns a file into a `Policy`: ``q_values(obs)``, ``p_safe(obs, state)``
@@ -71,10 +74,13 @@ def policy_state(
 ) -> dict | None:
     """What `save` writes for seed ``seed_index`` of a trained seed-batched trainer
     (``steps``: the training step its networks are from, default the trainer's)."""
-    if not hasattr(trainer, "q"):
+    actor = getattr(trainer, "kept_actor", None)  # the PPO methods: an actor, no Q
+    if not hasattr(trainer, "q") and actor is None:
         return None  # tabular-safety: no network
     p = getattr(trainer, "p", None)
     mask = "network" if p is not None else ("groundtruth" if spec.algo == "vi-dqn" else None)
+    if actor is not None:
+        mask = trainer.kept_mask
     meta = {
         "run_id": int(run_id),
         "env": spec.env,
@@ -90,10 +96,14 @@ def policy_state(
     state = {
         "format": FORMAT,
         "spec_json": json.dumps(meta, sort_keys=True),
-        "q": _network(trainer.q.online, seed_index, trainer.q.dueling),
+        "q": None
+        if actor is not None
+        else _network(trainer.q.online, seed_index, trainer.q.dueling),
         "p_safe": None if p is None else _network(p.online, seed_index),
         "mask": mask,
     }
+    if actor is not None:
+        state["actor"] = actor(seed_index)
     c = getattr(trainer, "c", None)
     if c is not None:  # Lagrangian DQN: Q_r alone is not its policy
         lam_q = torch.tensor(float(trainer.lam_q()[seed_index]), dtype=torch.float64)
@@ -128,17 +138,35 @@ def _q(net: StackedMLP, obs: torch.Tensor) -> torch.Tensor:
     return duel.combine(out) if net.dueling else out
 
 
+_ACTIVATIONS = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}
+
+
+def _rebuild_actor(d: dict[str, Any]) -> torch.nn.Sequential:
+    """A PPO actor ``[1, B, obs] → [1, B, A]`` logits from its kept layers."""
+    layers: list[torch.nn.Module] = []
+    for k, (w, b) in enumerate(zip(d["weights"], d["biases"], strict=True)):
+        linear = torch.nn.Linear(w.shape[1], w.shape[0])
+        with torch.no_grad():
+            linear.weight.copy_(w)
+            linear.bias.copy_(b)
+        layers.append(linear)
+        if k < len(d["weights"]) - 1:
+            layers.append(_ACTIVATIONS[d["activation"]]())
+    return torch.nn.Sequential(*layers)
+
+
 @dataclass
 class Policy:
     """A kept policy. Observations are ``float[B, obs_dim]``; results are numpy arrays."""
 
     meta: dict[str, Any]
-    q_net: StackedMLP
+    q_net: StackedMLP | None  # None for the PPO methods (their ``actor``)
     p_net: StackedMLP | None
     mask: str | None
     groundtruth: Any = None  # VI-DQN: the solved model (``p_safe(state)``)
     cost_net: StackedMLP | None = None  # Lagrangian DQN: Q_c
     lam_q: float = 0.0  # Lagrangian DQN: its final λ in the critics' (scaled) reward units
+    actor: torch.nn.Module | None = None  # the PPO methods: action logits, deployed greedily
 
     @property
     def theta(self) -> float | None:
@@ -161,12 +189,17 @@ class Policy:
     @torch.no_grad()
     def q_values(self, obs) -> np.ndarray:
         """``float[B, A]``: the reward Q-values."""
+        if self.q_net is None:
+            raise ValueError(f"{self.meta['algo']} keeps a policy network, not Q-values")
         return _q(self.q_net, self._obs(obs))[0].numpy()
 
     @torch.no_grad()
     def action_values(self, obs) -> np.ndarray:
         """``float[B, A]``: what the deployed policy is greedy on — Q, or Lagrangian DQN's
-        ``Q_r − λ·Q_c`` (computed as its trainer does, so the actions are the same)."""
+        ``Q_r − λ·Q_c`` (computed as its trainer does, so the actions are the same), or a
+        PPO actor's logits (its deterministic masked action is their allowed argmax)."""
+        if self.actor is not None:
+            return self.actor(self._obs(obs))[0].numpy()
         if self.cost_net is None:
             return self.q_values(obs)
         x = self._obs(obs)
@@ -255,7 +288,10 @@ def from_state(state: dict, groundtruth: Any = None) -> Policy:
     """The `Policy` of a `policy_state` dict (VI-DQN: pass its solved model)."""
     p_net = None if state["p_safe"] is None else _rebuild(state["p_safe"])
     meta = json.loads(state["spec_json"])
-    policy = Policy(meta, _rebuild(state["q"]), p_net, state["mask"], groundtruth)
+    q_net = None if state["q"] is None else _rebuild(state["q"])
+    policy = Policy(meta, q_net, p_net, state["mask"], groundtruth)
+    if state.get("actor") is not None:  # the PPO methods
+        policy.actor = _rebuild_actor(state["actor"])
     if state.get("cost") is not None:  # Lagrangian DQN: greedy on Q_r − λ·Q_c
         policy.cost_net = _rebuild(state["cost"]["q"])
         policy.lam_q = float(state["cost"]["lambda_q"])
