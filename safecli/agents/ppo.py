@@ -85,10 +85,8 @@ class _Seed:
         seed = trainer.seeds[index]
         self.env = TrainingEnv(trainer.domain, t.options, seed, trainer.gamma, t.reward_scale)
         p_safe = trainer.p_safe_of(index)
-        if p_safe is None:
-            wrapped = AllActions(self.env)
-        else:
-            wrapped = MaskLog(SafetyMaskWrapper(self.env, p_safe, trainer.theta))
+        self.shield = None if p_safe is None else SafetyMaskWrapper(self.env, p_safe, trainer.theta)
+        wrapped = AllActions(self.env) if self.shield is None else MaskLog(self.shield)
         with (
             _rng_state_guard()
         ):  # SB3's seed= reseeds the process-wide generators: not the caller's
@@ -136,6 +134,8 @@ class _Seed:
         m._n_updates = int(sd["n_updates"])
         self.rng = sd["rng"]
         self.env.load_state(sd["env"])
+        if self.shield is not None and m._last_obs is not None:  # its mask reads the last obs
+            self.shield._obs = m._last_obs[0].copy()
 
 
 class _rng_state_guard:
@@ -273,6 +273,8 @@ class MaskablePPOVIShield(MaskablePPOTrainer):
 
     def p_safe_of(self, seed_index: int):
         solution = self.mask_source
+        if solution is None:
+            raise ValueError(f"{self.name} needs the domain's value-iteration model")
         return lambda obs, state: solution.p_safe(state)[0]
 
     def p_safe_rows(self, seed_index, obs, state):
