@@ -8,6 +8,7 @@ import io
 import json
 import sqlite3
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -181,18 +182,38 @@ def test_checkpoints_must_end_ppo_rollouts(ppo_config):
                      knobs=PPO_KNOBS)  # fmt: skip
 
 
-def test_the_deployed_policy_is_the_kept_policys(ppo_config, tmp_path):
-    trainer = _tiny(ppo_config, "ppo", None)
+@pytest.mark.parametrize("algo", ["ppo", "ppo-learned-shield"])
+def test_the_deployed_policy_is_the_kept_policys(algo, ppo_config, tmp_path):
+    theta = 0.9 if algo == "ppo-learned-shield" else None
+    trainer = _tiny(ppo_config, algo, theta)
     trainer.train(lambda ck: None)
     obs = np.random.default_rng(0).uniform(-1, 1, (500, 2)).astype(np.float32)
-    from types import SimpleNamespace
-
     spec = SimpleNamespace(
-        env="continuum", algo="ppo", theta=None, train=SimpleNamespace(options={}),
+        env="continuum", algo=algo, theta=theta, train=SimpleNamespace(options={}),
         config_hash="h",
     )  # fmt: skip
     for i in range(2):
         path = policies.policy_path(tmp_path, i)
         policies.save(path, policies.policy_state(trainer, i, spec, i, trainer.seeds[i]))
         kept = policies.load_policy(path)
+        assert kept.masked == (theta is not None)
         assert np.array_equal(kept.act(obs), trainer.deployed_policy(i, obs, {})[0])
+
+
+def test_the_learned_shield_starts_from_two_dqns_shared_stage_one(ppo_config, tmp_path):
+    exp = load_experiments(ppo_config)
+    db, results = f"sqlite:///{tmp_path / 's.db'}", str(tmp_path / "s")
+    for algo in ("two-dqn", "ppo-learned-shield"):
+        (spec,) = expand_runs(exp, ["continuum"], [algo], "tiny")
+        assert run_job(Job(spec, (0,), db, results)).error is None
+    with sqlite3.connect(tmp_path / "s.db") as c:
+        ids = dict(c.execute("select algo, id from runs").fetchall())
+        stage1 = {
+            algo: c.execute(
+                # wall_seconds too: rows copied from the shared file, not recomputed
+                "select step, phase, goal, unsafe, return_mean, wall_seconds from metrics "
+                "where run_id = ? and stage = 1 order by step, phase", (run_id,)
+            ).fetchall()
+            for algo, run_id in ids.items()
+        }  # fmt: skip
+    assert stage1["ppo-learned-shield"] == stage1["two-dqn"] and stage1["two-dqn"]
