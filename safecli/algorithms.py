@@ -77,6 +77,10 @@ class AlgorithmSpec:
     description: str = ""
     # Modules of optional dependencies its trainer imports (sb3_contrib for the PPO rows).
     requires: tuple[str, ...] = ()
+    # Left out of ``--algo all`` (run, sweep): named explicitly, as highway is for domains
+    # (the PPO rows: an optional library, one model per seed, rollouts that must divide the
+    # checkpoint interval).
+    opt_in: bool = False
 
     @property
     def trainer_cls(self) -> type:
@@ -219,6 +223,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             masked=False,
             knobs=_PPO,
             requires=("sb3_contrib",),
+            opt_in=True,
             description="PPO (sb3-contrib's MaskablePPO, every action allowed)",
         ),
         AlgorithmSpec(
@@ -232,6 +237,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             knobs=_PPO,
             needs_model=True,
             requires=("sb3_contrib",),
+            opt_in=True,
             description="MaskablePPO masked by the value-iteration P_safe ≥ θ",
         ),
         AlgorithmSpec(
@@ -247,6 +253,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             shares_stage1=True,
             layers_from="two-dqn",
             requires=("sb3_contrib",),
+            opt_in=True,
             description="Two-DQN's stage 1 learns P_safe, then MaskablePPO masked by it",
         ),
     ]

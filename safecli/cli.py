@@ -130,7 +130,7 @@ def _resolve_algos(names: list[str], envs: list[str]) -> list[tuple[str, list[st
         return ALGORITHMS[algo].applies_to(env)
 
     if not names or names == ["all"]:
-        chosen = list(ALGORITHMS)
+        chosen = [a for a, spec in ALGORITHMS.items() if not spec.opt_in]
         return [(a, [e for e in envs if possible(a, e)]) for a in chosen]
     out = []
     for a in names:

@@ -554,6 +554,20 @@ def default_config_path() -> Path:
     return Path(__file__).resolve().parents[1] / "experiments.toml"
 
 
+def check_rollouts(env: str, algo: str, train: TrainSettings, settings: AlgoSettings) -> None:
+    """The PPO algorithms checkpoint between two rollouts (exact resume): their budget and
+    checkpoint interval must be whole numbers of ``ppo_n_steps``."""
+    if "ppo_n_steps" not in algo_fields()[algo]:
+        return
+    n = settings.ppo_n_steps
+    for name in ("train_steps", "checkpoint_every"):
+        if getattr(train, name) % n:
+            raise ConfigError(
+                f"{env}/{algo}: {name} ({getattr(train, name)}) must be a multiple of "
+                f"ppo_n_steps ({n})"
+            )
+
+
 def expand_runs(
     exp: Experiments,
     envs: list[str],
@@ -567,6 +581,7 @@ def expand_runs(
         train = exp.train_settings(env, preset)
         for algo in algos:
             algo_settings = exp.algo_settings(env, algo, preset)
+            check_rollouts(env, algo, train, algo_settings)
             cell_thetas = list(thetas) if thetas else list(train.thetas)
             for t in cell_thetas if algo in masked_algorithms() else [None]:
                 specs.append(RunSpec(env, algo, t, train, algo_settings, preset))

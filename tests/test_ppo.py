@@ -217,3 +217,22 @@ def test_the_learned_shield_starts_from_two_dqns_shared_stage_one(ppo_config, tm
             for algo, run_id in ids.items()
         }  # fmt: skip
     assert stage1["ppo-learned-shield"] == stage1["two-dqn"] and stage1["two-dqn"]
+
+
+def test_a_checkpoint_interval_that_splits_a_rollout_is_bad_input(ppo_config, tmp_path):
+    ppo_config.write_text(TOML.replace("checkpoint_every = 128", "checkpoint_every = 100"))
+    db = tmp_path / "bad.db"
+    r = _run(ppo_config, "ppo", db)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "safecli: error: continuum/ppo: checkpoint_every (100) must be a multiple of "
+        "ppo_n_steps (64)"
+    ]
+    assert not db.exists()
+
+
+def test_all_algorithms_leaves_the_ppo_methods_out():
+    from safecli.cli import _resolve_algos
+
+    names = {a for a, _ in _resolve_algos(["all"], ["continuum"])}
+    assert "two-dqn" in names and not names & {"ppo", "ppo-vi-shield", "ppo-learned-shield"}
