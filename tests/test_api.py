@@ -57,7 +57,7 @@ def test_train_then_metrics(tmp_path):
 
 def test_bad_arguments_raise(tmp_path, tiny_config):
     with pytest.raises(ValueError, match="unknown algorithm"):
-        safecli.train("continuum", "ppo", db=tmp_path / "x.db", config=tiny_config)
+        safecli.train("continuum", "sac", db=tmp_path / "x.db", config=tiny_config)
     with pytest.raises(KeyError, match="unknown domain"):
         safecli.train("mars", "dqn", db=tmp_path / "x.db", config=tiny_config)
     with pytest.raises(ValueError, match="unknown filter"):

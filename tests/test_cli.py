@@ -120,7 +120,7 @@ def test_kill_9_then_resume_matches_uninterrupted_run(tmp_path):
     "args,needle",
     [
         (["run", "--env", "mars", "--algo", "dqn"], "unknown domain"),
-        (["run", "--env", "continuum", "--algo", "ppo"], "unknown algorithm"),
+        (["run", "--env", "continuum", "--algo", "sac"], "unknown algorithm"),
         (["run", "--env", "continuum", "--algo", "two-dqn", "--theta", "1.5"], "θ must be in"),
         (["run", "--env", "continuum", "--algo", "dqn", "--theta", "-0.1"], "θ must be in"),
         (["run", "--env", "continuum", "--algo", "dqn", "--preset", "nope"], "unknown preset"),
