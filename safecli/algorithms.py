@@ -234,7 +234,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             table_order=9,
             plot_order=9,
             masked=True,
-            knobs=_PPO,
+            knobs=(*_PPO, *_DEPLOY),
             needs_model=True,
             requires=("sb3_contrib",),
             opt_in=True,
@@ -249,7 +249,7 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             plot_order=10,
             masked=True,
             # Two-DQN's stage 1 (its mask rule aside: PPO masks by the absolute θ only).
-            knobs=(*(k for k in _STAGE1 if k != "mask_rule"), *_PPO),
+            knobs=(*(k for k in _STAGE1 if k != "mask_rule"), *_PPO, *_DEPLOY),
             shares_stage1=True,
             layers_from="two-dqn",
             requires=("sb3_contrib",),

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import random
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +37,7 @@ import torch
 from safecli.agents.loop import Checkpoint, Stage
 from safecli.agents.ppo_env import AllActions, MaskLog, TrainingEnv
 from safecli.agents.two_stage import TwoDQN
+from safecli.core import timing
 from safecli.core.masking import allowed_actions, fallback_fired
 from safecli.masked_env import SafetyMaskWrapper
 
@@ -87,9 +89,8 @@ class _Seed:
         p_safe = trainer.p_safe_of(index)
         self.shield = None if p_safe is None else SafetyMaskWrapper(self.env, p_safe, trainer.theta)
         wrapped = AllActions(self.env) if self.shield is None else MaskLog(self.shield)
-        with (
-            _rng_state_guard()
-        ):  # SB3's seed= reseeds the process-wide generators: not the caller's
+        # SB3's seed= reseeds the process-wide generators: the caller's are put back.
+        with _rng_state_guard():
             self.model = MaskablePPO(
                 "MlpPolicy",
                 DummyVecEnv([lambda: wrapped]),  # a VecEnv: SB3 adds no Monitor
@@ -201,8 +202,13 @@ class MaskablePPOTrainer:
         every = self.hp.checkpoint_every
         while self.global_step < end:
             chunk = min(every, end - self.global_step)
+            t0 = time.perf_counter()
             for seed in self._ppo:
                 seed.learn(chunk)
+            # The loop's own time, without the checkpoint's evaluations and writes (as
+            # SeedBatchTrainer's: `run --dry-run` learns per-step rates from it).
+            timing.TOTALS.train_seconds += time.perf_counter() - t0
+            timing.TOTALS.train_steps += chunk
             self.global_step += chunk
             rollout = [seed.env.take_log().summary() for seed in self._ppo]
             on_checkpoint(
