@@ -158,6 +158,20 @@ class Lagrangian:
     lagrange_lr: float = setting(0.05, ge=0.0)
 
 
+@dataclass(frozen=True)
+class PPO:
+    """sb3-contrib's MaskablePPO (ppo, ppo-vi-shield, ppo-learned-shield): SB3's defaults for
+    the learning rate, minibatch and epochs; a rollout of 500 steps, not SB3's 2048, so
+    every domain's checkpoint_every is a whole number of rollouts (a checkpoint then falls
+    between two updates and resumes exactly), with a minibatch of 50 that divides it (SB3
+    warns about, and trains, a truncated last minibatch otherwise)."""
+
+    ppo_n_steps: int = setting(500, ge=1, le=MAX_STEPS)
+    ppo_batch_size: int = setting(50, ge=1, le=MAX_STEPS)
+    ppo_n_epochs: int = setting(10, ge=1, le=1000)
+    ppo_lr: float = setting(3e-4, gt=0.0, le=1.0)
+
+
 # Every block, in the order AlgoSettings lists their fields (safecli.config).
 KNOB_BLOCKS: tuple[type, ...] = (
     PSafeLearner,
@@ -169,6 +183,7 @@ KNOB_BLOCKS: tuple[type, ...] = (
     TabularSafety,
     Penalty,
     Lagrangian,
+    PPO,
 )
 
 
@@ -194,7 +209,8 @@ class AlgorithmSpec:
     # checks Theorem 1 on Sub Hunt, it is not a deep-RL competitor).
     in_table1: bool = True
     # `--algo` groups (`ALGO_GROUPS`): "paper" (the paper's experiment), "benchmark" (the
-    # baselines added beside it), "check" (diagnostics such as the tabular Theorem-1 check).
+    # baselines added beside it), "check" (diagnostics such as the tabular Theorem-1 check),
+    # "ppo" (sb3-contrib's MaskablePPO methods, an optional dependency).
     group: str = "paper"
     # A curve of the θ sweep (the paper's Figure 7: `sweep-theta` trains these and the
     # figure plots them).
@@ -208,6 +224,8 @@ class AlgorithmSpec:
     # a policy file that `evaluate` and `watch` replay; False: a table, no policy file.
     learns_network: bool = True
     description: str = ""
+    # Modules of optional dependencies its trainer imports (sb3_contrib for the PPO rows).
+    requires: tuple[str, ...] = ()
 
     @property
     def knobs(self) -> tuple[str, ...]:
@@ -228,8 +246,9 @@ class AlgorithmSpec:
         return getattr(importlib.import_module(module), name)
 
     def installed(self) -> bool:
-        """Its trainer's module exists in this install."""
-        return importlib.util.find_spec(self.trainer_path.partition(":")[0]) is not None
+        """Its trainer's module and the optional dependencies it needs exist in this install."""
+        modules = (self.trainer_path.partition(":")[0], *self.requires)
+        return all(importlib.util.find_spec(m) is not None for m in modules)
 
     def applies_to(self, env: str, has_model: bool) -> bool:
         """Can it run on domain ``env`` here (its domain list, the domain's model — the
@@ -358,6 +377,51 @@ ALGORITHMS: dict[str, AlgorithmSpec] = {
             group="benchmark",
             description="DQN trained unmasked, Two-DQN's learned mask applied at test time only",
         ),
+        # sb3-contrib's MaskablePPO through SafetyMaskWrapper (docs/BENCHMARK_METHODS.md);
+        # `pip install safecli[ppo]`.
+        AlgorithmSpec(
+            name="ppo",
+            trainer_path="safecli.agents.ppo:MaskablePPOTrainer",
+            label="PPO",
+            colour="tab:olive",
+            table_order=8,
+            plot_order=8,
+            masked=False,
+            blocks=(PPO,),
+            requires=("sb3_contrib",),
+            group="ppo",
+            description="PPO (sb3-contrib's MaskablePPO, every action allowed)",
+        ),
+        AlgorithmSpec(
+            name="ppo-vi-shield",
+            trainer_path="safecli.agents.ppo:MaskablePPOVIShield",
+            label="PPO + VI shield",
+            colour="tab:pink",
+            table_order=9,
+            plot_order=9,
+            masked=True,
+            blocks=(PPO, DeployRule),
+            needs_model=True,
+            requires=("sb3_contrib",),
+            group="ppo",
+            description="MaskablePPO masked by the value-iteration P_safe ≥ θ",
+        ),
+        AlgorithmSpec(
+            name="ppo-learned-shield",
+            trainer_path="safecli.agents.ppo:MaskablePPOLearnedShield",
+            label="PPO + learned shield",
+            colour="darkslateblue",
+            table_order=10,
+            plot_order=10,
+            masked=True,
+            # Two-DQN's stage 1 (its mask rule aside: PPO masks by the absolute θ only).
+            blocks=(PSafeLearner, Stage1, PPO, DeployRule),
+            shares_stage1=True,
+            layers_from="two-dqn",
+            requires=("sb3_contrib",),
+            group="ppo",
+            description="Two-DQN's stage 1 learns P_safe, then MaskablePPO masked by it",
+        ),
     ]
 }
 
@@ -379,7 +443,8 @@ ALGO_GROUPS: dict[str, tuple[str, ...]] = {
     "all": ("paper",),
     "paper": ("paper",),
     "benchmark": ("paper", "benchmark"),
-    "every": ("paper", "benchmark", "check"),
+    "ppo": ("ppo",),  # sb3-contrib's MaskablePPO rows (`pip install safecli[ppo]`)
+    "every": ("paper", "benchmark", "check", "ppo"),
 }
 
 

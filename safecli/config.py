@@ -474,6 +474,20 @@ def default_config_path() -> Path:
     return Path(__file__).resolve().parents[1] / "experiments.toml"
 
 
+def check_rollouts(env: str, algo: str, train: TrainSettings, settings: AlgoSettings) -> None:
+    """The PPO algorithms checkpoint between two rollouts (exact resume): their budget and
+    checkpoint interval must be whole numbers of ``ppo_n_steps``."""
+    if "ppo_n_steps" not in algo_fields()[algo]:
+        return
+    n = settings.ppo_n_steps
+    for name in ("train_steps", "checkpoint_every"):
+        if getattr(train, name) % n:
+            raise ConfigError(
+                f"{env}/{algo}: {name} ({getattr(train, name)}) must be a multiple of "
+                f"ppo_n_steps ({n})"
+            )
+
+
 def expand_runs(
     exp: Experiments,
     envs: list[str],
