@@ -501,6 +501,7 @@ def expand_runs(
         train = exp.train_settings(env, preset)
         for algo in algos:
             algo_settings = exp.algo_settings(env, algo, preset)
+            check_rollouts(env, algo, train, algo_settings)  # bad input before any write
             # -0.0 and 0.0 are one θ: one cell, one hash
             cell_thetas = list(dict.fromkeys(map(normal_theta, thetas or train.thetas)))
             for t in cell_thetas if algo in masked_algorithms() else [None]:
