@@ -1,6 +1,6 @@
 """``torch.compile`` of the TD update on a CPU: does it pay, and does it keep the numbers?
 
-Issue 19 lists "``torch.compile`` of the update where it pays on CPU" among the levers.
+One speed lever measured: ``torch.compile`` of the update, where it pays on a CPU.
 This measures it three ways, at each seed count, one torch thread:
 
 1. ``update_us``: µs of one `QLearner.update` (TD gradient, per-seed clipping, Adam) on a

@@ -2,7 +2,7 @@
 
 Sub Hunt has an exact model: the VI optimum returns 84.43 with P(kill) = 1 from the
 evaluation starts (docs/DOMAINS.md; `safecli.report.reference`). This trains every method
-of issue 20's benchmark at a small budget (the `benchmark` preset's Sub Hunt settings with
+of the safe-RL benchmark at a small budget (the `benchmark` preset's Sub Hunt settings with
 ``--steps`` env steps per learner and stage, ``--seeds`` seeds trained together), scores each
 seed's deployed policy on ``--episodes`` test episodes, and prints one Markdown table: mean
 over seeds (min–max), the gap to the optimum, the unsafe rate at test and during learning.

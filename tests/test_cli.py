@@ -174,7 +174,10 @@ def test_status_on_missing_database_is_clear(tmp_path, cli):
 def test_db_upgrade_json_names_the_revisions(tmp_path, cli):
     import json
 
+    from safecli.store.engine import make_engine
+
     db = _db(tmp_path, "new.db")
+    make_engine(db).dispose()  # `db upgrade` never creates a database: make one first
     first = cli("db", "upgrade", "--db", db, "--json")
     assert first.returncode == 0, first.stderr
     made = json.loads(first.stdout)
