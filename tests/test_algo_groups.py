@@ -14,6 +14,11 @@ from safecli.cli import app
 from tests.conftest import TINY_TOML
 
 ENV = {"SAFECLI_DB": None, "COLUMNS": "200"}
+# The tiny budgets (600 steps, checkpoints every 200) in whole MaskablePPO rollouts.
+PPO_TABLES = "".join(
+    f"\n[algos.{a}]\nppo_n_steps = 100\nppo_batch_size = 50\n"
+    for a in ("ppo", "ppo-vi-shield", "ppo-learned-shield")
+)
 
 
 def invoke(*args: str):
@@ -22,7 +27,7 @@ def invoke(*args: str):
 
 def _planned(tmp_path: Path, env: str, algo: str) -> list[str]:
     config = tmp_path / "experiments.toml"
-    config.write_text(TINY_TOML)
+    config.write_text(TINY_TOML + PPO_TABLES)
     res = invoke(
         "run", "--env", env, "--algo", algo, "--preset", "tiny", "--config", str(config),
         "--db", f"sqlite:///{tmp_path / 'plan.db'}", "--dry-run", "--json",
