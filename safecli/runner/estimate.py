@@ -28,35 +28,47 @@ from safecli.runner.job import Job
 from safecli.store.queries import job_timings
 from safecli.store.runs import finished_seeds
 
-# The reference machine (2-core Intel Xeon @ 2.60 GHz, fast numerics, one thread per job),
-# measured with `safecli run --preset quick` and `--preset paper` jobs; see
-# benchmarks/reproduction_time.py. Seconds per env step of a 5-seed stack of 64×64 DQNs.
+# The reference machine: a 2-core Intel Xeon @ 2.60 GHz, fast numerics, one thread per
+# job, measured from the jobs of `safecli run --env all --algo all --preset quick` (commit
+# 58d16c0's training code): seconds per env step of a 5-seed stack at the preset's widths
+# (the quick jobs' 2-seed rates scaled by the stack model below, and by 1.13 for their
+# larger share of steps before learning starts).
 REFERENCE_STEP_SECONDS = {
-    "subhunt": 1.6e-3,
-    "continuum": 1.1e-3,
-    "navigation": 1.3e-3,
-    "urban": 1.9e-3,
-    "highway": 0.25,
+    "subhunt": {"dqn": 2.1e-3, "two-dqn": 2.6e-3, "joint-dqn": 5.4e-3, "vi-dqn": 2.6e-3},
+    "continuum": {"dqn": 1.5e-3, "two-dqn": 2.0e-3, "joint-dqn": 4.5e-3, "vi-dqn": 2.5e-3},
+    "navigation": {"dqn": 5.5e-3, "two-dqn": 4.2e-3, "joint-dqn": 7.0e-3},
+    "urban": {"dqn": 4.7e-3, "two-dqn": 3.9e-3, "joint-dqn": 5.4e-3, "vi-dqn": 5.2e-3},
+    "highway": {"dqn": 0.25},
 }
-FALLBACK_STEP_SECONDS = 2e-3  # a domain neither measured nor listed above
+FALLBACK_STEP_SECONDS = 5e-3  # a domain neither measured nor listed above
 REFERENCE_SEEDS = 5
-STACK_CONSTANT = 4.0  # c in (c + n) / (c + m): how much of a step all seeds share
-# A step of these costs about this many DQN steps (two learners, a model lookup, …).
-ALGO_STEP_FACTOR = {"joint-dqn": 1.7, "vi-dqn": 1.2, "lagrangian-dqn": 1.1}
-# Per batched evaluation: seconds per simulator step, and per episode step.
-REFERENCE_EVAL = {"loop_step": 2.5e-4, "episode_step": 2.0e-6}
-# Simulator steps of one evaluation (its longest episode) and a mean episode's steps.
-REFERENCE_EPISODE_STEPS = {
-    "subhunt": (60.0, 25.0),
-    "continuum": (120.0, 30.0),
-    "navigation": (100.0, 40.0),
-    "urban": (400.0, 120.0),
-    "highway": (40.0, 20.0),
+STACK_CONSTANT = 4.0  # c in (c + n) / (c + m): fits 1, 8 and 32 stacked seeds within 2 %
+# Algorithms not in the table above, as a multiple of the domain's DQN step (a second
+# critic, a model lookup, Two-DQN's stage 1); PPO trains one model per seed, so its
+# figure is rough.
+ALGO_STEP_FACTOR = {
+    "lagrangian-dqn": 1.3,
+    "deploy-shield": 1.2,
+    "ppo": 1.5,
+    "ppo-vi-shield": 1.8,
+    "ppo-learned-shield": 1.6,
 }
-REFERENCE_FIXED_SECONDS = 3.0  # per job: start-up, trainer, writes
-# Seconds of a value-iteration solve on the reference machine, added once per domain whose
-# VI-DQN jobs need a mask that is not cached yet.
-VI_SOLVE_SECONDS = {"subhunt": 10.0, "continuum": 5.0, "urban": 120.0}
+# Per batched evaluation, by domain: seconds per simulator step (a policy call over every
+# live episode) and per episode step; simulator steps of one evaluation and of a mean
+# episode (the same quick jobs, least squares over each domain's jobs).
+REFERENCE_EVAL = {
+    "subhunt": (4.2e-4, 5.2e-6, 15.0, 11.0),
+    "continuum": (4.2e-4, 1.1e-6, 92.0, 33.0),
+    "navigation": (1.3e-3, 6.6e-6, 22.0, 19.0),
+    "urban": (1.2e-3, 2.6e-6, 294.0, 78.0),
+    "highway": (5e-2, 1e-3, 40.0, 20.0),
+}
+FALLBACK_EVAL = (1e-3, 5e-6, 100.0, 40.0)
+REFERENCE_FIXED_SECONDS = 0.2  # per job: building the trainer, loading a model, writes
+COMMAND_SECONDS = 5.0  # per command: Python, torch and the package imported, the store opened
+# Seconds of a value-iteration solve on the reference machine (`safecli groundtruth ENV`,
+# less the command's start), added once per domain whose jobs need a model not cached yet.
+VI_SOLVE_SECONDS = {"subhunt": 6.0, "continuum": 1.0, "urban": 50.0}
 
 
 def needs_vi(algo: str) -> bool:
@@ -107,9 +119,10 @@ class Rates:
             if len(df):
                 per_job = df["train_seconds"] / df["train_steps"] / df["seeds"].map(_stack)
                 return float(per_job.median()) * _stack(n), f"{what} over {len(df)} job(s)"
-        reference = REFERENCE_STEP_SECONDS.get(env, FALLBACK_STEP_SECONDS)
-        factor = ALGO_STEP_FACTOR.get(algo, 1.0)
-        return reference * factor * _stack(n) / _stack(REFERENCE_SEEDS), "reference machine"
+        table = REFERENCE_STEP_SECONDS.get(env, {})
+        dqn = table.get("dqn", FALLBACK_STEP_SECONDS)
+        reference = table.get(algo, dqn * ALGO_STEP_FACTOR.get(algo, 1.0))
+        return reference * _stack(n) / _stack(REFERENCE_SEEDS), "reference machine"
 
     def fixed_seconds(self, env: str, algo: str) -> float:
         for match in ({"env": env, "algo": algo}, {"env": env}):
@@ -124,7 +137,7 @@ class Rates:
         reference's ratio scaled to what was measured."""
         df = self._of(env=env)
         df = df[df["eval_calls"] > 0] if len(df) else df
-        ref = (REFERENCE_EVAL["loop_step"], REFERENCE_EVAL["episode_step"])
+        ref = REFERENCE_EVAL.get(env, FALLBACK_EVAL)[:2]
         if not len(df):
             return ref
         x = df[["eval_loop_steps", "eval_episode_steps"]].to_numpy(float)
@@ -144,7 +157,7 @@ class Rates:
             loop = float((df["eval_loop_steps"] / df["eval_calls"]).median())
             mean = float((df["eval_episode_steps"] / df["eval_episodes"]).median())
             return loop, mean
-        return REFERENCE_EPISODE_STEPS.get(env, (100.0, 40.0))
+        return REFERENCE_EVAL.get(env, FALLBACK_EVAL)[2:]
 
 
 def _final_evaluations(spec) -> int:
@@ -228,8 +241,8 @@ def plan(jobs: list[Job], engine, workers: int = 1) -> dict:
                 "seconds": seconds,
             }
         )
-    # Solves run first, one after another, in the command's own process.
-    solve_total = sum(solves.values())
+    # Solves run first, one after another, in the command's own process, after its start.
+    solve_total = sum(solves.values()) + (COMMAND_SECONDS if rows else 0.0)
     total = solve_total + sum(r["seconds"] for r in rows)
     parallel = solve_total + _parallel_seconds([r["seconds"] for r in rows], workers)
     return {
