@@ -37,6 +37,7 @@ import torch
 from safecli.agents.loop import Checkpoint, Stage
 from safecli.agents.ppo_env import AllActions, MaskLog, TrainingEnv
 from safecli.agents.two_stage import TwoDQN
+from safecli.config import check_rollouts
 from safecli.core import timing
 from safecli.core.masking import allowed_actions, fallback_fired
 from safecli.masked_env import SafetyMaskWrapper
@@ -165,13 +166,7 @@ class MaskablePPOTrainer:
         self.n = len(self.seeds)
         self.gamma = train.gamma if train.gamma is not None else domain.gamma
         self.mask_source = mask_source
-        n_steps = algo.ppo_n_steps
-        for name in ("train_steps", "checkpoint_every"):
-            if getattr(train, name) % n_steps:
-                raise ValueError(
-                    f"{self.name}: {name} ({getattr(train, name)}) must be a multiple of "
-                    f"ppo_n_steps ({n_steps}), so that every checkpoint ends a PPO rollout"
-                )
+        check_rollouts(domain.name, self.name, train, algo)  # a checkpoint ends a rollout
         self.global_step = 0
         self._ppo = [_Seed(self, i) for i in range(self.n)]
 
