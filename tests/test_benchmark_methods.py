@@ -250,12 +250,19 @@ def test_knobs_enter_only_their_algorithms_hash(tmp_path):
     assert {a for a in algos if h0[a] != h2[a]} == {"two-dqn", "deploy-shield"}
 
 
-@pytest.mark.parametrize("body", ["penalty = -1.0", "budget = 1.5", "lagrange_lr = -0.1"])
-def test_bad_knobs_rejected(tmp_path, body):
+@pytest.mark.parametrize(
+    ("body", "said"),
+    [
+        ("penalty = -1.0", r"penalty must be >= 0, got -1.0"),
+        ("budget = 1.5", r"budget must be in \[0, 1\], got 1.5"),
+        ("lagrange_lr = -0.1", r"lagrange_lr must be >= 0, got -0.1"),
+    ],
+)
+def test_bad_knobs_rejected(tmp_path, body, said):
     from safecli.config import ConfigError
 
     (tmp_path / "e.toml").write_text(f"[algos.lagrangian-dqn]\n{body}\n[presets.p]\n")
-    with pytest.raises(ConfigError, match="penalty, lagrange_lr >= 0 and budget in"):
+    with pytest.raises(ConfigError, match=said):
         load_experiments(tmp_path / "e.toml")
 
 
