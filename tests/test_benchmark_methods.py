@@ -278,8 +278,9 @@ def test_quick_run_of_every_method_and_its_table(tmp_path, tiny_config):
     args = ("run", "--env", "continuum", "--preset", "tiny", "--algo", algos, "-q")
     r = run_cli(*args, "--config", str(tiny_config), "--db", f"sqlite:///{db_file}")
     assert r.returncode == 0, r.stderr
-    t = run_cli("report", "table1", "--format", "json", "--db", f"sqlite:///{db_file}",
-                "--out", str(tmp_path / "rep"))  # fmt: skip
+    # Table 1 shows the paper's algorithms unless asked: the benchmark group names the rest.
+    t = run_cli("report", "table1", "--format", "json", "--algo", "benchmark",
+                "--db", f"sqlite:///{db_file}", "--out", str(tmp_path / "rep"))  # fmt: skip
     assert t.returncode == 0, t.stderr
     rows = {row["algo"]: row for row in json.loads(t.stdout)}
     assert set(rows) == set(algos.split(","))
