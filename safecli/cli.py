@@ -536,7 +536,7 @@ def report(
         typer.Option("--env", help="mask: domain(s), comma-separated; paired: one domain."),
     ] = None,
     param: Annotated[
-        str | None, typer.Option("--param", help="paired: the swept knob (as `sweep --param`).")
+        str | None, typer.Option("--param", help="paired: the swept knob (as sweep --param).")
     ] = None,
     baseline: Annotated[
         str | None, typer.Option("--baseline", help="paired: the knob's reference value.")

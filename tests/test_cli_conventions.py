@@ -121,7 +121,8 @@ def test_dry_run_json_counts_the_value_iteration_solve(config, tmp_path):
     plan = _plan(config, tmp_path, "--algo", "dqn,vi-dqn")
     assert [s["env"] for s in plan["vi_solves"]] == ["continuum"]
     steps = sum(j["seconds"] for j in plan["jobs"])
-    assert plan["seconds_one_core"] == pytest.approx(steps + plan["vi_solves"][0]["seconds"])
+    fixed = plan["vi_solves"][0]["seconds"] + plan["start_seconds"]
+    assert plan["seconds_one_core"] == pytest.approx(steps + fixed)
     assert plan["runs_to_run"] == 4 and _tree(tmp_path) == before  # a dry run writes nothing
 
 

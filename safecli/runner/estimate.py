@@ -242,12 +242,14 @@ def plan(jobs: list[Job], engine, workers: int = 1) -> dict:
             }
         )
     # Solves run first, one after another, in the command's own process, after its start.
-    solve_total = sum(solves.values()) + (COMMAND_SECONDS if rows else 0.0)
+    start = COMMAND_SECONDS if rows else 0.0
+    solve_total = sum(solves.values()) + start
     total = solve_total + sum(r["seconds"] for r in rows)
     parallel = solve_total + _parallel_seconds([r["seconds"] for r in rows], workers)
     return {
         "jobs": rows,
         "vi_solves": [{"env": e, "seconds": t} for e, t in solves.items()],
+        "start_seconds": start,  # the command's own start: imports, the store opened
         "runs_to_run": sum(len(r["seeds_to_run"]) for r in rows),
         "seconds_one_core": total,
         "workers": workers,
