@@ -109,6 +109,6 @@ def test_json_lists_the_files_written(small_db, tmp_path, cli):
 
 
 def test_unknown_filter_value_is_one_line_exit_2(small_db, tmp_path, cli):
-    r = cli("export", "--out", str(tmp_path / "no"), "--db", small_db, "--algo", "ppo")
+    r = cli("export", "--out", str(tmp_path / "no"), "--db", small_db, "--algo", "sac")
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "no").exists()
