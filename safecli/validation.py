@@ -203,6 +203,11 @@ def database(db: str | None, *, writes: bool) -> str:
         if writes and not target.exists():
             from safecli.store.engine import DEFAULT_DB
 
+            folder = target.parent
+            while not folder.exists() and folder.parent != folder:
+                folder = folder.parent
+            if folder.exists() and not folder.is_dir():  # a file where a folder should be
+                writable_dir(target.parent, "--db: the database's folder")
             if url != DEFAULT_DB and not target.parent.is_dir():  # a typo, not a new study
                 raise BadInput(
                     f"--db {mask_url(url)}: the folder {target.parent} does not exist; create "
