@@ -108,5 +108,14 @@ def continuum_frame(path: np.ndarray, ax=None) -> np.ndarray | None:
     ax.set_xlim(0, WORLD)
     ax.set_ylim(0, WORLD)
     ax.set_aspect("equal")
+    if own:  # a frame of its own (watch, render): say what the discs are
+        from safecli.domains.rendering import add_legend
+
+        add_legend(
+            ax,
+            [(f"{'goal' if r > 0 else 'unsafe'} {r:+g}", colours[float(r)], "patch")
+             for r in DISC_REWARDS] + [("agent (path)", "black", "o")],
+            loc="lower right",
+        )  # fmt: skip
     ax.set_title("Continuum World")
     return figure_to_rgb(ax.figure) if own else None

@@ -169,12 +169,18 @@ class NavigationSim(BatchedSim):
         return np.column_stack([pos, np.cos(th), np.sin(th)]).astype(np.float32)
 
     def render_frame(self, trace: list[dict[str, np.ndarray]]) -> np.ndarray:
-        from safecli.domains.rendering import figure_to_rgb, new_axes
+        from safecli.domains.rendering import add_legend, figure_to_rgb, new_axes
 
         fig, ax = new_axes()
         xy = np.array([s["pos"][0] for s in trace]) if trace else np.zeros((0, 2))
         heading = float(trace[-1]["theta"][0]) if trace else None
         draw(ax, xy, heading=heading)
+        add_legend(
+            ax,
+            [("car (path, heading)", "tab:blue", "line"), ("barrier (unsafe)", "darkred", "line"),
+             ("finish line (goal)", "green", "line"), ("wall block", "dimgrey", "patch")],
+            loc="upper left",
+        )  # fmt: skip
         return figure_to_rgb(fig)
 
 

@@ -23,3 +23,24 @@ def new_axes(size: float = 4.0):
 
     fig = Figure(figsize=(size, size), dpi=100)
     return fig, fig.subplots()
+
+
+def add_legend(ax, entries: list[tuple[str, str, str]], **kwargs) -> None:
+    """A legend of what a frame's colours mean (`safecli watch`'s GIFs, `env.render()`):
+    ``entries`` are (label, colour, kind) with kind "patch" (an area), "line" or a
+    matplotlib marker such as "s" or "o"."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = []
+    for label, colour, kind in entries:
+        if kind == "patch":
+            handles.append(Patch(color=colour, label=label))
+        elif kind == "line":
+            handles.append(Line2D([], [], color=colour, lw=2, label=label))
+        else:
+            handles.append(Line2D([], [], color=colour, marker=kind, ls="", label=label))
+    ax.legend(
+        handles=handles, fontsize=6, loc=kwargs.pop("loc", "upper right"), framealpha=0.85,
+        **kwargs,
+    )  # fmt: skip

@@ -239,13 +239,20 @@ class SubHuntSim(BatchedSim):
         return {"state_index": int(state_index(self.take(np.array([row])).state, self.size)[0])}
 
     def render_frame(self, trace: list[dict[str, np.ndarray]]) -> np.ndarray:
-        from safecli.domains.rendering import figure_to_rgb, new_axes
+        from safecli.domains.rendering import add_legend, figure_to_rgb, new_axes
 
         fig, ax = new_axes()
         rows = [{k: v[0] for k, v in s.items()} for s in trace] or [
             {k: v[0] for k, v in self.state.items()}
         ]
         draw(ax, rows[-1], size=self.size, trace=rows[:-1], kill_radius=self.kill_radius)
+        add_legend(
+            ax,
+            [("own sub (attack range dashed)", "tab:blue", "s"),
+             ("enemy (hollow: aware, X: killed)", "tab:red", "o"),
+             ("enemy's goal edge (unsafe)", "salmon", "patch")],
+            loc="lower left",
+        )  # fmt: skip
         return figure_to_rgb(fig)
 
 

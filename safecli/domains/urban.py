@@ -285,7 +285,7 @@ class UrbanSim(BatchedSim):
 
     def render_frame(self, trace: list[dict[str, np.ndarray]]) -> np.ndarray:
         """RGB image of the last state of ``trace`` with the ego's path so far."""
-        from safecli.domains.rendering import figure_to_rgb, new_axes
+        from safecli.domains.rendering import add_legend, figure_to_rgb, new_axes
 
         fig, ax = new_axes(5.0)
         if trace:
@@ -295,6 +295,12 @@ class UrbanSim(BatchedSim):
             draw(ax, trace[-1])
         else:
             draw(ax, None)
+        add_legend(
+            ax,
+            [("ego car (path)", "tab:blue", "patch"), ("other car", "tab:red", "patch"),
+             ("pedestrian", "darkorange", "patch"), ("crosswalk", "#f4f4f4", "patch")],
+            loc="upper left",
+        )  # fmt: skip
         return figure_to_rgb(fig)
 
 
