@@ -170,7 +170,7 @@ def test_every_password_form_is_hidden_on_every_output_path(pg_server, role, tmp
 
 def test_a_raw_at_in_the_password_is_refused_without_showing_it(tmp_path):
     url = f"postgresql+psycopg://someone:{SPECIAL}@localhost:5432/db"
-    for argv in (["status", "--db", url], ["run", "--db", url]):
+    for argv in (["status", "--db", url], ["run", "--env", "continuum", "--db", url]):
         res = CliRunner().invoke(app, argv, env={"SAFECLI_DB": None})
         assert res.exit_code == 2
         (line,) = res.stderr.strip().splitlines()

@@ -188,7 +188,7 @@ def test_json_schema_states_each_declared_bound():
 )
 def test_training_commands_refuse_a_bad_setting_and_create_nothing(tmp_path, argv):
     config = _config(tmp_path)
-    db = tmp_path / "db" / "r.db"
+    db = tmp_path / "r.db"  # in an existing folder: only the bad setting is refused
     argv = [*argv, "--preset", "tiny", "--config", str(config), "--db", f"sqlite:///{db}", "-q"]
     res = CliRunner().invoke(app, argv, env={"SAFECLI_RESULTS": str(tmp_path / "res")})
     lines = res.stderr.strip().splitlines()
