@@ -237,10 +237,11 @@ def _train(
         if importlib.util.find_spec("ray") is None:  # before any database or folder is made
             raise UsageError("--executor ray needs the ray package: pip install 'safecli[ray]'")
     trackers = _trackers(log)
+    thetas = validation.theta_list(theta, "--theta")
     plan = plan_training(
         envs=env,
         algos=algo,
-        thetas=validation.theta_list(theta, "--theta"),
+        thetas=thetas,
         seeds=seeds,
         seed_values=seed,
         jobs=jobs,
@@ -254,7 +255,7 @@ def _train(
     )
     for note in plan.notes:
         typer.echo(f"safecli: note: {note}", err=True)
-    if validation.theta_list(theta, "--theta"):
+    if thetas:
         _note_unmasked_theta(sorted({s.algo for s in plan.specs}))
     if not dry_run:
         numerics.apply(mode)  # this process and the job processes it starts
