@@ -492,6 +492,32 @@ def _paired_report(db, env, algo, param, baseline, where, deploy) -> str:
         engine.dispose()
 
 
+def _confirmation_report(db, plan: Path | None, out: Path | None, as_json: bool) -> None:
+    """`report confirmation`: a committed plan's checks, decided as the plan says."""
+    from safecli.report.confirmation import PlanError, load_plan, write_confirmation
+    from safecli.store.paths import reports_dir_for
+
+    if plan is None:
+        raise UsageError("report confirmation needs --plan FILE (e.g. reports/paper/plan.toml)")
+    try:
+        load_plan(plan)  # a bad plan: one line, before the database is opened
+        engine = _engine(db, create=False)
+        try:
+            target = out or reports_dir_for(db)
+            text, files = write_confirmation(engine, plan, Path(target))
+        finally:
+            engine.dispose()
+    except PlanError as e:
+        raise UsageError(str(e)) from None
+    if as_json:
+        typer.echo(text, err=True)
+        _echo_json({"report": "confirmation", "out": str(target), "files": [str(f) for f in files]})
+        return
+    typer.echo(text)
+    for f in files:
+        typer.echo(f"safecli: wrote {f}", err=True)
+
+
 @app.command()
 @_guard
 def report(
@@ -499,7 +525,8 @@ def report(
         str,
         typer.Argument(
             metavar="NAME",
-            help="table1, fig1 … fig7, aggregate, claims, goals, mask, paired, all or benchmark.",
+            help="table1, fig1 … fig7, aggregate, claims, goals, mask, paired, confirmation, "
+            "all or benchmark.",
             autocompletion=complete_report,
         ),
     ],
@@ -572,6 +599,15 @@ def report(
             autocompletion=complete_algorithm,
         ),
     ] = None,
+    plan: Annotated[
+        Path | None,
+        typer.Option(
+            "--plan",
+            metavar="FILE",
+            help="confirmation: the committed plan (e.g. reports/paper/plan.toml) whose "
+            "checks are decided on its seeds, under its correction.",
+        ),
+    ] = None,
     as_json: JsonOption = False,
 ) -> None:
     """Render a table or figure of the paper from the database, or (mask) diagnose the
@@ -581,6 +617,7 @@ def report(
       safecli report table1 --format csv > table1.csv
       safecli report all --style paper       (every table and figure, and index.html)
       safecli report mask --env continuum
+      safecli report confirmation --plan reports/paper/plan.toml --db sqlite:///reports/paper/paper.db
     """
     from safecli.report import REPORTS
     from safecli.report.output import TrackedFileError, write_report
@@ -615,10 +652,17 @@ def report(
     if name == "paired":
         typer.echo(_paired_report(db, env, algo, param, baseline, where, deploy))
         return
+    if name == "confirmation":
+        _confirmation_report(db, plan, out, as_json)
+        return
+    if plan is not None:
+        raise UsageError("--plan applies to 'report confirmation' only")
     if env:
         raise UsageError("--env applies to 'report mask' and 'report paired' only")
     if name not in REPORTS:
-        raise UsageError(f"unknown report {name!r} (available: {', '.join(REPORTS)}, mask)")
+        raise UsageError(
+            f"unknown report {name!r} (available: {', '.join(REPORTS)}, mask, paired, confirmation)"
+        )
     style = validation.choice(str(style), "--style", STYLES)
     if config is not None:
         _load_config(config)  # a bad file: one line now, not a silent fallback later

@@ -85,7 +85,7 @@ def complete_algorithm(incomplete: str) -> list[str]:
 def complete_report(incomplete: str) -> list[str]:
     from safecli.report import REPORTS
 
-    return [n for n in (*REPORTS, "mask") if n.startswith(incomplete)]
+    return [n for n in (*REPORTS, "mask", "paired", "confirmation") if n.startswith(incomplete)]
 
 
 class Executor(StrEnum):
@@ -144,9 +144,13 @@ SeedsOption = Annotated[
     ),
 ]
 SeedOption = Annotated[
-    list[int] | None,
+    list[str] | None,
     typer.Option(
-        "--seed", metavar="SEED", help="Run exactly these seed(s) (repeatable).", show_default=False
+        "--seed",
+        metavar="SEED",
+        help="Run exactly these seed(s): numbers, lists and ranges, e.g. 3 or 1000-1019,2000 "
+        "(repeatable).",
+        show_default=False,
     ),
 ]
 PresetOption = Annotated[str, typer.Option("--preset", help="Preset of experiments.toml.")]

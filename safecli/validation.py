@@ -53,15 +53,28 @@ def count(value: int | None, option: str, low: int, high: int) -> int | None:
     return value
 
 
-def seed_values(values: Sequence[int] | None, option: str = "--seed") -> list[int] | None:
+def seed_values(values: Sequence[int | str] | None, option: str = "--seed") -> list[int] | None:
+    """Seeds given as numbers, comma-separated lists and ``a-b`` ranges (both ends in):
+    ``--seed 3 --seed 1000-1019,2000``. The count is checked before a range is expanded."""
     if not values:
         return None
-    for s in values:
-        if not 0 <= s <= MAX_SEED_VALUE:
-            raise BadInput(f"{option} must be between 0 and {MAX_SEED_VALUE}, got {s}")
-    if len(set(values)) > MAX_SEEDS:
-        raise BadInput(f"{option}: at most {MAX_SEEDS} seeds, got {len(set(values))}")
-    return list(values)
+    spans: list[tuple[int, int]] = []
+    for value in values:
+        for item in str(value).split(","):
+            lo, dash, hi = item.strip().partition("-")
+            try:
+                first, last = (int(lo), int(hi)) if dash else (int(lo), int(lo))
+            except ValueError:
+                raise BadInput(f"{option}: {item.strip()!r} is not a seed or a range a-b") from None
+            for s in (first, last):
+                if not 0 <= s <= MAX_SEED_VALUE:
+                    raise BadInput(f"{option} must be between 0 and {MAX_SEED_VALUE}, got {s}")
+            if first > last:
+                raise BadInput(f"{option}: range {item.strip()!r} runs backwards")
+            spans.append((first, last))
+    if sum(b - a + 1 for a, b in spans) > MAX_SEEDS:
+        raise BadInput(f"{option}: at most {MAX_SEEDS} seeds")
+    return list(dict.fromkeys(s for a, b in spans for s in range(a, b + 1)))
 
 
 def thetas(values: Sequence[float] | None, option: str) -> list[float] | None:
