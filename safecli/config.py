@@ -3,7 +3,10 @@
 Layers (later wins): ``[defaults]`` → ``[domains.D]`` → ``[presets.P.defaults]`` →
 ``[presets.P.domains.D]``; algorithm knobs: ``[algos.A]`` → ``[domains.D.algos.A]`` →
 ``[presets.P.algos.A]`` → ``[presets.P.domains.D.algos.A]`` (a preset's knobs win over a
-domain's, so a budget preset like ``quick`` is quick on every domain). Every table is
+domain's, so a budget preset like ``quick`` is quick on every domain). An algorithm's
+tables may also hold training settings, for that algorithm only: each wins over the
+domain layer of its own level (the file's, or the preset's), and a preset's layers still
+win over the file's (`Experiments.train_settings`). Every table is
 checked against the dataclass fields below through pydantic (safecli.config_schema): an
 unknown key, a value of the wrong type or out of range raises `ConfigError` naming every
 such problem of the file, each with its table; ``--set`` overrides
@@ -252,13 +255,27 @@ class Experiments:
     def preset_names(self) -> list[str]:
         return sorted(self.presets)
 
-    def train_settings(self, env: str, preset: str) -> TrainSettings:
+    def train_settings(self, env: str, preset: str, algo: str | None = None) -> TrainSettings:
+        """The training settings of domain ``env`` in ``preset``; with ``algo``, those of
+        that algorithm's cells: the training keys of its tables (and of the algorithm its
+        layers start from) on top of the domain layer of the same level, so
+        ``[defaults]`` → ``[domains.D]`` → ``[algos.A]`` → ``[domains.D.algos.A]`` →
+        ``[presets.P.defaults]`` → ``[presets.P.domains.D]`` → ``[presets.P.algos.A]`` →
+        ``[presets.P.domains.D.algos.A]``. An algorithm without such keys gets exactly
+        the domain's settings."""
         p = self._preset(preset)
+        p_domain = p.get("domains", {}).get(env, {})
+        own_file = [_train_keys(t) for t in self._algo_tables(env, algo, preset, presets=False)]
+        own_preset = [_train_keys(t) for t in self._algo_tables(env, algo, preset, files=False)]
+        if algo is not None and not any(own_file + own_preset):
+            return self.train_settings(env, preset)
         layers = [
             self.defaults,
             _without(self.domains.get(env, {}), "algos"),
+            *own_file,
             _without(p.get("defaults", {}), DESIGN_SEEDS),
-            _without(p.get("domains", {}).get(env, {}), "algos", DESIGN_SEEDS),
+            _without(p_domain, "algos", DESIGN_SEEDS),
+            *own_preset,
         ]
         merged: dict[str, Any] = {}
         for layer in layers:
@@ -267,23 +284,17 @@ class Experiments:
                     merged["options"] = {**merged.get("options", {}), **v}
                 else:
                     merged[k] = v
-        where = f"{self.path}: [domains.{env}] (preset {preset})"
+        table = f"domains.{env}" if algo is None else f"domains.{env}.algos.{algo}"
+        where = f"{self.path}: [{table}] (preset {preset})"
         settings = _build(TrainSettings, merged, where)
         settings.validate(where)
         _check_options(env, settings.options, where)
         return settings
 
     def algo_settings(self, env: str, algo: str, preset: str) -> AlgoSettings:
-        p = self._preset(preset)
         merged = {}
-        for name in (layers_from(algo), algo):
-            if name is None:
-                continue
-            merged.update(self.algos.get(name, {}))
-            merged.update(self.domains.get(env, {}).get("algos", {}).get(name, {}))
-            merged.update(_without(p.get("algos", {}).get(name, {}), DESIGN_SEEDS))
-            domain_algos = p.get("domains", {}).get(env, {}).get("algos", {})
-            merged.update(_without(domain_algos.get(name, {}), DESIGN_SEEDS))
+        for table in self._algo_tables(env, algo, preset, by_level=False):
+            merged.update(_without(table, DESIGN_SEEDS, *TRAIN_KEYS))
         where = f"{self.path}: [algos.{algo}] (domain {env}, preset {preset})"
         settings = _build(AlgoSettings, merged, where)
         settings.validate(where)
@@ -293,12 +304,37 @@ class Experiments:
         """The seeds any setting of this cell's preset tables was chosen on (their
         ``design_seeds``, all layers together): never held out for this cell."""
         p = self._preset(preset)
-        domain = p.get("domains", {}).get(env, {})
-        tables = [p.get("defaults", {}), domain]
-        for name in (layers_from(algo), algo):
-            if name is not None:
-                tables += [p.get("algos", {}).get(name, {}), domain.get("algos", {}).get(name, {})]
+        tables = [p.get("defaults", {}), p.get("domains", {}).get(env, {})]
+        tables += self._algo_tables(env, algo, preset, files=False)
         return tuple(sorted({s for t in tables for s in seed_items(t.get(DESIGN_SEEDS, ()))}))
+
+    def _algo_tables(
+        self,
+        env: str,
+        algo: str | None,
+        preset: str,
+        *,
+        files: bool = True,
+        presets: bool = True,
+        by_level: bool = True,
+    ) -> list[dict[str, Any]]:
+        """The tables of ``algo`` for domain ``env``, the least specific first: the
+        algorithm its layers start from before its own, and (``by_level``) all the file's
+        tables before all the preset's; without ``by_level``, each algorithm's four in
+        turn (the knobs' order). None: no tables."""
+        names = [n for n in (layers_from(algo), algo) if n is not None] if algo else []
+        p = self._preset(preset)
+        domain_algos = self.domains.get(env, {}).get("algos", {})
+        p_algos = p.get("algos", {})
+        p_domain_algos = p.get("domains", {}).get(env, {}).get("algos", {})
+        levels = []
+        for name in names:
+            of_file = [self.algos.get(name, {}), domain_algos.get(name, {})] if files else []
+            of_preset = [p_algos.get(name, {}), p_domain_algos.get(name, {})] if presets else []
+            levels.append((of_file, of_preset))
+        if by_level:
+            return [t for f, _ in levels for t in f] + [t for _, q in levels for t in q]
+        return [t for f, q in levels for t in (*f, *q)]
 
     def _preset(self, preset: str) -> dict[str, Any]:
         if preset not in self.presets:
@@ -334,6 +370,14 @@ def _check_options(env: str, options: dict[str, Any], where: str) -> None:
 
 def _without(d: dict[str, Any], *keys: str) -> dict[str, Any]:
     return {k: v for k, v in d.items() if k not in keys}
+
+
+# The keys of an algorithm's table that are training settings (the rest are its knobs).
+TRAIN_KEYS = tuple(f.name for f in fields(TrainSettings))
+
+
+def _train_keys(table: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in table.items() if k in TRAIN_KEYS}
 
 
 # A preset table's record of the seeds its settings were chosen on: metadata, never a
@@ -445,11 +489,14 @@ def load_experiments(path: str | Path, overrides: list[str] | None = None) -> Ex
     for pname in presets:
         for env in DOMAINS:
             for algo in (None, *algorithm_names()):
+                try:  # the domain's training settings, then each algorithm's
+                    exp.train_settings(env, pname, algo)
+                except ConfigError as e:
+                    merged.append(str(e).removeprefix(f"{where}: "))
+                if algo is None:
+                    continue
                 try:
-                    if algo is None:
-                        exp.train_settings(env, pname)
-                    else:
-                        exp.algo_settings(env, algo, pname)
+                    exp.algo_settings(env, algo, pname)
                 except ConfigError as e:
                     merged.append(str(e).removeprefix(f"{where}: "))
     if merged:
@@ -498,8 +545,8 @@ def expand_runs(
     """Every (env, algo, θ) cell of the command; unmasked algorithms get θ = None."""
     specs = []
     for env in envs:
-        train = exp.train_settings(env, preset)
         for algo in algos:
+            train = exp.train_settings(env, preset, algo)  # the domain's, or its own
             algo_settings = exp.algo_settings(env, algo, preset)
             check_rollouts(env, algo, train, algo_settings)  # bad input before any write
             # -0.0 and 0.0 are one θ: one cell, one hash

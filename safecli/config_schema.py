@@ -1,14 +1,15 @@
 """The shape of experiments.toml as pydantic models, built from the settings dataclasses.
 
 Every table of the file — ``[defaults]``, ``[domains.D]``, ``[algos.A]``,
-``[presets.P.…]`` — is a partial layer of `TrainSettings` or `AlgoSettings`: the same
-fields, each optional, with its type and the bound its field declares (safecli.bounds).
-Validating the raw file against `file_model()` finds every problem at once and names the
-table it really is in (not the merged layer it ends up in); `problems` and `one_line` turn
-pydantic's errors into one line, each bound said in the words of `Bound.message`. The same
-models give the JSON schema editors use to complete the file (`json_schema`, committed as
-``experiments.schema.json``). Validation only checks: the raw values are what the
-dataclasses are built from, so run identities do not change.
+``[presets.P.…]`` — is a partial layer of `TrainSettings` or, for an algorithm's tables,
+of `AlgoSettings` and `TrainSettings` together (a training key there is that algorithm's
+own): the same fields, each optional, with its type and the bound its field declares
+(safecli.bounds). Validating the raw file against `file_model()` finds every problem at
+once and names the table it really is in (not the merged layer it ends up in); `problems`
+and `one_line` turn pydantic's errors into one line, each bound said in the words of
+`Bound.message`. The same models give the JSON schema editors use to complete the file
+(`json_schema`, committed as ``experiments.schema.json``). Validation only checks: the raw
+values are what the dataclasses are built from, so run identities do not change.
 """
 
 from __future__ import annotations
@@ -71,11 +72,13 @@ def _field_type(annotation: Any, bound: Bound) -> Any:
     return annotation
 
 
-def layer_model(cls: type, title: str, **extra: Any) -> type[BaseModel]:
-    """A partial layer of dataclass ``cls``: every field optional, its default shown."""
-    hints = typing.get_type_hints(cls)
+def layer_model(cls: type | tuple[type, ...], title: str, **extra: Any) -> type[BaseModel]:
+    """A partial layer of dataclass ``cls`` (or of several, their fields in turn): every
+    field optional, its default shown."""
+    classes = cls if isinstance(cls, tuple) else (cls,)
+    hints = {k: v for c in classes for k, v in typing.get_type_hints(c).items()}
     fields: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):
+    for f in (f for c in classes for f in dataclasses.fields(c)):
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         shown = list(default) if isinstance(default, tuple) else default
         extra_schema = {} if shown is None else {"default": shown}
@@ -97,7 +100,8 @@ def file_model(spec: SchemaSpec) -> type[BaseModel]:
     """The file's model for ``spec`` (a row added to the algorithm table at run time — a
     plugin, a test's toy algorithm — makes a new spec, so a model that knows it)."""
     train = layer_model(spec.train, "TrainLayer")
-    algo = layer_model(spec.algo, "AlgoLayer")
+    # An algorithm's tables hold its knobs and may override the domain's training settings.
+    algo = layer_model((spec.algo, spec.train), "AlgoLayer")
     algos = _named_table("Algorithms", spec.algorithms, algo)
     domain = layer_model(spec.train, "DomainLayer", algos=(algos, None))
     domains = _named_table("Domains", spec.domains, domain)
@@ -105,7 +109,9 @@ def file_model(spec: SchemaSpec) -> type[BaseModel]:
     design = {"design_seeds": (DESIGN_SEEDS_TYPE, Field(None, description=DESIGN_SEEDS_HELP))}
     p_train = layer_model(spec.train, "PresetTrainLayer", **design)
     p_algos = _named_table(
-        "PresetAlgorithms", spec.algorithms, layer_model(spec.algo, "PresetAlgoLayer", **design)
+        "PresetAlgorithms",
+        spec.algorithms,
+        layer_model((spec.algo, spec.train), "PresetAlgoLayer", **design),
     )
     p_domain = layer_model(spec.train, "PresetDomainLayer", algos=(p_algos, None), **design)
     p_domains = _named_table("PresetDomains", spec.domains, p_domain)
