@@ -148,6 +148,51 @@ def test_the_fragment_pastes_into_experiments_toml_as_the_best_trial(tuned):
     assert spec.config_hash == result.best.config_hash
 
 
+def test_the_fragment_changes_the_tuned_algorithms_cells_only(tuned):
+    """Training settings go into the algorithm's own table: pasting DQN's best trial leaves
+    every other method of the domain at its settings and its hash."""
+    folder, result = tuned
+    pasted = tomllib.loads(fragment(result))["presets"]["tiny"]["domains"]["continuum"]
+    assert set(pasted) == {"algos"} and pasted["algos"]["dqn"] == result.best.params
+    others = ["two-dqn", "joint-dqn", "penalty-dqn", "deploy-shield"]
+    config = folder / "pasted-others.toml"
+    config.write_text(TOML + "\n" + fragment(result))
+    before = expand_runs(
+        load_experiments(folder / "experiments.toml"), ["continuum"], others, "tiny"
+    )
+    after = expand_runs(load_experiments(config), ["continuum"], others, "tiny")
+    assert [s.config_hash for s in after] == [s.config_hash for s in before]
+
+
+def test_a_two_dqn_fragment_says_which_methods_read_it_too(tmp_path):
+    from safecli.tune.objective import Score
+    from safecli.tune.search import TrialResult, TuneResult
+
+    req = TuneRequest("continuum", "two-dqn", load_space("masked"), 1, [0], "tiny")
+    score = Score(mean_return=1.0, mean_unsafe=0.0, seed_returns={}, seed_unsafe={}, phase="final")
+    best = TrialResult(0, {"lr": 5e-4, "mask_bellman": True}, "h", score, [0])
+    text = fragment(TuneResult(req, "study", "url", "base", {}, [best]))
+    assert "# also read by deploy-shield, ppo-learned-shield" in text
+    config = tmp_path / "e.toml"
+    config.write_text(TOML + "\n" + text)
+    exp = load_experiments(config)
+    dqn, two, shield = expand_runs(exp, ["continuum"], ["dqn", "two-dqn", "deploy-shield"], "tiny")
+    assert two.train.lr == shield.train.lr == 5e-4 and dqn.train.lr == 1e-3
+    assert two.algo_settings.mask_bellman
+
+
+def test_trials_start_from_the_algorithms_own_training_settings(tmp_path):
+    """A cell whose preset gives DQN its own recipe: the trials start from it, and the
+    knob's value before the search is DQN's, not the domain's."""
+    config, spaces = _files(tmp_path)
+    config.write_text(TOML + "[presets.tiny.algos.dqn]\nlr = 2e-4\nn_step = 3\n")
+    req = TuneRequest("continuum", "dqn", load_space("small", spaces), 1, [0], "tiny")
+    base = search.base_spec(load_experiments(config), req)
+    assert (base.train.lr, base.train.n_step) == (2e-4, 3)
+    trial = search.apply(base, {"lr": 1e-3, "double_q": True, "n_step": 1}, "trial 1")
+    assert (trial.train.lr, trial.train.double_q, trial.train.n_step) == (1e-3, True, 1)
+
+
 def test_trials_are_listed_by_safecli_status(tuned, cli):
     folder, result = tuned
     res = cli("status", "--json", "--db", f"sqlite:///{folder / 'store.db'}")

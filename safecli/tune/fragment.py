@@ -1,7 +1,10 @@
 """The best trial as a ready-to-paste experiments.toml fragment, and as JSON.
 
-Training knobs go into ``[presets.P.domains.D]``, algorithm knobs into
-``[presets.P.domains.D.algos.A]`` (the preset's layers, which win over the domain's). The
+Every knob, training settings and algorithm knobs alike, goes into
+``[presets.P.domains.D.algos.A]``, the most specific of the preset's layers: a training
+setting there is the tuned algorithm's own and leaves the domain's other algorithms as
+they are (the algorithms whose layers start from A's — the shields on Two-DQN's stage 1 —
+read it too, and the fragment says so). The
 design seeds, the trial count and the objective are recorded as a comment line
 ``# design_seeds = 0-4, …``, so the fragment stays a valid file today.
 """
@@ -11,8 +14,8 @@ from __future__ import annotations
 import json
 from typing import Any
 
+from safecli.algorithms import ALGORITHMS
 from safecli.tune.search import TrialResult, TuneResult
-from safecli.tune.space import TRAIN_KNOBS
 
 
 def seed_text(seeds: list[int]) -> str:
@@ -52,9 +55,7 @@ def toml_value(v: Any) -> str:
 def fragment(result: TuneResult) -> str:
     req, best = result.request, result.best
     assert best is not None
-    head = f"presets.{req.preset}.domains.{req.env}"
-    train = {k: v for k, v in best.params.items() if k in TRAIN_KNOBS}
-    knobs = {k: v for k, v in best.params.items() if k not in TRAIN_KNOBS}
+    heirs = [a for a, spec in ALGORITHMS.items() if spec.layers_from == req.algo]
     lines = [
         f"# design_seeds = {seed_text(req.seeds)}, {req.trials} trials, objective "
         f"{objective_text(result)}",
@@ -62,17 +63,12 @@ def fragment(result: TuneResult) -> str:
         f"({best.config_hash}); on the design seeds ({best.score.phase}) return "
         f"{best.score.mean_return:.6g}, unsafe {best.score.mean_unsafe:.4g} %",
     ]
-    if train:
-        lines += [
-            f"# the training settings apply to every algorithm of {req.env} in preset {req.preset}",
-            f"[{head}]",
-            *(_line(k, v, result.base_values) for k, v in train.items()),
-        ]
-    if knobs:
-        lines += [
-            f"[{head}.algos.{req.algo}]",
-            *(_line(k, v, result.base_values) for k, v in knobs.items()),
-        ]
+    if heirs:
+        lines.append(f"# also read by {', '.join(heirs)} (their tables start from {req.algo}'s)")
+    lines += [
+        f"[presets.{req.preset}.domains.{req.env}.algos.{req.algo}]",
+        *(_line(k, v, result.base_values) for k, v in best.params.items()),
+    ]
     return "\n".join(lines) + "\n"
 
 
