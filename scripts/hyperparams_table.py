@@ -66,6 +66,7 @@ def main() -> None:
             v = "domain's" if v is None else ", ".join(map(str, v)) if isinstance(v, tuple) else v
             vals.append(str(v))
         print(f"| `{k}` | " + " | ".join(vals) + " |")
+    print_own_training(exp, rows)
     print("\n## Algorithm knobs (every domain, unless overridden below)\n")
     print("| algorithm | settings |")
     print("|---|---|")
@@ -86,6 +87,25 @@ def main() -> None:
                 print(f"| {d} | {algo} | {text} |")
     print(READINGS)
     print_bounds()
+
+
+def print_own_training(exp, rows: dict[str, dict]) -> None:
+    """The training settings an algorithm's own tables set away from its domain's column."""
+    print("\n## Per-algorithm training settings\n")
+    print("An algorithm's tables may override its domain's training settings for it alone")
+    print("(docs/USAGE.md, *Experiments file*).", end=" ")
+    found = []
+    for d in DOMAINS:
+        for algo in algo_fields():
+            own = dataclasses.asdict(exp.train_settings(d, "paper", algo))
+            changed = [k for k, v in own.items() if v != rows[d][k]]
+            if changed:
+                found.append(f"| {d} | {algo} | " + ", ".join(f"`{k}` = {own[k]}" for k in changed))
+    if not found:
+        print("In `paper` none does: every algorithm of a domain\ntrains with its column above.")
+        return
+    print("In `paper`:\n\n| domain | algorithm | settings |\n|---|---|---|")
+    print("\n".join(f"{row} |" for row in found))
 
 
 def print_bounds() -> None:
