@@ -269,6 +269,13 @@ class Experiments:
         own_preset = [_train_keys(t) for t in self._algo_tables(env, algo, preset, files=False)]
         if algo is not None and not any(own_file + own_preset):
             return self.train_settings(env, preset)
+        if any("options" in t for t in own_file + own_preset):
+            # Every algorithm of a domain meets the same simulator, or seeds do not pair.
+            raise ConfigError(
+                f"{self.path}: [domains.{env}.algos.{algo}] (preset {preset}): options are "
+                f"the domain's simulator, the same for every algorithm: set them in "
+                f"[domains.{env}]"
+            )
         layers = [
             self.defaults,
             _without(self.domains.get(env, {}), "algos"),

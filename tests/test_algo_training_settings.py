@@ -82,13 +82,14 @@ def test_training_keys_are_not_knobs_and_knobs_not_training_keys(tmp_path):
     assert not train & knobs  # one name, one meaning, in any table
 
 
-def test_options_merge_per_key_and_are_checked_as_in_the_domain_layer(tmp_path):
+def test_simulator_options_are_the_domains_alone(tmp_path):
+    """Every algorithm of a domain meets the same simulator, so its seeds pair."""
     text = "[domains.subhunt.options]\nsize = 8\n[presets.a]\n"
-    exp = _exp(tmp_path, text + "[presets.a.domains.subhunt.algos.dqn.options]\nkill_radius = 2\n")
-    assert exp.train_settings("subhunt", "a", "dqn").options == {"size": 8, "kill_radius": 2}
-    assert exp.train_settings("subhunt", "a", "two-dqn").options == {"size": 8}
-    with pytest.raises(ConfigError, match=r"\[domains.subhunt.algos.dqn\].*unknown key 'radius'"):
-        _exp(tmp_path, text + "[presets.a.domains.subhunt.algos.dqn.options]\nradius = 2\n")
+    with pytest.raises(ConfigError, match=r"\[domains.subhunt.algos.dqn\].*set them in") as e:
+        _exp(tmp_path, text + "[presets.a.domains.subhunt.algos.dqn.options]\nkill_radius = 2\n")
+    assert "\n" not in str(e.value)
+    exp = _exp(tmp_path, text)
+    assert exp.train_settings("subhunt", "a", "dqn").options == {"size": 8}
 
 
 def test_only_the_algorithms_cells_change_hash_with_set_on_the_shipped_file():
