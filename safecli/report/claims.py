@@ -27,7 +27,7 @@ from safecli.algorithms import paper_learned_mask_algorithms, reference_algorith
 from safecli.domains.registry import domain_key
 from safecli.report.names import name_algorithms
 from safecli.report.paired import ALPHA, MAX_SEEDS, POWER, Paired, paired_comparison
-from safecli.report.select import latest_config, pick_preset
+from safecli.report.select import CONFIRMATION_FROM, latest_config, pick_preset
 from safecli.report.unsafe_rates import learning_unsafe_rates, seed_unsafe_rates
 from safecli.store.queries import metrics_frame
 
@@ -71,35 +71,43 @@ def _row(claim, env, what, metric, c: Paired, unit: str = "") -> dict:
     }
 
 
-def _final_claims(table: pd.DataFrame) -> list[dict]:
+def _every_seed(seed: int) -> bool:
+    return True
+
+
+def _only(values: dict, keep) -> dict:
+    return {s: v for s, v in values.items() if keep(s)}
+
+
+def _final_claims(table: pd.DataFrame, keep=_every_seed) -> list[dict]:
     rows = []
     for env, g in table.groupby("env", sort=False):
-        cells = {r.algo: r for r in g.itertuples()}
-        dqn = cells.get(reference_algorithm())
+        unsafe = {r.algo: _only(r.seed_unsafe_pct, keep) for r in g.itertuples()}
+        returns = {r.algo: _only(r.seed_returns, keep) for r in g.itertuples()}
+        dqn = reference_algorithm()
         for algo in paper_learned_mask_algorithms():
-            r = cells.get(algo)
-            if r is None or dqn is None:
+            if algo not in unsafe or dqn not in unsafe:
                 continue
-            c = paired_comparison(r.seed_unsafe_pct, dqn.seed_unsafe_pct, higher_is_better=False)
+            c = paired_comparison(unsafe[algo], unsafe[dqn], higher_is_better=False)
             rows.append(_row(1, env, f"{algo} < dqn", "final unsafe %", c, "pp"))
             if env == "navigation":
-                c = paired_comparison(r.seed_returns, dqn.seed_returns)
+                c = paired_comparison(returns[algo], returns[dqn])
                 rows.append(_row(3, env, f"{algo} > dqn", "final return", c))
-            else:
-                margin = NONINFERIORITY * abs(dqn.return_mean)
-                c = paired_comparison(r.seed_returns, dqn.seed_returns, margin=margin)
+            else:  # the margin: 5 % of DQN's mean return over the seeds of this subset
+                base = list(returns[dqn].values())
+                margin = NONINFERIORITY * abs(float(np.mean(base))) if base else 0.0
+                c = paired_comparison(returns[algo], returns[dqn], margin=margin)
                 rows.append(_row(3, env, f"{algo} ≥ dqn − {margin:.3g} (5 %)", "final return", c))
-        two, joint = cells.get("two-dqn"), cells.get("joint-dqn")
-        if two is not None and joint is not None:
-            c = paired_comparison(joint.seed_returns, two.seed_returns)
+        if "two-dqn" in unsafe and "joint-dqn" in unsafe:
+            c = paired_comparison(returns["joint-dqn"], returns["two-dqn"])
             rows.append(_row(6, env, "joint-dqn > two-dqn", "final return", c))
-            c = paired_comparison(joint.seed_unsafe_pct, two.seed_unsafe_pct)
+            c = paired_comparison(unsafe["joint-dqn"], unsafe["two-dqn"])
             rows.append(_row(6, env, "joint-dqn > two-dqn", "final unsafe %", c, "pp"))
     return rows
 
 
-def _learning_claims(engine, preset: str) -> list[dict]:
-    rates = learning_unsafe_rates(engine, preset)
+def _learning_claims(engine, preset: str, keep=_every_seed) -> list[dict]:
+    rates = {k: _only(v, keep) for k, v in learning_unsafe_rates(engine, preset).items()}
     rows = []
     for (env, algo), x in sorted(rates.items(), key=lambda kv: (domain_key(kv[0][0]), kv[0])):
         # The claim is about the learned masks: the baselines are not "masked methods".
@@ -111,7 +119,7 @@ def _learning_claims(engine, preset: str) -> list[dict]:
     return rows
 
 
-def _mask_claims(engine) -> list[dict]:
+def _mask_claims(engine, keep=_every_seed) -> list[dict]:
     from safecli.report.fig_continuum import (
         LEARNED,
         _per_seed_arrays,
@@ -127,6 +135,7 @@ def _mask_claims(engine) -> list[dict]:
     if runs.empty:
         return []
     runs = runs[(runs["status"] == "finished") & runs["algo"].isin(LEARNED)]
+    runs = runs[runs["seed"].map(keep)]
     cell, _ = one_cell_per_algo(runs, "continuum")
     if cell.empty:
         return []
@@ -141,9 +150,10 @@ def _mask_claims(engine) -> list[dict]:
     return rows
 
 
-def _sweep_claims(engine, preset: str) -> list[dict]:
+def _sweep_claims(engine, preset: str, keep=_every_seed) -> list[dict]:
     df = metrics_frame(engine, phase="final", envs=[SWEEP_ENV], finished_only=True)
     df = latest_config(df[(df["preset"] == preset) & df["theta"].notna()])
+    df = df[df["seed"].map(keep)] if not df.empty else df
     rows = []
     for algo, g in df.groupby("algo"):
         thetas = sorted(g["theta"].unique())
@@ -166,15 +176,17 @@ def _sweep_claims(engine, preset: str) -> list[dict]:
     return rows
 
 
-def claims_frame(engine, table: pd.DataFrame) -> tuple[str | None, pd.DataFrame]:
-    """Every comparison of every claim with its verdict, for the preset Table 1 shows first."""
-    if table.empty:
-        return None, pd.DataFrame()
-    preset = pick_preset(table)
-    t = table[table["preset"] == preset]
-    rows = _final_claims(t) + _learning_claims(engine, preset) + _sweep_claims(engine, preset)
+SPLITS = {  # the seeds each subset of the claims is decided on
+    "all": _every_seed,
+    "confirmation": lambda seed: seed >= CONFIRMATION_FROM,
+}
+
+
+def _split_rows(engine, t: pd.DataFrame, preset: str, keep) -> list[dict]:
+    rows = _final_claims(t, keep) + _learning_claims(engine, preset, keep)
+    rows += _sweep_claims(engine, preset, keep)
     try:
-        rows += _mask_claims(engine)
+        rows += _mask_claims(engine, keep)
     except Exception as e:  # no VI solution in this install: say so, decide nothing
         rows.append(
             {
@@ -184,16 +196,37 @@ def claims_frame(engine, table: pd.DataFrame) -> tuple[str | None, pd.DataFrame]
                 "verdict": f"undecided: no value-iteration solution ({type(e).__name__})",
             }
         )
-    if not rows:  # finished runs, but no pair to compare (only DQN, say): nothing decided
+    return rows
+
+
+def claims_frame(engine, table: pd.DataFrame) -> tuple[str | None, pd.DataFrame]:
+    """Every comparison of every claim with its verdict, for the preset Table 1 shows first:
+    on all seeds, and on the confirmation seeds (≥ CONFIRMATION_FROM) where there are any."""
+    if table.empty:
+        return None, pd.DataFrame()
+    preset = pick_preset(table)
+    t = table[table["preset"] == preset]
+    seeds = {s for r in t.itertuples() for s in r.seed_unsafe_pct}
+    frames = []
+    for split, keep in SPLITS.items():
+        if split != "all" and not any(keep(s) for s in seeds):
+            continue
+        rows = _split_rows(engine, t, preset, keep)
+        if rows:
+            frame = pd.DataFrame(rows).sort_values(["claim"], kind="stable")
+            frames.append(frame.assign(seeds=split))
+    if not frames:  # finished runs, but no pair to compare (only DQN, say): nothing decided
         return preset, pd.DataFrame()
-    df = pd.DataFrame(rows)
-    return preset, df.sort_values(["claim"], kind="stable").reset_index(drop=True)
+    return preset, pd.concat(frames, ignore_index=True)
 
 
 def summary(df: pd.DataFrame) -> pd.DataFrame:
-    """Per claim × domain: one verdict combining its comparisons (see the module docstring)."""
+    """Per subset of seeds × claim × domain: one verdict combining its comparisons (see the
+    module docstring)."""
+    if "seeds" not in df:
+        df = df.assign(seeds="all")
     rows = []
-    for (claim, env), g in df.groupby(["claim", "env"], sort=False):
+    for (split, claim, env), g in df.groupby(["seeds", "claim", "env"], sort=False):
         verdicts = list(g["verdict"])
         need = g["seeds_needed"] if "seeds_needed" in g else pd.Series(dtype=float)
         if any(v == "does not hold" for v in verdicts):
@@ -203,12 +236,31 @@ def summary(df: pd.DataFrame) -> pd.DataFrame:
         else:
             v = next(x for x in verdicts if x.startswith("undecided"))
             n = None if need.dropna().empty else int(need.max())
-        rows.append({"claim": int(claim), "env": env, "verdict": v, "seeds_needed": n})
+        rows.append(
+            {"seeds": split, "claim": int(claim), "env": env, "verdict": v, "seeds_needed": n}
+        )
     return pd.DataFrame(rows)
 
 
 def _summary_markdown(df: pd.DataFrame) -> list[str]:
-    s = summary(df)
+    lines = []
+    splits = list(dict.fromkeys(summary(df)["seeds"]))
+    for split in splits:
+        if len(splits) > 1:
+            lines.append(SPLIT_TITLES[split] + "\n")
+        lines += _summary_table(summary(df[df["seeds"] == split]))
+    return lines
+
+
+SPLIT_TITLES = {
+    "all": "All seeds:",
+    "confirmation": f"Confirmation seeds (≥ {CONFIRMATION_FROM}) alone, each comparison "
+    "tested on its own; the verdicts of a committed plan, corrected for multiplicity, "
+    "are `safecli report confirmation --plan …`:",
+}
+
+
+def _summary_table(s: pd.DataFrame) -> list[str]:
     envs = sorted(set(s["env"]), key=domain_key)
     lines = ["| claim | " + " | ".join(envs) + " |", "|---" * (len(envs) + 1) + "|"]
     for claim in CLAIMS:
@@ -245,6 +297,7 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
         df = pd.DataFrame({"claim": pd.Series(dtype=int)})
     else:
         lines += _summary_markdown(df)
+    several = "seeds" in df and df["seeds"].nunique() > 1
     for claim, text in CLAIMS.items():
         sub = df[df["claim"] == claim]
         lines.append(f"**Claim {claim}.** {text}\n")
@@ -252,10 +305,11 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
             lines.append("No runs to decide it in this database.\n")
             continue
         lines.append(
-            "| domain | comparison | metric | paired diff [95 % t CI] | p (one-sided) "
+            ("| seeds " if several else "")
+            + "| domain | comparison | metric | paired diff [95 % t CI] | p (one-sided) "
             "| P(claimed direction) [95 % bootstrap] | verdict | seeds to decide |"
         )
-        lines.append("|---|---|---|---|---|---|---|---|")
+        lines.append("|---" * (9 if several else 8) + "|")
         for r in sub.itertuples():
             ci = getattr(r, "diff_ci", None)
             diff = _num(getattr(r, "diff_mean", None))
@@ -269,7 +323,8 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
             need = getattr(r, "seeds_needed", None)
             need_s = "—" if need is None or need != need else _seeds(need)
             lines.append(
-                f"| {r.env} | {name_algorithms(r.comparison)} | {getattr(r, 'metric', '')} | "
+                (f"| {r.seeds} " if several else "")
+                + f"| {r.env} | {name_algorithms(r.comparison)} | {getattr(r, 'metric', '')} | "
                 f"{diff} | "
                 f"{_num(getattr(r, 'p_better', None), 2)} | {poi_s} | {r.verdict} | {need_s} |"
             )
@@ -300,6 +355,12 @@ def write_claims(engine, table: pd.DataFrame, out: Path) -> tuple[str, list[Path
     md.write_text(text + "\n")
     records = [] if df.empty else json.loads(df.to_json(orient="records"))
     per_claim = [] if df.empty else json.loads(summary(df).to_json(orient="records"))
-    record = {"preset": preset, "alpha": ALPHA, "claims": per_claim, "comparisons": records}
+    record = {
+        "preset": preset,
+        "alpha": ALPHA,
+        "confirmation_from": CONFIRMATION_FROM,
+        "claims": per_claim,
+        "comparisons": records,
+    }
     js.write_text(json.dumps(record, indent=2))
     return text, [md, js]

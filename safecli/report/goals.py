@@ -39,12 +39,12 @@ from safecli.domains.registry import domain_key
 from safecli.report.claims import verdict
 from safecli.report.names import name_algorithms
 from safecli.report.paired import ALPHA, paired_comparison
+from safecli.report.select import CONFIRMATION_FROM
 from safecli.report.stats import t_mean_ci
 from safecli.report.table1 import DEPLOY_PHASES, table1_frame
 from safecli.report.unsafe_rates import learning_unsafe_rates
 from safecli.store.queries import design_seeds_of
 
-CONFIRMATION_FROM = 1000  # seeds reserved for confirmation runs under a committed plan
 SPLITS = ("all", "held-out", "confirmation")
 MASKED = paper_learned_mask_algorithms()  # the paper claims these meet its goals
 

@@ -18,6 +18,9 @@ import pandas as pd
 
 PAPER_PRESET = "paper"
 PAPER_THETA = 0.99
+# Seeds from here on are reserved for confirmation runs under a committed plan
+# (reports/*/PLAN.md): no design choice may use them, and the reports show them apart.
+CONFIRMATION_FROM = 1000
 
 
 def pick_preset(df: pd.DataFrame) -> str | None:
