@@ -52,7 +52,7 @@ def test_executor_and_style_are_listed_choices():
 
 
 def test_figure_style_choices_are_the_plotting_styles():
-    from safecli.cli_options import FigureStyle
+    from safecli.cli.options import FigureStyle
     from safecli.report.plotting import STYLES
 
     assert [s.value for s in FigureStyle] == list(STYLES)

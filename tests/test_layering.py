@@ -159,8 +159,8 @@ def test_the_algorithm_table_rule_catches_a_break():
 
 def test_only_the_cli_knows_typer():
     users = {m for m in MODULES if any(i.split(".")[0] == "typer" for i in IMPORTS[m])}
-    # cli.py, its one-line usage errors and its shared option definitions
-    assert users == {"safecli.cli", "safecli.cli_usage", "safecli.cli_options"}
+    assert {"safecli.cli", "safecli.cli.usage", "safecli.cli.options"} <= users  # scanned
+    assert not {m for m in users if not _in(m, "safecli.cli")}, sorted(users)
 
 
 def test_the_store_owns_every_query():

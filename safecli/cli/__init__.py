@@ -19,7 +19,7 @@ import typer
 
 from safecli import algorithms as algorithm_table
 from safecli import numerics, validation
-from safecli.cli_options import (
+from safecli.cli.options import (
     AddressOption,
     AlgosOption,
     ConfigOption,
@@ -46,7 +46,7 @@ from safecli.cli_options import (
     complete_domain,
     complete_report,
 )
-from safecli.cli_usage import OneLineGroup
+from safecli.cli.usage import OneLineGroup
 from safecli.store.paths import results_dir_for as _results_dir  # x.db → x.results/
 
 app = typer.Typer(
@@ -70,7 +70,7 @@ def _main(
 ) -> None:
     """Safe RL with learned safety masks: train, evaluate, and report (Zhan et al.)."""
     if debug:
-        from safecli.cli_faults import DEBUG_ENV
+        from safecli.cli.faults import DEBUG_ENV
 
         os.environ[DEBUG_ENV] = "1"
 
@@ -158,13 +158,13 @@ def _resolve_algos(names: list[str], envs: list[str]) -> list[tuple[str, list[st
 
 def _guard(fn):
     """Bad input: one line on stderr, exit code 2. A fault (anything else): one line,
-    exit code 1, the traceback only with --debug (safecli.cli_faults)."""
+    exit code 1, the traceback only with --debug (safecli.cli.faults)."""
     import functools
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        from safecli import cli_faults
-        from safecli.cli_usage import CLICK_CONTROL
+        from safecli.cli import faults
+        from safecli.cli.usage import CLICK_CONTROL
         from safecli.domains.registry import UnknownDomainError
         from safecli.runner.interrupts import exit_code, install_sigterm_handler
         from safecli.store.engine import StoreError, resolve_url
@@ -185,15 +185,15 @@ def _guard(fn):
         except CLICK_CONTROL:  # typer.Exit and friends: not faults
             raise
         except Exception as e:  # a fault, not bad input (an EOFError is no Ctrl-C either)
-            if cli_faults.debugging():
+            if faults.debugging():
                 raise
-            fail(cli_faults.fault_message(e, resolve_url(kwargs.get("db"))), 1)
+            fail(faults.fault_message(e, resolve_url(kwargs.get("db"))), 1)
 
     return wrapper
 
 
 # ---------------------------------------------------------------------------------------------
-# `run` and `sweep-theta` share one option set (safecli.cli_options) and one path: `_train`.
+# `run` and `sweep-theta` share one option set (safecli.cli.options) and one path: `_train`.
 
 SWEEP_THETAS = [0.95, 0.96, 0.97, 0.98, 0.99]
 
@@ -1388,13 +1388,10 @@ def main() -> None:
     except SystemExit:
         raise
     except Exception as e:  # last resort: never a traceback for the user
-        from safecli import cli_faults
+        from safecli.cli import faults
 
-        if cli_faults.debugging():
+        if faults.debugging():
             raise
-        typer.echo(f"safecli: error: {cli_faults.fault_message(e)}", err=True)
+        typer.echo(f"safecli: error: {faults.fault_message(e)}", err=True)
         sys.exit(1)
 
-
-if __name__ == "__main__":
-    main()

@@ -200,9 +200,9 @@ SetOption = Annotated[
 # ---- --version ------------------------------------------------------------------------------
 def version_text() -> str:
     """``safecli X.Y.Z``, with the git commit when the package runs from a checkout."""
-    from safecli import __version__
+    import safecli
 
-    root = Path(__file__).resolve().parents[1]
+    root = Path(safecli.__file__).resolve().parents[1]  # the folder that holds the package
     commit = None
     if (root / ".git").exists():  # a checkout, not an installed wheel inside another repo
         try:
@@ -215,7 +215,7 @@ def version_text() -> str:
             commit = res.stdout.strip() if res.returncode == 0 else None
         except (OSError, subprocess.SubprocessError):
             commit = None
-    return f"safecli {__version__}" + (f" (git {commit})" if commit else "")
+    return f"safecli {safecli.__version__}" + (f" (git {commit})" if commit else "")
 
 
 def _show_version(value: bool) -> None:
