@@ -232,7 +232,7 @@ def test_a_checkpoint_interval_that_splits_a_rollout_is_bad_input(ppo_config, tm
 
 
 def test_all_algorithms_leaves_the_ppo_methods_out():
-    from safecli.cli import _resolve_algos
+    from safecli.cli.common import resolve_algos
 
-    names = {a for a, _ in _resolve_algos(["all"], ["continuum"])}
+    names = {a for a, _ in resolve_algos(["all"], ["continuum"])}
     assert "two-dqn" in names and not names & {"ppo", "ppo-vi-shield", "ppo-learned-shield"}
