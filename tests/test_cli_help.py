@@ -3,6 +3,7 @@ listed, and shell completion offers domain, algorithm and report names."""
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import subprocess
@@ -36,6 +37,17 @@ def test_help_has_no_flag_types_and_no_rst_markup(command):
     assert res.exit_code == 0, res.output
     assert "<bool>" not in res.stdout
     assert "``" not in res.stdout and "`" not in res.stdout
+
+
+@pytest.mark.parametrize("command", _commands(), ids=" ".join)
+def test_each_summary_is_one_line(command):
+    """The command list of a help page shows a command's first paragraph as it stands, its
+    line breaks included: it must be a single line."""
+    group = typer.main.get_command(app)
+    for name in command:
+        group = group.commands[name]
+    summary = inspect.cleandoc(group.help or "").split("\n\n")[0]
+    assert summary and "\n" not in summary, summary
 
 
 @pytest.mark.parametrize("command", ["run", "report", "evaluate", "watch", "export", "sweep"])

@@ -62,12 +62,13 @@ def evaluate(
     as_json: JsonOption = False,
     db: DbOption = None,
 ) -> None:
-    """Re-evaluate a finished run's kept policy; stored as a new evaluation row (the run's
-    final numbers are never overwritten).
+    """Re-evaluate a finished run's kept policy; stored as a new evaluation row.
+
+    The run's final numbers are never overwritten.
 
     Examples:
       safecli evaluate 7 --theta 0.95 --episodes 20000
-      safecli evaluate 7 --eval-seed 1 --json     (fresh episodes, machine-readable)
+      safecli evaluate 7 --eval-seed 1 --json   (fresh episodes, machine-readable)
     """
     from safecli.agents.mask_rules import DEPLOY_RULES
     from safecli.runner.reevaluate import PolicyUnavailable, reevaluate
@@ -150,6 +151,8 @@ def watch(
     db: DbOption = None,
 ) -> None:
     """Play episodes of a finished run's kept policy and draw them into a GIF.
+
+    Prints each episode's outcome, steps and return.
 
     Example:
       safecli watch 7 --episodes 3 --gif run7.gif

@@ -150,8 +150,7 @@ def groundtruth(
     as_json: JsonOption = False,
     db: DbOption = None,
 ) -> None:
-    """Solve a domain's model by value iteration (or load the cached solution) and print
-    its summary figures."""
+    """Solve a domain's model by value iteration (or load the cached one); print its summary."""
     from safecli.groundtruth import has_ground_truth, load_or_solve
 
     resolve_envs([env])

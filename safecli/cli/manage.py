@@ -60,8 +60,9 @@ def export(
     as_json: JsonOption = False,
     db: DbOption = None,
 ) -> None:
-    """Every metric row with its run's labels (csv/parquet), or TensorBoard event files,
-    one directory per run.
+    """Every metric row with its run's labels (csv/parquet), or TensorBoard event files.
+
+    TensorBoard: one directory of event files per run.
 
     Examples:
       safecli export --format parquet --out exp --env urban --algo all
@@ -138,8 +139,10 @@ def runs_retry(
     quiet: Annotated[bool, typer.Option("--quiet", "-q")] = False,
     db: DbOption = None,
 ) -> None:
-    """Run failed or interrupted runs again with the settings they were made with
-    (whatever experiments.toml says now); finished runs are left as they are."""
+    """Run failed or interrupted runs again with the settings they were made with.
+
+    Whatever experiments.toml says now; finished runs are left as they are.
+    """
     from safecli.runner.rerun import retry_groups
     from safecli.runner.scheduling import run_specs
     from safecli.store.manage import RunSelectionError, refuse_live, select_runs
@@ -207,8 +210,10 @@ def runs_rm(
 
 @guard
 def db_upgrade(db: DbOption = None, as_json: JsonOption = False) -> None:
-    """Migrate the database to this safecli's schema (Alembic); a SQLite file is copied to
-    <results>/backups/ first."""
+    """Migrate the database to this safecli's schema (Alembic).
+
+    A SQLite file is copied to <results>/backups/ first.
+    """
     from safecli.store import migrations
     from safecli.store.dbfile import require_writable
     from safecli.store.engine import mask_url, resolve_url
@@ -248,8 +253,11 @@ def config_schema(
         ),
     ] = None,
 ) -> None:
-    """The JSON schema of experiments.toml (every table, key, type, range and default),
-    for editors: taplo / VS Code's Even Better TOML read it from a "#:schema" line."""
+    """The JSON schema of experiments.toml, for editors.
+
+    Every table, key, type, range and default.
+    taplo / VS Code's Even Better TOML read it from a "#:schema" line.
+    """
     from safecli.config import schema_spec
     from safecli.config_schema import json_schema
 

@@ -178,8 +178,9 @@ def report(
     ] = None,
     as_json: JsonOption = False,
 ) -> None:
-    """Render a table or figure of the paper from the database, or (mask) diagnose the
-    kept policies' safety masks.
+    """Render a table or figure of the paper from the database, or (mask) diagnose masks.
+
+    report mask diagnoses the safety masks of the kept policies.
 
     Examples:
       safecli report table1 --format csv > table1.csv

@@ -149,8 +149,9 @@ def run(
     db: DbOption = None,
     config: ConfigOption = None,
 ) -> None:
-    """Train and evaluate every domain × algorithm × θ × seed asked for; resume or skip
-    what the database already holds.
+    """Train and evaluate every domain × algorithm × θ × seed chosen.
+
+    Runs the database already holds are resumed, or skipped if finished.
 
     Examples:
       safecli run --env continuum --algo dqn,two-dqn --preset quick
@@ -225,8 +226,9 @@ def sweep_theta(
     db: DbOption = None,
     config: ConfigOption = None,
 ) -> None:
-    """Schedule exactly the runs of the θ sweep (Figure 7), skipping finished ones; the
-    options are run's, with the sweep's algorithms and θs as defaults.
+    """Schedule exactly the runs of the θ sweep (Figure 7), skipping finished ones.
+
+    The options are run's, with the sweep's algorithms and θs as defaults.
 
     Two-DQN trains its θ-independent stage 1 once per seed and reuses it for every θ.
 
@@ -265,9 +267,10 @@ def sweep(
     db: DbOption = None,
     config: ConfigOption = None,
 ) -> None:
-    """A one-knob sweep (safecli.sweep): every value for each algorithm that reads the knob,
-    once for those that do not (the reference); finished runs are skipped. --seed picks
-    exact seeds, as for held-out checks of a setting chosen on others.
+    """A one-knob sweep: each value for every algorithm that reads it.
+
+    Algorithms that do not read it run once, as the reference; finished runs are skipped.
+    --seed picks exact seeds, as for held-out checks of a setting chosen on others.
 
     Example:
       safecli sweep continuum --param lr --values 3e-4,1e-3 --algos dqn,two-dqn --seeds 3
@@ -354,7 +357,9 @@ def tune(
     config: ConfigOption = None,
 ) -> None:
     """Search a space of knobs on design seeds with Optuna; every trial is an ordinary run.
-    Prints the best trial as an experiments.toml fragment."""
+
+    Prints the best trial as an experiments.toml fragment.
+    """
     from safecli.tune import fragment as frag
     from safecli.tune.objective import OBJECTIVES
     from safecli.tune.search import MAX_TRIALS, TuneRequest, run_tune
