@@ -208,19 +208,6 @@ def train_identity(train: TrainSettings) -> dict[str, Any]:
     }
 
 
-def __getattr__(name: str):
-    """The old constants, read live from the algorithm table."""
-    live = {
-        "ALGORITHMS": algorithm_names,
-        "MASKED_ALGORITHMS": masked_algorithms,
-        "ALGO_FIELDS": algo_fields,
-        "STAGED_ALGORITHMS": staged_algorithms,
-    }
-    if name in live:
-        return live[name]()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 # Knobs added after runs were already stored (declared ``later``): they enter a hash only
 # when set away from their default, so adding one does not invalidate finished runs.
 LATER_FIELDS = later_fields(AlgoSettings)

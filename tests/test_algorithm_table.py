@@ -102,11 +102,12 @@ def test_every_row_is_consistent():
 def test_toy_algorithm_is_in_the_cli_lists_and_config_validation(toy, tmp_path):
     from typer.testing import CliRunner
 
-    from safecli.algorithms import get_algorithm
+    from safecli.algorithms import algorithm_names, get_algorithm
     from safecli.cli import app
-    from safecli.config import ALGORITHMS, load_experiments
+    from safecli.config import load_experiments
 
-    assert "toy-dqn" in ALGORITHMS and get_algorithm("toy-dqn").trainer_cls.__name__ == "ToyDQN"
+    assert "toy-dqn" in algorithm_names()
+    assert get_algorithm("toy-dqn").trainer_cls.__name__ == "ToyDQN"
     assert get_algorithm("toy-dqn").description == TOY_ALGO.description
     listed = CliRunner().invoke(app, ["algos", "--json"])
     assert listed.exit_code == 0, listed.output
