@@ -135,7 +135,7 @@ def _mask_claims(engine, keep=_every_seed) -> list[dict]:
     if runs.empty:
         return []
     runs = runs[(runs["status"] == "finished") & runs["algo"].isin(LEARNED)]
-    runs = runs[runs["seed"].map(keep)]
+    runs = runs.loc[np.array([keep(int(s)) for s in runs["seed"]], dtype=bool)]
     cell, _ = one_cell_per_algo(runs, "continuum")
     if cell.empty:
         return []
@@ -153,7 +153,7 @@ def _mask_claims(engine, keep=_every_seed) -> list[dict]:
 def _sweep_claims(engine, preset: str, keep=_every_seed) -> list[dict]:
     df = metrics_frame(engine, phase="final", envs=[SWEEP_ENV], finished_only=True)
     df = latest_config(df[(df["preset"] == preset) & df["theta"].notna()])
-    df = df[df["seed"].map(keep)] if not df.empty else df
+    df = df.loc[np.array([keep(int(s)) for s in df["seed"]], dtype=bool)]
     rows = []
     for algo, g in df.groupby("algo"):
         thetas = sorted(g["theta"].unique())
