@@ -156,6 +156,12 @@ class Lagrangian:
 
     budget: float = setting(0.05, bound=UNIT)
     lagrange_lr: float = setting(0.05, ge=0.0)
+    # The cost critic's discount (None: the reward critic's γ). The constraint is an
+    # undiscounted per-episode probability, which Q_c estimates only at 1: a γ-discounted
+    # Q_c under-counts an unsafe end that lies many steps ahead, so λ weighs it too little.
+    # A time limit bootstraps (it is not terminal), as for P_safe, so at 1 Q_c is the
+    # probability of an unsafe end from (s, a) under the policy.
+    cost_gamma: float | None = setting(None, gt=0.0, le=1.0, later=True)
 
 
 @dataclass(frozen=True)

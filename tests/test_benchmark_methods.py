@@ -324,3 +324,30 @@ def test_benchmark_preset_covers_five_domains_ten_seeds_and_shares_stage1():
     assert {s.env: s.algo_settings.penalty for s in specs if s.algo == "penalty-dqn"} == {
         "subhunt": 100.0, "continuum": 10.0, "navigation": 100.0, "urban": 1.0, "highway": 1.0
     }  # fmt: skip
+
+
+def test_cost_gamma_at_the_reward_gamma_is_the_default_and_one_discounts_nothing(tiny_config):
+    default, dlog = _train("lagrangian-dqn", [4], tiny_config, env="navigation", budget=0.0)
+    same, slog = _train(
+        "lagrangian-dqn", [4], tiny_config, env="navigation", budget=0.0,
+        cost_gamma=default.gamma,
+    )  # fmt: skip
+    assert torch.equal(same.c.online.flat, default.c.online.flat) and slog == dlog
+    seen = []
+    undiscounted, _ = _train("lagrangian-dqn", [4], tiny_config, env="navigation", budget=0.0,
+                             cost_gamma=1.0)  # fmt: skip
+    assert not torch.equal(undiscounted.c.online.flat, default.c.online.flat)
+    update = undiscounted.c.update
+    undiscounted.c.update = lambda batch, gamma, **kw: (
+        seen.append(gamma) or update(batch, gamma, **kw)
+    )
+    undiscounted.learn(undiscounted.stages()[0], undiscounted.global_step)
+    assert seen == [1.0]  # the cost critic bootstraps undiscounted
+
+
+def test_cost_gamma_is_bounded_and_hashed_only_when_set(tmp_path):
+    from safecli.config import ConfigError, load_experiments
+
+    (tmp_path / "e.toml").write_text("[algos.lagrangian-dqn]\ncost_gamma = 1.5\n[presets.p]\n")
+    with pytest.raises(ConfigError, match="cost_gamma"):
+        load_experiments(tmp_path / "e.toml")

@@ -1,9 +1,10 @@
 """Lagrangian DQN: the usual discrete-action baseline for a constrained MDP.
 
 Maximise the return subject to ``P(unsafe in an episode) ≤ budget``. Beside the reward
-critic ``Q_r`` a cost critic ``Q_c`` learns the expected discounted cost (cost 1 on an
-unsafe outcome, the ``info["cost"]`` of the gym envs; in the replay it is
-``terminal − goal``, so no new column is stored). Both act and bootstrap through the
+critic ``Q_r`` a cost critic ``Q_c`` learns the expected cost (cost 1 on an unsafe
+outcome, the ``info["cost"]`` of the gym envs; in the replay it is ``terminal − goal``, so
+no new column is stored), discounted by ``cost_gamma`` (by default the reward's γ; at 1,
+the probability of an unsafe end, which the constraint bounds). Both act and bootstrap through the
 same policy, ``argmax_a Q_r(s, a) − λ·Q_c(s, a)``, so each critic evaluates the policy the
 agent follows. ``λ ≥ 0`` rises by dual ascent after every finished episode:
 ``λ ← max(0, λ + lagrange_lr · (1[unsafe] − budget))``, a stochastic gradient of the
@@ -104,14 +105,19 @@ class LagrangianDQN(DQN):
         return lagrangian_values(q_r, q_c, self.lam_q()).argmax(-1)
 
     def learn(self, stage: Stage, step: int) -> None:
-        batch, weights, idx = self.sample_for_q(stage, step)
-        batch["costs"] = batch["terminals"] - batch["safe_rewards"]  # 1 exactly when unsafe
-        batch, gamma = self.n_step(batch, ("rewards", "costs"), self.gamma, self.hp.n_step)
+        raw, weights, idx = self.sample_for_q(stage, step)
+        raw["costs"] = raw["terminals"] - raw["safe_rewards"]  # 1 exactly when unsafe
+        batch, gamma = self.n_step(dict(raw), ("rewards", "costs"), self.gamma, self.hp.n_step)
+        cost_batch, cost_gamma = batch, gamma
+        if self.algo.cost_gamma is not None:  # the cost critic's own discount
+            cost_batch, cost_gamma = self.n_step(
+                dict(raw), ("costs",), self.algo.cost_gamma, self.hp.n_step
+            )
         chosen = self.next_actions(batch["next_obs"])
         self.q.next_actions = self.c.next_actions = chosen
         self.q.update(batch, gamma, sample_weight=weights)
         self.reprioritise(idx)
-        self.c.update(batch, gamma, sample_weight=weights)
+        self.c.update(cost_batch, cost_gamma, sample_weight=weights)
         self.q.next_actions = self.c.next_actions = None
 
     def _log_step(self, acted: ActResult, result) -> None:
