@@ -57,17 +57,38 @@ class ReadOnlyDatabase(RuntimeError):
     """The database cannot be written (a fault, exit 1); the message is one line."""
 
 
+def _tables_not_writable(conn) -> list[str]:
+    """safecli's tables in the connection's schema that its user may not change (a role
+    granted SELECT only): PostgreSQL says so per table, without a write to try."""
+    from sqlalchemy import text
+
+    from safecli.store.schema import Base
+
+    rows = conn.execute(
+        text(
+            "SELECT c.relname FROM pg_class c JOIN pg_namespace n ON n.oid = c.relnamespace "
+            "WHERE n.nspname = current_schema() AND c.relkind = 'r' "
+            "AND c.relname = ANY(:names) "
+            "AND NOT has_table_privilege(c.oid, 'INSERT, UPDATE, DELETE') ORDER BY 1"
+        ),
+        {"names": sorted(Base.metadata.tables)},
+    )
+    return [r[0] for r in rows]
+
+
 def require_writable(engine: Engine, shown: str | None = None) -> None:
     """Refuse, before any work or backup, a database this process cannot write: a write
     that is rolled back at once (SQLite: set ``user_version`` to itself; PostgreSQL: a
-    read-only transaction, e.g. a standby). Without it a command would find out only at
-    its first write, after the driver's retries and with SQL text to show."""
+    read-only transaction, e.g. a standby, or a user without write privileges on the
+    tables). Without it a command would find out only at its first write, after the
+    driver's retries and with SQL text to show."""
     from sqlalchemy import text
     from sqlalchemy.exc import OperationalError
 
     from safecli.store.engine import mask_url
 
     shown = shown or mask_url(str(engine.url))  # ``shown``: the URL as the user typed it
+    denied: list[str] = []
     with engine.connect() as conn:
         try:
             if engine.dialect.name == "sqlite":
@@ -76,6 +97,7 @@ def require_writable(engine: Engine, shown: str | None = None) -> None:
                 read_only = False
             elif engine.dialect.name == "postgresql":
                 read_only = conn.execute(text("SHOW transaction_read_only")).scalar() == "on"
+                denied = [] if read_only else _tables_not_writable(conn)
             else:
                 read_only = False
         except OperationalError as e:
@@ -84,6 +106,12 @@ def require_writable(engine: Engine, shown: str | None = None) -> None:
             read_only = True
         finally:
             conn.rollback()
+    if denied:
+        raise ReadOnlyDatabase(
+            f"database {shown}: user {engine.url.username or '(default)'} may not write "
+            f"table(s) {', '.join(denied)}: nothing was changed (grant it INSERT, UPDATE "
+            "and DELETE on them, or use a user that has them)"
+        )
     if read_only:
         where = sqlite_path(engine.url)
         why = f"check the permissions of {where} and its folder" if where else "a read-only server"
