@@ -19,7 +19,7 @@ from safecli.config import (
     load_experiments,
     schema_spec,
 )
-from safecli.config_schema import json_schema, problems
+from safecli.config.schema import json_schema, problems
 from safecli.runner.stage1 import stage1_key
 from safecli.sweep import sweep_specs
 from tests.conftest import TINY_TOML

@@ -192,7 +192,7 @@ def test_every_error_of_the_file_at_once_in_its_own_table(tmp_path):
 
 def test_committed_schema_is_up_to_date():
     from safecli.config import schema_spec
-    from safecli.config_schema import json_schema
+    from safecli.config.schema import json_schema
 
     committed = json.loads((REPO / "experiments.schema.json").read_text())
     fresh = json_schema(schema_spec())
@@ -204,7 +204,7 @@ def test_committed_schema_is_up_to_date():
 
 def test_schema_rejects_what_the_loader_rejects(tmp_path):
     from safecli.config import schema_spec
-    from safecli.config_schema import problems as check
+    from safecli.config.schema import problems as check
 
     def problems(raw):
         return check(raw, schema_spec())

@@ -25,7 +25,7 @@ from safecli.config import (
     load_experiments,
     schema_spec,
 )
-from safecli.config_schema import file_model
+from safecli.config.schema import file_model
 from safecli.sweep import parse_values
 
 TINY = """

@@ -259,7 +259,7 @@ def config_schema(
     taplo / VS Code's Even Better TOML read it from a "#:schema" line.
     """
     from safecli.config import schema_spec
-    from safecli.config_schema import json_schema
+    from safecli.config.schema import json_schema
 
     text = json.dumps(json_schema(schema_spec()), indent=2, ensure_ascii=False) + "\n"
     if out is None:

@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from safecli.config import ConfigError, RunSpec, expand_runs, masked_algorithms
+from safecli.algorithms import masked_algorithms
+from safecli.config import ConfigError, RunSpec, expand_runs
 from safecli.tune import objective as obj
 from safecli.tune import study as st
 from safecli.tune.space import TRAIN_KNOBS, Choice, SearchSpace, apply

@@ -7,10 +7,10 @@ domain's, so a budget preset like ``quick`` is quick on every domain). An algori
 tables may also hold training settings, for that algorithm only: each wins over the
 domain layer of its own level (the file's, or the preset's), and a preset's layers still
 win over the file's (`Experiments.train_settings`). Every table is
-checked against the dataclass fields below through pydantic (safecli.config_schema): an
+checked against the dataclass fields below through pydantic (safecli.config.schema): an
 unknown key, a value of the wrong type or out of range raises `ConfigError` naming every
 such problem of the file, each with its table; ``--set`` overrides
-(safecli.config_overrides) are checked the same way.
+(safecli.config.overrides) are checked the same way.
 """
 
 from __future__ import annotations
@@ -438,8 +438,8 @@ def _build(cls, values: dict[str, Any], where: str):
 
 
 def schema_spec():
-    """What `safecli.config_schema` builds the file's pydantic model and JSON schema from."""
-    from safecli.config_schema import SchemaSpec
+    """What `safecli.config.schema` builds the file's pydantic model and JSON schema from."""
+    from safecli.config.schema import SchemaSpec
     from safecli.domains.registry import DOMAINS
 
     return SchemaSpec(
@@ -453,9 +453,9 @@ def schema_spec():
 def load_experiments(path: str | Path, overrides: list[str] | None = None) -> Experiments:
     """Parse and check the whole file (every layer of every preset), or raise ConfigError
     naming every problem found. ``overrides``: ``--set key=value`` items, applied to the
-    file's tables before the checks (safecli.config_overrides)."""
-    from safecli.config_overrides import apply_overrides
-    from safecli.config_schema import one_line, problems
+    file's tables before the checks (safecli.config.overrides)."""
+    from safecli.config.overrides import apply_overrides
+    from safecli.config.schema import one_line, problems
 
     path = Path(path)
     try:
@@ -512,7 +512,7 @@ def default_config_path() -> Path:
     packaged = importlib.resources.files("safecli") / "experiments.toml"
     if packaged.is_file():
         return Path(str(packaged))
-    return Path(__file__).resolve().parents[1] / "experiments.toml"
+    return Path(__file__).resolve().parents[2] / "experiments.toml"
 
 
 def check_rollouts(env: str, algo: str, train: TrainSettings, settings: AlgoSettings) -> None:
