@@ -111,7 +111,7 @@ def print_own_training(exp, rows: dict[str, dict]) -> None:
 def print_bounds() -> None:
     """Every setting's declared bound (safecli.bounds), the one every check reads."""
     print("\n## What each setting may hold\n")
-    print("Declared once per field (`safecli/config.py`, `safecli/algorithms.py`);")
+    print("Declared once per field (`safecli/config/settings.py`, `safecli/algorithms.py`);")
     print("experiments.toml, `--set`,")
     print("`sweep --param` and the Python API are all checked against it. Every number must")
     print("be finite. A list's bound applies to each of its items. An algorithm knob belongs")

@@ -1,4 +1,4 @@
-"""experiments.toml → frozen, validated settings; job expansion; the hash that names a run.
+"""experiments.toml loaded: its layers merged into settings, checked, and expanded into cells.
 
 Layers (later wins): ``[defaults]`` → ``[domains.D]`` → ``[presets.P.defaults]`` →
 ``[presets.P.domains.D]``; algorithm knobs: ``[algos.A]`` → ``[domains.D.algos.A]`` →
@@ -6,227 +6,26 @@ Layers (later wins): ``[defaults]`` → ``[domains.D]`` → ``[presets.P.default
 domain's, so a budget preset like ``quick`` is quick on every domain). An algorithm's
 tables may also hold training settings, for that algorithm only: each wins over the
 domain layer of its own level (the file's, or the preset's), and a preset's layers still
-win over the file's (`Experiments.train_settings`). Every table is
-checked against the dataclass fields below through pydantic (safecli.config.schema): an
-unknown key, a value of the wrong type or out of range raises `ConfigError` naming every
-such problem of the file, each with its table; ``--set`` overrides
-(safecli.config.overrides) are checked the same way.
+win over the file's (`Experiments.train_settings`). Every table is checked against the
+fields of the settings dataclasses (safecli.config.settings) through pydantic
+(safecli.config.schema): an unknown key, a value of the wrong type or out of range raises
+`ConfigError` naming every such problem of the file, each with its table; ``--set``
+overrides (safecli.config.overrides) are checked the same way.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import json
 import types
 import typing
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from safecli.algorithms import (
-    KNOB_BLOCKS,
-    algo_fields,
-    algorithm_names,
-    layers_from,
-    masked_algorithms,
-    staged_algorithms,
-)
-from safecli.bounds import (
-    MAX_EPISODES,
-    MAX_SEEDS,
-    MAX_STEPS,
-    MAX_THETAS,
-    THETA,
-    UNIT,
-    Bound,
-    bounds,
-    later_fields,
-    normal_theta,
-    setting,
-)
+from safecli.algorithms import algorithm_names, layers_from, masked_algorithms
+from safecli.bounds import normal_theta
+from safecli.config.identity import RunSpec
+from safecli.config.settings import AlgoSettings, ConfigError, TrainSettings, check_rollouts
 from safecli.validation import BadInput, finite, read_config
-
-# Bumped when a change alters what a run computes, so old results are not mistaken for new.
-RUN_FORMAT_VERSION = 1
-
-
-class ConfigError(BadInput):
-    """A problem with experiments.toml or the command line; the message says where."""
-
-
-Q_LOSSES = ("huber", "mse")  # the reward learner's (agents/learner.py)
-
-
-@dataclass(frozen=True)
-class TrainSettings:
-    """Everything a learner of one domain needs (the merged domain layer). Each field
-    declares its bound (safecli.bounds): the checks, the schema and the docs read it."""
-
-    hidden: tuple[int, ...] = setting(
-        (64, 64), items=Bound(ge=1, le=65536), min_items=1, max_items=16
-    )
-    lr: float = setting(1e-3, gt=0.0, le=1.0)
-    batch_size: int = setting(64, ge=1, le=65536)
-    buffer_size: int = setting(50000, ge=1, le=10**8)
-    learning_starts: int = setting(1000, ge=0, le=MAX_STEPS)
-    train_freq: int = setting(1, ge=1, le=10**6)
-    target_update: int = setting(500, ge=1, le=MAX_STEPS)
-    grad_clip: float = setting(10.0, gt=0.0)
-    eps_start: float = setting(1.0, bound=UNIT)
-    eps_end: float = setting(0.01, bound=UNIT)
-    eps_fraction: float = setting(0.5, bound=UNIT)
-    train_steps: int = setting(50000, ge=1, le=MAX_STEPS)
-    checkpoint_every: int = setting(2500, ge=1, le=MAX_STEPS)
-    eval_episodes: int = setting(100, ge=1, le=MAX_EPISODES)
-    final_episodes: int = setting(10000, ge=1, le=MAX_EPISODES)
-    seeds: int = setting(5, ge=1, le=MAX_SEEDS)
-    thetas: tuple[float, ...] = setting((0.99,), items=THETA, min_items=1, max_items=MAX_THETAS)
-    gamma: float | None = setting(None, gt=0.0, le=1.0)  # None: the domain's own γ
-    # Rewards are multiplied by this for learning only (returns are reported unscaled):
-    # ±100 rewards under a Huber loss learn slowly, as DQN's reward clipping knew.
-    reward_scale: float = setting(1.0, gt=0.0)
-    options: dict[str, Any] = setting(factory=dict)  # domain simulator options
-    # The reward learner's DQN variants (off = the paper's plain DQN):
-    # target action chosen by the online network (van Hasselt 2016)
-    double_q: bool = setting(False, later=True)
-    # Q = V + A - mean(A) from a split output layer (Wang 2016)
-    dueling: bool = setting(False, later=True)
-    # proportional prioritised replay, per seed (Schaul 2016)
-    prioritized: bool = setting(False, later=True)
-    per_alpha: float = setting(0.6, ge=0.0, le=1.0, later=True)  # priority exponent
-    # importance-weight exponent at the start, rising linearly to 1
-    per_beta: float = setting(0.4, ge=0.0, le=1.0, later=True)
-    # the reward learner's n-step returns (1: one-step TD, the paper's)
-    n_step: int = setting(1, ge=1, le=1000, later=True)
-    # The reward learner's TD loss: "huber" (DQN's: quadratic within ±huber_delta of the
-    # target, linear beyond, so a large error's gradient is capped at huber_delta) or "mse"
-    # (the mean squared error, gradient 2·(Q - y): never capped).
-    q_loss: str = setting("huber", choices=Q_LOSSES, later=True)
-    huber_delta: float = setting(1.0, gt=0.0, later=True)
-    # Also deploy the best checkpoint (highest checkpoint-evaluation return), scored on the
-    # final episodes as phase "final_best" beside the last iterate's "final".
-    deploy_best: bool = setting(False, later=True)
-
-    def validate(self, where: str) -> None:
-        check_bounds(self, where)
-        if self.learning_starts >= self.train_steps:
-            raise ConfigError(
-                f"{where}.learning_starts ({self.learning_starts}) must be < train_steps "
-                f"({self.train_steps}): otherwise nothing is ever learned"
-            )
-        if self.batch_size > self.buffer_size:
-            raise ConfigError(
-                f"{where}.batch_size ({self.batch_size}) must be <= buffer_size "
-                f"({self.buffer_size})"
-            )
-
-
-@dataclass(frozen=True)
-class AlgoSettings(*reversed(KNOB_BLOCKS)):  # fields in the blocks' order
-    """Knobs of the algorithms, every block of safecli.algorithms in one flat record (what
-    experiments.toml's [algos.A] tables hold and what is stored); each algorithm reads the
-    blocks its row names, and only those fields enter its hash."""
-
-    def validate(self, where: str) -> None:
-        check_bounds(self, where)
-        if self.safety_loss == "cross-entropy" and not self.sigmoid:
-            raise ConfigError(f"{where}: safety_loss = 'cross-entropy' needs sigmoid = true")
-
-
-def check_bounds(settings: Any, where: str) -> None:
-    """Every field of ``settings`` within its declared bound, or a ConfigError naming it."""
-    for name, bound in bounds(type(settings)).items():
-        found = bound.problem(getattr(settings, name))
-        if found:
-            raise ConfigError(f"{where}.{name} {found}")
-
-
-def check_theta(theta: float, where: str = "theta") -> float:
-    """θ checked against its one bound, as a float with -0.0 made 0.0."""
-    if isinstance(theta, bool) or not isinstance(theta, int | float):
-        raise ConfigError(f"{where}: θ must be a number in [0, 1], got {theta!r}")
-    found = THETA.problem(float(theta))
-    if found:
-        raise ConfigError(f"{where}: {found}")
-    return normal_theta(theta)
-
-
-def stage1_budget(train: TrainSettings, algo: AlgoSettings) -> int:
-    """Two-DQN's stage-1 steps: ``stage1_steps``, or the domain's budget when 0."""
-    return algo.stage1_steps or train.train_steps
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """One (domain, algorithm, θ) cell with its fully merged settings; seeds come apart."""
-
-    env: str
-    algo: str
-    theta: float | None  # None for unmasked algorithms
-    train: TrainSettings
-    algo_settings: AlgoSettings
-    preset: str
-    # The seeds the cell's settings were chosen on (experiments.toml's design_seeds): stored
-    # with its runs for the reports, outside its identity and hash.
-    design_seeds: tuple[int, ...] = ()
-
-    @property
-    def total_steps(self) -> int:
-        """Env steps a run of this cell trains for, all stages together."""
-        if self.algo in staged_algorithms():
-            return stage1_budget(self.train, self.algo_settings) + self.train.train_steps
-        return self.train.train_steps
-
-    def identity(self) -> dict[str, Any]:
-        """What defines the numbers a run produces (the preset's name and the sweep axes
-        ``thetas``/``seeds``, which only say which runs to make, do not)."""
-        return {
-            "format": RUN_FORMAT_VERSION,
-            "env": self.env,
-            "algo": self.algo,
-            "theta": self.theta,
-            "train": train_identity(self.train),
-            "algo_settings": relevant_algo_settings(self.algo, self.algo_settings),
-        }
-
-    @property
-    def config_hash(self) -> str:
-        blob = json.dumps(self.identity(), sort_keys=True).encode()
-        return hashlib.sha256(blob).hexdigest()[:16]
-
-
-# TrainSettings fields that choose which runs exist, not what one run computes.
-SWEEP_AXES = ("thetas", "seeds")
-
-
-def train_identity(train: TrainSettings) -> dict[str, Any]:
-    """The training settings that enter a run's hash: all but the sweep axes, and the
-    knobs added after runs were stored only where they are set away from their default."""
-    default = TrainSettings()
-    return {
-        k: v
-        for k, v in dataclasses.asdict(train).items()
-        if k not in SWEEP_AXES and not (k in LATER_TRAIN_FIELDS and v == getattr(default, k))
-    }
-
-
-# Knobs added after runs were already stored (declared ``later``): they enter a hash only
-# when set away from their default, so adding one does not invalidate finished runs.
-LATER_FIELDS = later_fields(AlgoSettings)
-LATER_TRAIN_FIELDS = later_fields(TrainSettings)
-
-
-# Which AlgoSettings fields each algorithm reads (the blocks its row names in
-# safecli/algorithms.py): only those enter its hash, so tuning Joint-DQN's λ does not
-# invalidate finished Two-DQN runs.
-def relevant_algo_settings(algo: str, settings: AlgoSettings) -> dict[str, Any]:
-    default = AlgoSettings()
-    return {
-        k: getattr(settings, k)
-        for k in algo_fields()[algo]
-        if k not in LATER_FIELDS or getattr(settings, k) != getattr(default, k)
-    }
 
 
 @dataclass(frozen=True)
@@ -513,20 +312,6 @@ def default_config_path() -> Path:
     if packaged.is_file():
         return Path(str(packaged))
     return Path(__file__).resolve().parents[2] / "experiments.toml"
-
-
-def check_rollouts(env: str, algo: str, train: TrainSettings, settings: AlgoSettings) -> None:
-    """The PPO algorithms checkpoint between two rollouts (exact resume): their budget and
-    checkpoint interval must be whole numbers of ``ppo_n_steps``."""
-    if "ppo_n_steps" not in algo_fields()[algo]:
-        return
-    n = settings.ppo_n_steps
-    for name in ("train_steps", "checkpoint_every"):
-        if getattr(train, name) % n:
-            raise ConfigError(
-                f"{env}/{algo}: {name} ({getattr(train, name)}) must be a multiple of "
-                f"ppo_n_steps ({n})"
-            )
 
 
 def expand_runs(
