@@ -157,6 +157,63 @@ def test_the_algorithm_table_rule_catches_a_break():
     assert _table_breaks(graph) == {"safecli.groundtruth", "safecli.config"}
 
 
+# The settings layer's floors, bottom up: a module of safecli/config/ imports only the
+# config modules of floors below its own, and of the rest of the package only these.
+CONFIG_FLOORS = {
+    "safecli.config.schema": 0,  # handed the settings classes (SchemaSpec), imports none
+    "safecli.config.overrides": 0,
+    "safecli.config.settings": 1,
+    "safecli.config.identity": 2,
+    "safecli.config.experiments": 3,
+    "safecli.config": 4,
+}
+BELOW_CONFIG = ("safecli.algorithms", "safecli.bounds", "safecli.validation", "safecli.domains")
+# What stands below the settings layer imports none of it.
+UNDER_CONFIG = (*BELOW_CONFIG, "safecli.core", "safecli.store", "safecli.groundtruth")
+
+
+def _config_breaks(graph: dict[str, set[str]]) -> set[tuple[str, str]]:
+    """(importer, imported) for every arrow that breaks the settings layer's floors."""
+    breaks = set()
+    for m, deps in graph.items():
+        for d in deps:
+            if _in(m, "safecli.config"):
+                if _in(d, "safecli.config"):
+                    if CONFIG_FLOORS.get(d, 99) >= CONFIG_FLOORS.get(m, -1):
+                        breaks.add((m, d))
+                elif not _in(d, *BELOW_CONFIG):
+                    breaks.add((m, d))
+            elif _in(m, *UNDER_CONFIG) and _in(d, "safecli.config"):
+                breaks.add((m, d))
+    return breaks
+
+
+def test_the_settings_layer_keeps_its_floors():
+    """experiments.toml's layer reads only the tables and input checks below it (the
+    algorithm table, the bounds, validation, the domain table); inside it the schema and
+    ``--set`` know no settings class, the settings know no cell, a cell knows no file; and
+    nothing below it imports it."""
+    graph = {m: _deps(m) for m in MODULES}
+    assert set(CONFIG_FLOORS) == {m for m in MODULES if _in(m, "safecli.config")}
+    assert not _config_breaks(graph), sorted(_config_breaks(graph))
+
+
+def test_the_settings_layer_rule_catches_a_break():
+    graph = {m: _deps(m) for m in MODULES}
+    assert "safecli.config.schema" in graph["safecli.config.experiments"]  # lazy, seen
+    assert graph["safecli.config.schema"] == {"safecli.bounds"}
+    graph["safecli.config.schema"] = {"safecli.bounds", "safecli.config.settings"}
+    graph["safecli.config.settings"] = graph["safecli.config.settings"] | {"safecli.config"}
+    graph["safecli.config.identity"] = graph["safecli.config.identity"] | {"safecli.store"}
+    graph["safecli.store.runs"] = graph["safecli.store.runs"] | {"safecli.config.identity"}
+    assert _config_breaks(graph) == {
+        ("safecli.config.schema", "safecli.config.settings"),
+        ("safecli.config.settings", "safecli.config"),
+        ("safecli.config.identity", "safecli.store"),
+        ("safecli.store.runs", "safecli.config.identity"),
+    }
+
+
 def test_only_the_cli_knows_typer():
     users = {m for m in MODULES if any(i.split(".")[0] == "typer" for i in IMPORTS[m])}
     assert {"safecli.cli", "safecli.cli.usage", "safecli.cli.options"} <= users  # scanned
