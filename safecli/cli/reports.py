@@ -50,10 +50,17 @@ class Deploy(StrEnum):
 def _report_algorithms(names: list[str]) -> list[str]:
     """The algorithms a report shows: names and groups; by default the paper's, with the
     algorithms shown beside Table 1 rather than in it (the tabular Theorem-1 check)."""
-    from safecli.algorithms import ALGO_GROUPS, ALGORITHMS, algorithms_in_group, in_table1
+    from safecli.algorithms import ALGORITHMS, algorithms_in_group, in_table1
 
     if not names:
         return [*algorithms_in_group("all"), *(a for a in ALGORITHMS if not in_table1(a))]
+    return expand_algorithms(names)
+
+
+def expand_algorithms(names: list[str]) -> list[str]:
+    """Algorithm names and groups (``all``, ``benchmark``, …) as algorithm names."""
+    from safecli.algorithms import ALGO_GROUPS, ALGORITHMS, algorithms_in_group
+
     out: list[str] = []
     for a in names:
         if a in ALGO_GROUPS:
