@@ -85,7 +85,8 @@ def complete_algorithm(incomplete: str) -> list[str]:
 def complete_report(incomplete: str) -> list[str]:
     from safecli.report import REPORTS
 
-    return [n for n in (*REPORTS, "mask", "paired", "confirmation") if n.startswith(incomplete)]
+    names = (*REPORTS, "mask", "paired", "mask-rules", "confirmation")
+    return [n for n in names if n.startswith(incomplete)]
 
 
 class Executor(StrEnum):

@@ -104,6 +104,49 @@ def _paired_report(db, env, algo, param, baseline, where, deploy) -> str:
         engine.dispose()
 
 
+def _mask_rules_report(
+    db, env, algo, preset, seed, episodes, eval_seed, baseline, deploy, as_json
+) -> str:
+    """`report mask-rules`: the stored re-evaluations under rules × θ, each against the
+    paper's rule at the baseline θ on the same seeds and episodes."""
+    from safecli.config import check_theta
+    from safecli.report.mask_rule_grid import (
+        AmbiguousEvaluations,
+        NoEvaluations,
+        mask_rule_report,
+    )
+    from safecli.report.select import PAPER_THETA
+
+    envs = validation.names(env, "--env")
+    if len(envs) != 1:
+        raise UsageError("report mask-rules needs --env (one domain)")
+    (env_name,) = resolve_envs(envs)
+    if deploy not in (Deploy.last, Deploy.best):
+        raise UsageError("report mask-rules: --deploy is last or best (the kept policies)")
+    selection = dict(
+        algos=expand_algorithms(validation.names(algo, "--algo")) or None,
+        presets=validation.names(preset, "--preset") or None,
+        seeds=validation.seed_values(seed),
+        episodes=validation.episodes(episodes),
+        eval_seed=None if eval_seed is None else validation.eval_seed(eval_seed),
+    )
+    baseline = PAPER_THETA if baseline is None else check_theta(baseline, "--baseline-theta")
+    engine = open_store(db, create=False)
+    try:
+        return mask_rule_report(
+            engine,
+            env_name,
+            baseline_theta=baseline,
+            checkpoint=deploy.value,
+            as_json=as_json,
+            **selection,
+        )
+    except (NoEvaluations, AmbiguousEvaluations) as e:
+        raise UsageError(str(e)) from None
+    finally:
+        engine.dispose()
+
+
 def _confirmation_report(db, plan: Path | None, out: Path | None, as_json: bool) -> None:
     """`report confirmation`: a committed plan's checks, decided as the plan says."""
     from safecli.report.confirmation import PlanError, load_plan, write_confirmation
@@ -136,8 +179,8 @@ def report(
         str,
         typer.Argument(
             metavar="NAME",
-            help="table1, fig1 … fig7, aggregate, claims, goals, mask, paired, confirmation, "
-            "all or benchmark.",
+            help="table1, fig1 … fig7, aggregate, claims, goals, mask, paired, mask-rules, "
+            "confirmation, all or benchmark.",
             autocompletion=complete_report,
         ),
     ],
@@ -164,15 +207,17 @@ def report(
         typer.Option(
             "--deploy",
             help="table1: the last iterate, the best checkpoint, the last iterate under the "
-            "preset's deploy_rule, or the best checkpoint under it (best-rule). mask: the kept "
-            "last iterate or best checkpoint.",
+            "preset's deploy_rule, or the best checkpoint under it (best-rule). mask, "
+            "mask-rules: the kept last iterate or best checkpoint.",
         ),
     ] = Deploy.last,
     db: DbOption = None,
     config: ConfigOption = None,
     env: Annotated[
         list[str] | None,
-        typer.Option("--env", help="mask: domain(s), comma-separated; paired: one domain."),
+        typer.Option(
+            "--env", help="mask: domain(s), comma-separated; paired, mask-rules: one domain."
+        ),
     ] = None,
     param: Annotated[
         str | None, typer.Option("--param", help="paired: the swept knob (as sweep --param).")
@@ -189,8 +234,14 @@ def report(
         ),
     ] = None,
     episodes: Annotated[
-        int, typer.Option("--episodes", help="mask: recorded test episodes per seed.")
-    ] = 1000,
+        int | None,
+        typer.Option(
+            "--episodes",
+            help="mask: recorded test episodes per seed (default 1000). mask-rules: the "
+            "evaluations' episode count (default: the one stored).",
+            show_default=False,
+        ),
+    ] = None,
     pairs: Annotated[
         int, typer.Option("--pairs", help="mask: (state, action) pairs per seed to roll out.")
     ] = 200,
@@ -205,7 +256,8 @@ def report(
             help="Table 1 and the reports on it (aggregate, claims, goals, index.html): "
             "these algorithm(s) or a group. Default: all, the paper's (with the tabular "
             "check beside it); benchmark or every adds the baselines. paired: the "
-            "algorithm(s) to pair (default: every one that reads the knob).",
+            "algorithm(s) to pair (default: every one that reads the knob). mask-rules: "
+            "these algorithm(s) (default: every one evaluated).",
             show_default=False,
             autocompletion=complete_algorithm,
         ),
@@ -219,16 +271,54 @@ def report(
             "checks are decided on its seeds, under its correction.",
         ),
     ] = None,
+    preset: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--preset",
+            metavar="PRESET[,PRESET…]",
+            help="mask-rules: only runs of these preset(s) (default: each preset its own rows).",
+            show_default=False,
+        ),
+    ] = None,
+    seed: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--seed",
+            metavar="SEED",
+            help="mask-rules: only these seed(s), e.g. 0-4 (design) or 5-9 (held out).",
+            show_default=False,
+        ),
+    ] = None,
+    eval_seed: Annotated[
+        int | None,
+        typer.Option(
+            "--eval-seed",
+            help="mask-rules: the evaluations' stream (default: the one stored).",
+            show_default=False,
+        ),
+    ] = None,
+    baseline_theta: Annotated[
+        float | None,
+        typer.Option(
+            "--baseline-theta",
+            help="mask-rules: θ of the paper's absolute rule every row is paired with "
+            "(default 0.99).",
+            show_default=False,
+        ),
+    ] = None,
     as_json: JsonOption = False,
 ) -> None:
     """Render a table or figure of the paper from the database, or (mask) diagnose masks.
 
     report mask diagnoses the safety masks of the kept policies.
 
+    report mask-rules pairs the rules and θs of safecli evaluate with the paper's rule.
+
     Examples:
       safecli report table1 --format csv > table1.csv
       safecli report all --style paper       (every table and figure, and index.html)
       safecli report mask --env continuum
+      safecli report mask-rules --env urban --baseline-theta 0.99
       safecli report confirmation --plan reports/paper/plan.toml --db sqlite:///reports/paper/paper.db
     """
     from safecli.report import REPORTS
@@ -240,7 +330,29 @@ def report(
     validation.database(db, writes=False)
     if out is not None:
         validation.writable_dir(out, "--out", create_parents=False)
+    rules_only = {
+        "--preset": preset,
+        "--seed": seed,
+        "--eval-seed": eval_seed,
+        "--baseline-theta": baseline_theta,
+    }
+    if name != "mask-rules" and any(v is not None for v in rules_only.values()):
+        given = ", ".join(k for k, v in rules_only.items() if v is not None)
+        raise UsageError(f"{given}: for 'report mask-rules' only")
+    if name == "mask-rules":
+        if fmt or out is not None:
+            raise UsageError(
+                "report mask-rules prints its table (Markdown, or --json); "
+                "--format and --out do not apply"
+            )
+        typer.echo(
+            _mask_rules_report(
+                db, env, algo, preset, seed, episodes, eval_seed, baseline_theta, deploy, as_json
+            )
+        )
+        return
     if name == "mask":
+        episodes = 1000 if episodes is None else episodes
         if min(episodes, pairs, rollouts) < 1:
             raise UsageError("--episodes, --pairs and --rollouts must be at least 1")
         envs = resolve_envs(validation.names(env, "--env")) if env else None
@@ -270,10 +382,11 @@ def report(
     if plan is not None:
         raise UsageError("--plan applies to 'report confirmation' only")
     if env:
-        raise UsageError("--env applies to 'report mask' and 'report paired' only")
+        raise UsageError("--env applies to 'report mask', 'paired' and 'mask-rules' only")
     if name not in REPORTS:
         raise UsageError(
-            f"unknown report {name!r} (available: {', '.join(REPORTS)}, mask, paired, confirmation)"
+            f"unknown report {name!r} (available: {', '.join(REPORTS)}, mask, paired, "
+            "mask-rules, confirmation)"
         )
     style = validation.choice(str(style), "--style", STYLES)
     if config is not None:

@@ -137,6 +137,39 @@ def evaluations_frame(engine: Engine) -> pd.DataFrame:
         return pd.read_sql(select(Evaluation).order_by(Evaluation.id), conn)
 
 
+def evaluations_with_runs(engine: Engine, *, envs: list[str] | None = None) -> pd.DataFrame:
+    """Every re-evaluation of a kept policy (``evaluation_id``, its θ, rule, network,
+    stream and counts) beside its run's identity: env, algo, preset, seed, status,
+    config hash and configuration, the run's own θ as ``run_theta``."""
+    query = select(
+        Evaluation.id.label("evaluation_id"),
+        Evaluation.run_id,
+        Evaluation.theta,
+        Evaluation.mask_rule,
+        Evaluation.checkpoint,
+        Evaluation.eval_seed,
+        Evaluation.episodes,
+        Evaluation.goal,
+        Evaluation.unsafe,
+        Evaluation.timeout,
+        Evaluation.started_terminal,
+        Evaluation.return_mean,
+        Evaluation.mask_fallback_rate,
+        Run.env,
+        Run.algo,
+        Run.preset,
+        Run.seed,
+        Run.status,
+        Run.config_hash,
+        Run.config_json,
+        Run.theta.label("run_theta"),
+    ).join(Run, Run.id == Evaluation.run_id)
+    if envs:
+        query = query.where(Run.env.in_(envs))
+    with engine.connect() as conn:
+        return pd.read_sql(query.order_by(Evaluation.id), conn)
+
+
 def design_seeds_of(engine: Engine) -> dict[int, tuple[int, ...] | None]:
     """Per run id, the seeds its settings were chosen on; None where the run predates the
     record (or the database its column: schema revisions before 0006)."""
