@@ -1,7 +1,8 @@
-"""The CLI's conventions: --version, completion, SAFECLI_DB, --json on run /
-dry run / report with notes on stderr, one option set for run and sweep-theta, --theta
-comma lists, --set overrides in the run identity, pydantic config errors all at once,
-the published schema, terminal width, Table 1 in a terminal, VI progress."""
+"""The CLI's conventions: --version, completion, SAFECLI_DB, a quiet exit into a closed
+pipe, --json on run / dry run / report with notes on stderr, one option set for run and
+sweep-theta, --theta comma lists, --set overrides in the run identity, pydantic config
+errors all at once, the published schema, terminal width, Table 1 in a terminal, VI
+progress."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import io
 import json
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -75,6 +77,27 @@ def test_db_comes_from_safecli_db(tmp_path):
     missing = tmp_path / "from-env.db"
     res = invoke("status", env={"SAFECLI_DB": f"sqlite:///{missing}"})
     assert res.exit_code == 2 and "from-env.db" in res.stderr and "no database" in res.stderr
+
+
+@pytest.mark.parametrize("args", [["algos"], ["report", "--help"]])
+def test_a_reader_that_leaves_early_ends_the_command_quietly(args):
+    """``safecli algos | head -1``: once head has its line and has gone, the next write
+    meets a pipe with no reader; the command stops with 128 + SIGPIPE and no message.
+    The reader here has gone before the first write, so every write meets it."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        res = subprocess.run(
+            [sys.executable, "-m", "safecli.cli", *args],
+            cwd=REPO,
+            stdout=write_end,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=60,
+        )
+    finally:
+        os.close(write_end)
+    assert (res.returncode, res.stderr) == (141, "")
 
 
 # ---- one option set ---------------------------------------------------------------------

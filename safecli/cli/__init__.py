@@ -3,7 +3,7 @@
 Every command takes ``--db URL`` (or ``SAFECLI_DB``) and ``--config FILE``. Bad input —
 an unknown domain or algorithm, θ outside [0, 1], a malformed experiments.toml, an
 unreachable database — prints one line on stderr and exits with code 2, before anything
-is written.
+is written. A reader that leaves early (``| head``) ends a command quietly, exit code 141.
 
 The commands live in one module per group — train (run, sweep-theta, sweep, tune),
 listing (status, envs, algos, groundtruth), reports, kept_policies (evaluate, watch),
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 import sys
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import typer
 
@@ -73,11 +73,46 @@ config_app.command("schema")(manage.config_schema)
 app.add_typer(config_app, name="config")
 
 
+# A reader that leaves early (``safecli algos | head -1``) is no fault: the command exits
+# quietly with 128 + SIGPIPE, the status a shell shows for a C tool killed by SIGPIPE
+# (``git log | head``), so ``set -o pipefail`` still sees that the output was cut short.
+# Python ignores SIGPIPE, so a write raises BrokenPipeError instead; SIGPIPE is not set
+# back to its default, which would also kill a run mid-write when a socket closes.
+STDOUT_CLOSED_EXIT = 128 + 13
+
+
+def _stdout_closed(e: BaseException) -> bool:
+    """Whether ``e`` ends a command because its stdout's reader has gone: the EPIPE itself,
+    or Typer's exit from it (Typer answers an EPIPE with exit 1 from within its handler,
+    so the EPIPE is that exit's context)."""
+    return isinstance(e, BrokenPipeError) or (
+        isinstance(e, SystemExit) and isinstance(e.__context__, BrokenPipeError)
+    )
+
+
+def _exit_stdout_closed() -> NoReturn:
+    # What is still buffered would meet the closed pipe again at interpreter exit
+    # ("Exception ignored ... BrokenPipeError"): stdout goes to the null device instead.
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # a stdout with no file descriptor
+        pass
+    sys.exit(STDOUT_CLOSED_EXIT)
+
+
 def main() -> None:
     try:
-        app()
-    except SystemExit:
+        try:
+            app()
+        finally:
+            sys.stdout.flush()  # the last buffered lines meet a closed pipe here, not at exit
+    except SystemExit as e:
+        if _stdout_closed(e):
+            _exit_stdout_closed()
         raise
+    except BrokenPipeError:
+        _exit_stdout_closed()
     except Exception as e:  # last resort: never a traceback for the user
         from safecli.cli import faults
 

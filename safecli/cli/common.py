@@ -123,6 +123,8 @@ def guard(fn):
             )
         except CLICK_CONTROL:  # typer.Exit and friends: not faults
             raise
+        except BrokenPipeError:  # stdout's reader has gone (`| head`): main exits quietly
+            raise
         except Exception as e:  # a fault, not bad input (an EOFError is no Ctrl-C either)
             if faults.debugging():
                 raise
