@@ -34,7 +34,7 @@ def mask_falls_back(rate: float | None) -> bool:
 
 
 def fallback_note(cells: list[str]) -> str | None:
-    """A sentence naming the flagged cells (``"continuum/two-dqn (100 %)"``), if any."""
+    """A sentence naming the flagged cells (``"Two-DQN on Continuum World (100 %)"``), if any."""
     if not cells:
         return None
     return (

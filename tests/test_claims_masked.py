@@ -42,6 +42,7 @@ def test_confirmation_seeds_are_their_own_subset(monkeypatch):
     first = df[(df["claim"] == 1) & (df["comparison"] == "two-dqn < dqn")].set_index("seeds")
     assert first.loc["all", "n"] == 10 and first.loc["confirmation", "n"] == 5
     text = claims.to_markdown("paper", df)
-    assert "Confirmation seeds (≥ 1000) alone" in text and "| confirmation | continuum |" in text
+    assert "Confirmation seeds (≥ 1000) alone" in text
+    assert "| confirmation | Continuum World |" in text
     s = claims.summary(df)
     assert set(s["seeds"]) == {"all", "confirmation"}

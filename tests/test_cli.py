@@ -46,7 +46,7 @@ def test_run_then_report_shows_the_row(tmp_path, tiny_config):
     assert r.returncode == 0, r.stderr
     t = run_cli("report", "table1", "--db", db, "--out", str(tmp_path / "rep"))
     assert t.returncode == 0, t.stderr
-    assert "| continuum |" in t.stdout and "(2×100)" in t.stdout
+    assert "| Continuum World |" in t.stdout and "(2×100)" in t.stdout
     j = run_cli("report", "table1", "--format", "json", "--db", db, "--out", str(tmp_path / "rep"))
     import json
 

@@ -302,9 +302,9 @@ def test_table1_in_a_terminal_is_a_rich_table_without_the_tabular_learner(traine
         console.print(item, markup=not isinstance(item, str))
     text = console.export_text()
     assert "┃" in text or "│" in text  # drawn as a table, not Markdown pipes
-    assert "continuum" in text and "Not a competitor" in text
+    assert "Continuum World" in text and "Not a competitor" in text
     md = to_markdown(both)
-    assert "return: tabular P_safe" not in md and "tabular P_safe on subhunt" in md
+    assert "return: tabular P_safe" not in md and "tabular P_safe on Sub Hunt" in md
 
 
 # ---- progress ------------------------------------------------------------------------------

@@ -162,7 +162,7 @@ def test_failed_run_never_hides_finished_one_then_retry_and_rm(trained, tmp_path
     failed = _failed_newer_config(url, config)
     table = run_cli("report", "table1", "--db", url)
     assert table.returncode == 0, table.stderr
-    row = next(line for line in table.stdout.splitlines() if line.startswith("| continuum"))
+    row = next(line for line in table.stdout.splitlines() if line.startswith("| Continuum World"))
     assert "—" not in row and "partial" not in row  # the finished run's numbers
     assert f"runs {failed}" in table.stdout  # the failed one is listed apart
 

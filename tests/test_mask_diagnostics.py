@@ -229,7 +229,7 @@ def test_report_mask_diagnoses_every_kept_masked_policy(trained_db, tmp_path):
     assert sum(b["rollouts"] for b in pooled["calibration"]) == 24 * 4
     assert [r["k"] for r in pooled["before_crash"]] == [1, 2, 3, 4, 5]
     assert (out / "mask_calibration.png").stat().st_size > 0
-    assert "## navigation / two-dqn" in (out / "mask.md").read_text()
+    assert "## Navigation / Two-DQN" in (out / "mask.md").read_text()
 
 
 def test_vi_comparison_of_a_kept_policy_pools_over_seeds(trained_db):

@@ -62,7 +62,7 @@ def test_urban_goal_met_by_one_alternative_and_judged_on_held_out_seeds(monkeypa
     level = joint_checks[joint_checks["goal_check"].str.contains("≤ 1.0")]
     assert level["verdict"].iloc[0] == "does not hold"
     text = goals.to_markdown(df)
-    assert "| strong | urban |" in text and "held-out" in text
+    assert "| strong | Urban Driving |" in text and "held-out" in text
 
 
 def test_level_check_is_a_t_test_against_the_constant(monkeypatch):

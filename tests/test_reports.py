@@ -312,7 +312,7 @@ def test_figure2_puts_a_placeholder_where_a_domain_is_missing(tmp_path, monkeypa
     real = registry.available_domains()
     monkeypatch.setattr(registry, "available_domains", lambda: [d for d in real if d != "urban"])
     result = figure2(tmp_path)
-    assert any("urban" in n and "not available" in n for n in result.notes)
+    assert any("Urban Driving" in n and "not available" in n for n in result.notes)
     assert (tmp_path / "fig2.png").is_file()
 
 

@@ -51,7 +51,7 @@ def test_quick_table_says_smoke_test_in_markdown_html_and_terminal(tmp_path):
 
     for text in (to_markdown(df), unescape(table1_html(df)), console.export_text()):
         assert SMOKE_NOTE in text
-        assert "continuum/two-dqn (100 %)" in text and "mask_fallback_rate > 0.5" in text
+        assert "Two-DQN on Continuum World (100 %)" in text and "mask_fallback_rate > 0.5" in text
 
 
 def test_a_paper_table_with_a_working_mask_carries_no_flag(tmp_path):

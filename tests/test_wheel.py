@@ -103,7 +103,7 @@ def test_wheel_runs_quick_preset_from_an_empty_folder(tmp_path):
         env=env,
     )
     assert report.returncode == 0, report.stderr
-    assert "continuum" in report.stdout
+    assert "Continuum World" in report.stdout
     assert (work / "results" / "safecli.results" / "reports" / "table1.md").exists()
     # The migrations ship too: a database made at the baseline upgrades from the wheel.
     old = work / "old.db"

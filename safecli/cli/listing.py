@@ -94,7 +94,7 @@ def status(db: DbOption = None, as_json: JsonOption = False, config: ConfigOptio
 
 @guard
 def envs(as_json: JsonOption = False) -> None:
-    """The domains: name, gymnasium id, outcome labels, availability."""
+    """The domains: name, display name, gymnasium id, availability, outcome labels."""
     from safecli.domains.registry import DOMAINS, available_domains
     from safecli.groundtruth import has_ground_truth
 
@@ -117,7 +117,10 @@ def envs(as_json: JsonOption = False) -> None:
         return
     for r in rows:
         mark = "" if r["available"] else "  (not available)"
-        typer.echo(f"{r['name']:<11} {r['gym_id']:<32} {'/'.join(r['outcomes'])}{mark}")
+        typer.echo(f"{r['name']:<11} {r['title']:<27} {r['gym_id']}{mark}")
+    # Every domain ends its episodes the same ways (domains.base.OUTCOME_LABELS).
+    outcomes = sorted({"/".join(r["outcomes"]) for r in rows})
+    typer.echo(f"\noutcomes: {', '.join(outcomes)}")
 
 
 @guard

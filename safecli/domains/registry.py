@@ -57,7 +57,7 @@ DOMAINS: dict[str, DomainSpec] = {
         ),
         DomainSpec(
             name="highway",
-            title="highway-env intersection",
+            title="Intersection (highway-env)",
             gym_id="safecli/HighwayIntersection-v0",
             sim_path="safecli.domains.highway:HighwaySim",
             gamma=0.95,

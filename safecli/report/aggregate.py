@@ -25,6 +25,7 @@ import pandas as pd
 
 from safecli.algorithms import is_reference, reference_algorithm
 from safecli.report import aggregate_stats as ag
+from safecli.report.names import domain_title
 from safecli.report.names import label as display_name
 from safecli.report.plotting import (
     ALGO_COLOUR,
@@ -116,7 +117,7 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
     ]
     for r in df.itertuples():
         lines.append(
-            f"| {display_name(r.algo)} | {', '.join(r.domains)} | {r.runs} | "
+            f"| {display_name(r.algo)} | {', '.join(map(domain_title, r.domains))} | {r.runs} | "
             f"{_ci(r.return_iqm, r.return_iqm_ci)}"
             f" | {_ci(r.safe_iqm, r.safe_iqm_ci)} | {_ci(r.return_poi_dqn, r.return_poi_dqn_ci, 2)}"
             f" | {_ci(r.safe_poi_dqn, r.safe_poi_dqn_ci, 2)} |"
@@ -134,7 +135,7 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
     ]
     for env, ref in REFERENCES.items():
         lines.append(
-            f"| {env} | {ref.random:.4f} ± {ref.random_se:.4f} | {ref.best:.4f} "
+            f"| {domain_title(env)} | {ref.random:.4f} ± {ref.random_se:.4f} | {ref.best:.4f} "
             f"| {ref.best_source} |"
         )
     lines += [

@@ -339,7 +339,8 @@ def to_markdown(preset, table: pd.DataFrame, agg: pd.DataFrame) -> str:
         ]
         for r in agg.itertuples():
             lines.append(
-                f"| {r.variant} | {', '.join(r.domains)} | {_ci(r.return_iqm, r.return_iqm_ci, 3)} "
+                f"| {r.variant} | {', '.join(ENV_TITLE.get(e, e) for e in r.domains)} "
+                f"| {_ci(r.return_iqm, r.return_iqm_ci, 3)} "
                 f"| {_ci(r.safe_iqm, r.safe_iqm_ci, 3)} "
                 f"| {_ci(r.return_poi_dqn, r.return_poi_dqn_ci)} "
                 f"| {_ci(r.safe_poi_dqn, r.safe_poi_dqn_ci)} |"

@@ -25,7 +25,7 @@ import pandas as pd
 
 from safecli.algorithms import paper_learned_mask_algorithms, reference_algorithm
 from safecli.domains.registry import domain_key
-from safecli.report.names import name_algorithms
+from safecli.report.names import domain_title, name_algorithms
 from safecli.report.paired import ALPHA, MAX_SEEDS, POWER, Paired, paired_comparison
 from safecli.report.select import CONFIRMATION_FROM, latest_config, pick_preset
 from safecli.report.unsafe_rates import learning_unsafe_rates, seed_unsafe_rates
@@ -262,7 +262,10 @@ SPLIT_TITLES = {
 
 def _summary_table(s: pd.DataFrame) -> list[str]:
     envs = sorted(set(s["env"]), key=domain_key)
-    lines = ["| claim | " + " | ".join(envs) + " |", "|---" * (len(envs) + 1) + "|"]
+    lines = [
+        "| claim | " + " | ".join(map(domain_title, envs)) + " |",
+        "|---" * (len(envs) + 1) + "|",
+    ]
     for claim in CLAIMS:
         cells = []
         for env in envs:
@@ -324,8 +327,8 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
             need_s = "—" if need is None or need != need else _seeds(need)
             lines.append(
                 (f"| {r.seeds} " if several else "")
-                + f"| {r.env} | {name_algorithms(r.comparison)} | {getattr(r, 'metric', '')} | "
-                f"{diff} | "
+                + f"| {domain_title(r.env)} | {name_algorithms(r.comparison)} | "
+                f"{getattr(r, 'metric', '')} | {diff} | "
                 f"{_num(getattr(r, 'p_better', None), 2)} | {poi_s} | {r.verdict} | {need_s} |"
             )
         lines.append("")

@@ -48,6 +48,7 @@ from scipy import stats
 
 from safecli.core.layout import FINAL, FINAL_BEST, FINAL_BEST_RULE, FINAL_RULE, ROLLOUT
 from safecli.core.metrics import unsafe_pct
+from safecli.report.names import domain_title, name_algorithms
 from safecli.report.output import _git, write_text_atomic
 from safecli.report.stats import t_mean_ci
 from safecli.store.queries import metrics_frame
@@ -523,7 +524,7 @@ def to_markdown(plan: Plan, df: pd.DataFrame, commit: str | None) -> str:
         lines.append(f"#### Deployment: {deployment}{primary}\n")
         sub = s[s["deployment"] == deployment]
         lines += ["| claim or goal | domain | verdict |", "|---|---|---|"]
-        lines += [f"| {r.what} | {r.env} | {r.verdict} |" for r in sub.itertuples()]
+        lines += [f"| {r.what} | {domain_title(r.env)} | {r.verdict} |" for r in sub.itertuples()]
         lines += [
             "",
             "| id | check | n | mean [95 % t CI] | effect [95 % t CI] | p (t) | "
@@ -537,7 +538,7 @@ def to_markdown(plan: Plan, df: pd.DataFrame, commit: str | None) -> str:
                 mean = f"{_num(r.mean)} [{_num(r.mean_ci[0])}, {_num(r.mean_ci[1])}]"
                 effect = f"{_num(r.effect_mean)} [{_num(r.effect_ci[0])}, {_num(r.effect_ci[1])}]"
             lines.append(
-                f"| {r.id} | {r.check} | {r.n} | {mean} | {effect} | "
+                f"| {r.id} | {name_algorithms(r.check)} | {r.n} | {mean} | {effect} | "
                 f"{_p(getattr(r, 'p_t', None)) if measured else '—'} | "
                 f"{_p(getattr(r, 'p_wilcoxon', None)) if measured else '—'} | "
                 f"{_p(r.p_holm) if measured else '—'} | {r.verdict} |"

@@ -164,7 +164,9 @@ def figure5(engine, out: Path, cache_dir: Path) -> FigureResult:
                 scale,
             )
             axes[0, i].set_title(f"{title}\nMAE vs value iteration: {err:.3f}", fontsize=9)
-            notes.append(f"{algo}: MAE {err:.4f} outside the discs ({err_all:.4f} over all points)")
+            notes.append(
+                f"{label}: MAE {err:.4f} outside the discs ({err_all:.4f} over all points)"
+            )
         else:
             no_data(axes[1, i], "no value iteration to compare with")
         record["algos"][algo] = entry

@@ -61,13 +61,13 @@ def figure2(out: Path) -> FigureResult:
         ax.set_title(label)
         if env not in available:
             no_data(ax, f"{ENV_TITLE[env]}:\ndomain not available")
-            notes.append(f"{env}: domain not available in this install")
+            notes.append(f"{ENV_TITLE[env]}: domain not available in this install")
             continue
         try:
             frame = domain_frame(env)
         except Exception as e:  # a domain under construction must not sink the figure
             no_data(ax, f"{ENV_TITLE[env]}:\ndomain not available\n({type(e).__name__})")
-            notes.append(f"{env}: rendering failed: {type(e).__name__}: {e}")
+            notes.append(f"{ENV_TITLE[env]}: rendering failed: {type(e).__name__}: {e}")
             continue
         ax.imshow(frame)
         ax.set_axis_off()

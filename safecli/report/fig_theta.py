@@ -130,13 +130,16 @@ def figure7(engine, out: Path) -> FigureResult:
     fig.suptitle(
         f"θ sweep on {ENV_TITLE.get(env, env)} (preset {preset}, phase final)", fontsize=11
     )
-    notes = [f"θ sweep on {env}, preset {preset}: θ = " + ", ".join(f"{t:g}" for t in thetas)]
+    notes = [
+        f"θ sweep on {ENV_TITLE.get(env, env)}, preset {preset}: θ = "
+        + ", ".join(f"{t:g}" for t in thetas)
+    ]
     stuck = points[points["fallback_rate"] > FALLBACK_WARN]
     for r in stuck.itertuples():
         # Where no action reaches θ the mask plays argmax P_safe, whatever θ is.
         notes.append(
-            f"{r.algo} at θ = {r.theta:g}: the mask fell back to argmax P_safe in "
-            f"{100 * r.fallback_rate:.0f} % of steps, so θ barely matters there"
+            f"{ALGO_LABEL.get(r.algo, r.algo)} at θ = {r.theta:g}: the mask fell back to "
+            f"argmax P_safe in {100 * r.fallback_rate:.0f} % of steps, so θ barely matters there"
         )
     if "dqn" not in set(points["algo"]):
         notes.append("no finished DQN run to draw the θ-independent reference line")

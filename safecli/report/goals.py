@@ -37,7 +37,7 @@ import pandas as pd
 from safecli.algorithms import is_reference, paper_learned_mask_algorithms
 from safecli.domains.registry import domain_key
 from safecli.report.claims import verdict
-from safecli.report.names import name_algorithms
+from safecli.report.names import domain_title, name_algorithms
 from safecli.report.paired import ALPHA, paired_comparison
 from safecli.report.select import CONFIRMATION_FROM
 from safecli.report.stats import t_mean_ci
@@ -288,7 +288,7 @@ def to_markdown(df: pd.DataFrame) -> str:
     for (preset, env), g in s.groupby(["preset", "env"], sort=False):
         v = dict(zip(g["seeds"], g["verdict"], strict=True))
         lines.append(
-            f"| {preset} | {env} | {g['goal'].iloc[0]} | {g['deploy'].iloc[0]} | "
+            f"| {preset} | {domain_title(env)} | {g['goal'].iloc[0]} | {g['deploy'].iloc[0]} | "
             f"{v.get('all', '—')} | {v.get('held-out', '—')} | {v.get('confirmation', '—')} |"
         )
     lines += [
@@ -301,7 +301,8 @@ def to_markdown(df: pd.DataFrame) -> str:
         need = getattr(r, "seeds_needed", None)  # absent where no check was measured
         need = "—" if need is None or need != need else str(int(need))
         lines.append(
-            f"| {r.preset} | {r.env} | {name_algorithms(r.goal_check)} | {r.seeds} | {r.n} | "
+            f"| {r.preset} | {domain_title(r.env)} | {name_algorithms(r.goal_check)} | "
+            f"{r.seeds} | {r.n} | "
             f"{_fmt(getattr(r, 'mean', None), getattr(r, 'mean_ci', None))} | "
             f"{_fmt(getattr(r, 'diff_mean', None), getattr(r, 'diff_ci', None))} | "
             f"{_fmt(getattr(r, 'p', None), digits=2)} | {r.verdict} | {need} |"

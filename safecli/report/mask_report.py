@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from safecli.report.names import domain_title, label
 from safecli.report.select import theta_label
 
 
@@ -60,7 +61,10 @@ def to_markdown(report: list[dict], budget: dict, checkpoint: str = "last") -> s
     if not report:
         lines += ["", "No finished masked runs in this database."]
     for e in report:
-        title = f"{e['env']} / {e['algo']} {theta_label(e['theta'])} ({e['preset']})"
+        title = (
+            f"{domain_title(e['env'])} / {label(e['algo'])} {theta_label(e['theta'])} "
+            f"({e['preset']})"
+        )
         lines += ["", f"## {title}", ""]
         missing = [r["seed"] for r in e["runs"] if not r["kept"]]
         if missing:

@@ -1,18 +1,26 @@
-"""Display names: one per algorithm, its table row's ``label`` (safecli/algorithms.py), in
-every table a reader sees as in every figure. Machine-readable outputs (JSON, CSV) keep
-the algorithm keys."""
+"""Display names: one per algorithm, its table row's ``label`` (safecli/algorithms.py), and
+one per domain, its registry row's ``title`` (safecli/domains/registry.py), in every table
+a reader sees as in every figure. Machine-readable outputs (JSON, CSV) keep the keys."""
 
 from __future__ import annotations
 
 import re
 
 from safecli.algorithms import ALGORITHMS
+from safecli.domains.registry import DOMAINS
 
 
 def label(algo: str) -> str:
     """An algorithm's display name (the key itself for one the table does not know)."""
     spec = ALGORITHMS.get(algo)
     return spec.label if spec is not None else algo
+
+
+def domain_title(env: str) -> str:
+    """A domain's display name (the key itself for one the registry does not know: stored
+    runs of a removed domain)."""
+    spec = DOMAINS.get(env)
+    return spec.title if spec is not None else env
 
 
 def name_algorithms(text: str) -> str:

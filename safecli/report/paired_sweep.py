@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 from safecli.config import AlgoSettings, TrainSettings
+from safecli.report.names import domain_title, label
 from safecli.report.paired import paired_comparison
 from safecli.report.stats import t_mean_ci
 from safecli.report.unsafe_rates import seed_unsafe_rates
@@ -148,7 +149,7 @@ def table(df: pd.DataFrame, baseline: str) -> str:
     for algo, g in df.groupby("algo", sort=False):
         base = g[g["value"] == baseline].set_index("seed")
         lines += [
-            f"\n#### {algo}\n",
+            f"\n#### {label(algo)}\n",
             "| value | seeds | unsafe % per seed | unsafe % | return | learning unsafe % "
             "| Δ unsafe pp [95 % t] | p (safer) | Δ return [95 % t] | Δ learning unsafe pp |",
             "|---|---|---|---|---|---|---|---|---|---|",
@@ -189,4 +190,6 @@ def paired_report(engine, env: str, param: str, baseline: str, **selection) -> s
     phase = selection.get("phase", "final")
     if df.empty:
         raise NoSweep(f"no finished sweep of {param} on {env} with phase {phase}")
-    return f"### {env}: {param} (baseline {baseline}), phase {phase}\n" + table(df, baseline)
+    return f"### {domain_title(env)}: {param} (baseline {baseline}), phase {phase}\n" + table(
+        df, baseline
+    )

@@ -31,7 +31,7 @@ import pandas as pd
 from safecli.algorithms import ALGORITHMS, in_table1, is_reference, table_key, table_order
 from safecli.core.metrics import unsafe_pct
 from safecli.domains.registry import domain_key
-from safecli.report.names import label
+from safecli.report.names import domain_title, label
 from safecli.report.paired import paired_comparison
 from safecli.report.select import pick_theta
 from safecli.report.stats import (
@@ -166,7 +166,7 @@ def _steps_note(p: pd.DataFrame) -> str:
         cells = ", ".join(
             f"{label(a)} {by_algo[a]:,}".replace(",", " ") for a in table_order(list(by_algo))
         )
-        parts.append(f"{env}: {cells}")
+        parts.append(f"{domain_title(env)}: {cells}")
     return "Environment steps per seed, all stages: " + "; ".join(parts) + "."
 
 
@@ -180,7 +180,7 @@ def flag_notes(preset: str, p: pd.DataFrame) -> list[str]:
     from safecli.result_flags import fallback_note, mask_falls_back, smoke_note
 
     falling = [
-        f"{r.env}/{r.algo} ({100 * r.mask_fallback_rate:.0f} %)"
+        f"{label(r.algo)} on {domain_title(r.env)} ({100 * r.mask_fallback_rate:.0f} %)"
         for r in p.itertuples()
         if mask_falls_back(getattr(r, "mask_fallback_rate", None))
     ]
@@ -288,7 +288,7 @@ def to_markdown(df: pd.DataFrame) -> str:
                     uns = f"**{uns}**"
                 cells_ret.append(ret + tag + mark)
                 cells_uns.append(uns + mark)
-            out.append("| " + " | ".join([env, *cells_ret, *cells_uns]) + " |")
+            out.append("| " + " | ".join([domain_title(env), *cells_ret, *cells_uns]) + " |")
         thetas = sorted(
             {f"{label(r.algo)} θ = {r.theta:g}" for r in p.itertuples() if _has(r.theta)}
         )
@@ -323,7 +323,8 @@ def to_markdown(df: pd.DataFrame) -> str:
 def aside_note(aside: pd.DataFrame) -> str:
     """The non-competing learners' numbers, as a sentence below the table."""
     cells = [
-        f"{label(r.algo)} on {r.env}: return {_fmt(r.return_mean, r.return_ci, 3, r.seeds)}, "
+        f"{label(r.algo)} on {domain_title(r.env)}: "
+        f"return {_fmt(r.return_mean, r.return_ci, 3, r.seeds)}, "
         f"unsafe {_fmt(r.unsafe_pct, r.unsafe_ci, 2, r.seeds)} % ({r.seeds} seeds)"
         + (" (partial)" if r.partial else "")
         for r in aside.itertuples()
@@ -409,6 +410,13 @@ def to_csv(df: pd.DataFrame) -> str:
     return flat.to_csv(index=False, lineterminator="\n")
 
 
+def _tex(text: str) -> str:
+    """``text`` as LaTeX text: a display name may hold a special character ("tabular P_safe")."""
+    for char in "&%$#_{}":
+        text = text.replace(char, "\\" + char)
+    return text
+
+
 def to_latex(df: pd.DataFrame) -> str:
     if df.empty:
         return "% Table 1: no finished runs"
@@ -423,9 +431,9 @@ def to_latex(df: pd.DataFrame) -> str:
         uc = r.unsafe_ci or [None] * 2
         part = r"$^\dagger$" if r.partial else ""
         lines.append(
-            f"{r.env} & {r.algo}{part} & {_num(r.return_mean, 3)} & "
-            f"[{_num(rc[0], 3)}, {_num(rc[1], 3)}] & {_num(r.unsafe_pct, 2)} & "
-            f"[{_num(uc[0], 2)}, {_num(uc[1], 2)}] \\\\"
+            f"{_tex(domain_title(r.env))} & {_tex(label(r.algo))}{part} & "
+            f"{_num(r.return_mean, 3)} & [{_num(rc[0], 3)}, {_num(rc[1], 3)}] & "
+            f"{_num(r.unsafe_pct, 2)} & [{_num(uc[0], 2)}, {_num(uc[1], 2)}] \\\\"
         )
     lines += [r"\bottomrule", r"\end{tabular}"]
     lines.append(f"% CI: {MEAN_CI_LABEL}; unsafe %: mean of per-seed rates")

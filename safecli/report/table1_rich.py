@@ -15,6 +15,7 @@ from rich.table import Table
 
 from safecli.algorithms import in_table1
 from safecli.report import table1 as t1
+from safecli.report.names import domain_title, label
 from safecli.report.stats import MEAN_CI_LABEL
 
 
@@ -42,8 +43,8 @@ def rich_tables(df: pd.DataFrame) -> list[Table | str]:
                 if not r.partial and best_uns is not None and r.unsafe_pct == best_uns:
                     uns = f"[bold]{uns}[/]"
                 table.add_row(
-                    env if k == 0 else "",
-                    r.algo + (" (partial)" if r.partial else ""),
+                    domain_title(env) if k == 0 else "",
+                    label(r.algo) + (" (partial)" if r.partial else ""),
                     f"{r.theta:g}" if t1._has(r.theta) else "-",
                     ret,
                     uns,
