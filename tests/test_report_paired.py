@@ -132,9 +132,10 @@ def test_final_claims_decide_unsafe_and_return_comparisons_on_a_fixture():
     rows = {(r["claim"], r["comparison"], r["metric"]): r for r in _final_claims(table)}
     assert rows[(1, "two-dqn < dqn", "final unsafe %")]["verdict"] == "holds"
     assert rows[(1, "joint-dqn < dqn", "final unsafe %")]["verdict"].startswith("undecided")
-    # 5 % of DQN's 6.0 is 0.3: Two-DQN's return is 1 below, so "comparable" fails.
-    assert rows[(3, "two-dqn ≥ dqn − 0.3 (5 %)", "final return")]["verdict"] == "does not hold"
-    assert rows[(3, "joint-dqn ≥ dqn − 0.3 (5 %)", "final return")]["verdict"] == "holds"
+    # 5 % of DQN's mean over its seeds (6.02) is 0.301: Two-DQN's return is 1 below, so
+    # "comparable" fails.
+    assert rows[(3, "two-dqn ≥ dqn − 0.301 (5 %)", "final return")]["verdict"] == "does not hold"
+    assert rows[(3, "joint-dqn ≥ dqn − 0.301 (5 %)", "final return")]["verdict"] == "holds"
     assert rows[(6, "joint-dqn > two-dqn", "final return")]["verdict"] == "holds"
     assert rows[(6, "joint-dqn > two-dqn", "final unsafe %")]["verdict"] == "holds"
 
