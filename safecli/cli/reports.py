@@ -30,7 +30,7 @@ from safecli.cli.options import (
 from safecli.store.paths import results_dir_for  # x.db → x.results/
 
 # Reports whose printed text is the result itself (stdout); the rest print notes (stderr).
-CONTENT_REPORTS = ("table1", "aggregate", "claims", "goals", "benchmark", "all")
+CONTENT_REPORTS = ("table1", "aggregate", "claims", "goals", "vs-paper", "benchmark", "all")
 
 
 class ReportFormat(StrEnum):
@@ -179,8 +179,8 @@ def report(
         str,
         typer.Argument(
             metavar="NAME",
-            help="table1, fig1 … fig7, aggregate, claims, goals, mask, paired, mask-rules, "
-            "confirmation, all or benchmark.",
+            help="table1, fig1 … fig7, aggregate, claims, goals, vs-paper, mask, paired, "
+            "mask-rules, confirmation, all or benchmark.",
             autocompletion=complete_report,
         ),
     ],

@@ -6,7 +6,8 @@
 ``aggregate`` (IQMs over domains, performance profiles, probability of improvement:
 ``aggregate.md``/``.json``/``.png``/``.pdf``), ``claims`` (a verdict per claim of the paper:
 ``claims.md``/``.json``), ``goals`` (the learned-mask goals per preset, on all and on
-held-out seeds: ``goals.md``/``.json``), and ``all`` (everything plus ``index.html``).
+held-out seeds: ``goals.md``/``.json``), ``vs-paper`` (the paper's Table 1 beside ours:
+``vs_paper.md``/``.json``), and ``all`` (everything plus ``index.html``).
 Every report also runs on an empty database: tables say there is nothing yet, and figures are still
 written, each empty panel carrying a note that says why (one rule everywhere, so
 ``index.html`` never points at a missing file).
@@ -28,7 +29,7 @@ TABLE_WRITERS = {
 }
 EXT = {"md": "md", "csv": "csv", "json": "json", "tex": "tex"}
 FIGURES = ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig7")
-STATS_REPORTS = ("aggregate", "claims", "goals")
+STATS_REPORTS = ("aggregate", "claims", "goals", "vs-paper")
 REPORTS = ("table1", *FIGURES, *STATS_REPORTS, "all", "benchmark")  # benchmark: not in all
 
 
@@ -95,6 +96,11 @@ def render_stats(name: str, engine, out: Path, df) -> tuple[str, str, FigureResu
 
         text, files = write_goals(engine, out)
         return text, f"goals: wrote {', '.join(map(str, files))}", None
+    if name == "vs-paper":
+        from safecli.report.vs_paper import write_vs_paper
+
+        text, files = write_vs_paper(df, out)
+        return text, f"vs-paper: wrote {', '.join(map(str, files))}", None
     from safecli.report.claims import write_claims
 
     text, files = write_claims(engine, df, out)
