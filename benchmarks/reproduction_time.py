@@ -10,11 +10,11 @@ Two-DQN job reuses the θ = 0.99 job's stage 1, so only its stage 2 counts. Each
 value-iteration model is solved (or loaded from ``--model-dir``) once and timed.
 
 Evaluation is taken from ``--reference-db`` (a finished run of the preset, e.g.
-reports/paper.db), not timed here: a shrunk job's policy is untrained, and an untrained
+reports/design/paper.db), not timed here: a shrunk job's policy is untrained, and an untrained
 policy's episodes run to the time limit, so timing it would overstate evaluation many
 times over. The reference's final evaluation (the time between a job's last checkpoint
 row and its last final row) is scaled by seeds and counted twice over, for the checkpoint
-evaluations inside training; in reports/paper.db it is ≤ 2 % of every job. The reference's
+evaluations inside training; in reports/design/paper.db it is ≤ 2 % of every job. The reference's
 real job wall times are printed beside their projection at the reference's seed count.
 Jobs run one per core: the projection is the list schedule of the jobs, longest first, on
 ``--workers``. Prints JSON per job and a summary; never asserts.

@@ -16,7 +16,7 @@ from safecli import numerics
 numerics.apply()
 
 REPO = Path(__file__).resolve().parents[1]
-PAPER_COMMIT = "3769aa6"  # the commit reports/paper.db was made with
+PAPER_COMMIT = "3769aa6"  # the commit reports/design/paper.db was made with
 
 TINY_TOML = """
 [defaults]
@@ -69,7 +69,7 @@ def cli():
 
 @pytest.fixture
 def paper_toml(tmp_path: Path) -> Path:
-    """The experiments.toml reports/paper.db was made with (skips without git history)."""
+    """The experiments.toml reports/design/paper.db was made with (skips without git history)."""
     res = subprocess.run(
         ["git", "-C", str(REPO), "show", f"{PAPER_COMMIT}:experiments.toml"],
         capture_output=True,

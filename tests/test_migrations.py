@@ -1,7 +1,7 @@
 """Schema migrations and run identity, on a copy of the committed reference database.
 
 Every later schema change adds a migration under safecli/store/migrations/versions/ and
-keeps these tests passing: a copy of reports/paper.db (made at the baseline, before
+keeps these tests passing: a copy of reports/design/paper.db (made at the baseline, before
 migrations existed) upgrades to head, ends with exactly a fresh database's schema, and
 still holds all 115 runs of the reference reproduction under their new identities.
 """
@@ -21,7 +21,7 @@ from safecli.store.engine import StoreError, make_engine
 from safecli.store.runs import finished_seeds
 from tests.conftest import REPO, run_cli
 
-PAPER_DB = REPO / "reports" / "paper.db"
+PAPER_DB = REPO / "reports" / "design" / "paper.db"
 
 
 @pytest.fixture

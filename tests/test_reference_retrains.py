@@ -1,4 +1,4 @@
-"""reports/paper.db re-trained from today's code: one of its runs, bit for bit.
+"""reports/design/paper.db re-trained from today's code: one of its runs, bit for bit.
 
 paper.db (commit 3769aa6) was made on an AMD EPYC under MKL's own per-CPU kernel choice,
 which the fast numerics mode (``MKL_CBWR=AUTO``) reproduces. So this check trains with
@@ -57,7 +57,7 @@ def test_paper_db_continuum_dqn_seed_1_retrains_bit_for_bit(tmp_path, paper_toml
     cmd += ["--db", f"sqlite:///{db}", "-q"]
     done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
-    reference = _rows(REPO / "reports" / "paper.db")
+    reference = _rows(REPO / "reports" / "design" / "paper.db")
     assert len(reference) == 33  # 16 checkpoint evaluations, 16 rollout rows, the final
     assert _rows(db) == reference
     with contextlib.closing(sqlite3.connect(db)) as con:

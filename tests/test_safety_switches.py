@@ -33,7 +33,7 @@ SWITCHES = {
 def test_paper_hashes_unchanged_by_the_new_knobs(paper_toml):
     # The reference database was made with this experiments.toml; its Urban cells' hashes
     # under today's run identity (sweep axes out of the hash; migration 0002 re-keys
-    # reports/paper.db to these, tests/test_migrations.py checks every one of its runs).
+    # reports/design/paper.db to these, tests/test_migrations.py checks every one of its runs).
     exp = load_experiments(paper_toml)
     specs = expand_runs(exp, ["urban"], ["dqn", "two-dqn", "joint-dqn"], "paper")
     hashes = {s.algo: s.config_hash for s in specs}

@@ -107,7 +107,7 @@ def test_wheel_runs_quick_preset_from_an_empty_folder(tmp_path):
     assert (work / "results" / "safecli.results" / "reports" / "table1.md").exists()
     # The migrations ship too: a database made at the baseline upgrades from the wheel.
     old = work / "old.db"
-    shutil.copy(REPO / "reports" / "paper.db", old)
+    shutil.copy(REPO / "reports" / "design" / "paper.db", old)
     upgrade = subprocess.run(
         [str(venv / "bin" / "safecli"), "db", "upgrade", "--db", f"sqlite:///{old}"],
         capture_output=True,

@@ -11,7 +11,7 @@ Rules:
   accept an older database when every migration it lacks declares ``READ_COMPATIBLE``.
 - Every schema change is a new file under ``versions/`` (which also writes its number into
   ``schema_info``, so an older safecli refuses the database) and a test that upgrades a
-  copy of ``reports/paper.db`` (tests/test_migrations.py).
+  copy of ``reports/design/paper.db`` (tests/test_migrations.py).
 """
 
 from __future__ import annotations
