@@ -111,7 +111,8 @@ def test_the_fixture_covers_every_algorithm_and_domain(path):
 
 
 def test_paper_db_re_renders_the_committed_table1(tmp_path):
-    """reports/design/table1.md is what `safecli report table1 --db reports/design/paper.db` writes."""
+    """reports/design/table1.md is what `safecli report table1` writes from
+    reports/design/paper.db."""
     from safecli.report import render
     from safecli.store.engine import make_engine
 
@@ -120,4 +121,5 @@ def test_paper_db_re_renders_the_committed_table1(tmp_path):
         render("table1", engine, tmp_path, ["md"])
     finally:
         engine.dispose()
-    assert (tmp_path / "table1.md").read_text() == (REPO / "reports" / "design" / "table1.md").read_text()
+    committed = REPO / "reports" / "design" / "table1.md"
+    assert (tmp_path / "table1.md").read_text() == committed.read_text()

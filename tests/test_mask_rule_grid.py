@@ -256,3 +256,14 @@ def test_the_paired_differences_are_a_hand_computation():
 def test_a_rule_left_unset_is_the_runs_own():
     assert own_rule(json.dumps({"algo_settings": {"mask_rule": "relative"}})) == "relative"
     assert own_rule(json.dumps({"algo_settings": {}})) == "absolute"
+
+
+def test_the_runs_own_rule_named_or_left_out_is_one_evaluation(db):
+    url = f"sqlite:///{db}"
+    run = str(_run_ids(db, "joint-dqn")[0])
+    first = _invoke("evaluate", run, "--episodes", "12", "--json", "--db", url)
+    assert first.exit_code == 0, first.stderr
+    named = _invoke("evaluate", run, "--episodes", "12", "--mask-rule", "absolute", "--json",
+                    "--db", url)  # fmt: skip
+    assert named.exit_code == 0 and json.loads(named.stdout)["repeat"] is True, named.stderr
+    assert len(_evaluations(db)) == 1

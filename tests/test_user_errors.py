@@ -155,7 +155,8 @@ def test_db_upgrade_of_a_read_only_database_writes_no_backup(tmp_path):
     from tests.conftest import REPO
 
     old = tmp_path / "old.db"
-    shutil.copy(REPO / "reports" / "design" / "paper.db", old)  # at the first revision: needs upgrading
+    # at the first revision: it needs upgrading
+    shutil.copy(REPO / "reports" / "design" / "paper.db", old)
     res = _invoke("db", "upgrade", "--db", f"sqlite:///file:{old}?mode=ro&uri=true")
     assert res.exit_code == 1 and "read-only" in res.stderr, res.stderr
     assert _tree(tmp_path) == ["old.db"]

@@ -86,6 +86,8 @@ def reevaluate(
     if episodes is None:
         episodes = int(json.loads(run.config_json)["train"]["final_episodes"])
     used_theta = policy.theta if theta is None else float(theta)
+    if policy.masked:  # the rule is always named: leaving it out means the run's own
+        mask_rule = mask_rule or policy.mask_rule
     key = {
         "run_id": run_id,
         "theta": used_theta if policy.masked else None,
@@ -95,6 +97,8 @@ def reevaluate(
         "episodes": episodes,
     }
     stored = stored_evaluation(engine, key)
+    if stored is None and mask_rule is not None and mask_rule == policy.mask_rule:
+        stored = stored_evaluation(engine, {**key, "mask_rule": None})  # stored unnamed
     if stored is not None:  # the same episodes of the same policy: the same numbers
         return stored
     t0 = time.time()
