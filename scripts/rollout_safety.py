@@ -6,7 +6,8 @@ Per seed: unsafe episodes / episodes not started in a terminal region, over the 
 training. Shown: mean over seeds of the per-seed rates [95 % Student-t interval over seeds, clipped
 to [0, 100]; "n < 3" below 3 seeds], and the rate pooled over seeds with its 95 % Wilson interval.
 
-    python scripts/rollout_safety.py sqlite:///reports/design/paper.db [--theta 0.99] [--phase train]
+    python scripts/rollout_safety.py sqlite:///reports/design/paper.db [--theta 0.99] \
+        [--phase train]
 """
 
 from __future__ import annotations
