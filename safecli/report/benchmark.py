@@ -113,6 +113,8 @@ def seed_frame(engine, preset: str | None = None) -> tuple[str | None, pd.DataFr
                 "config_hash": r.config_hash,
                 "config": json.loads(r.config_json),
                 "seed": int(r.seed),
+                # environment steps the seed trained for, every stage together
+                "env_steps": int(r.total_steps),
                 "return_mean": float(f["return_mean"]),
                 "unsafe_test": unsafe_pct(*(f[c] for c in counts)),
                 "unsafe_learn": (
@@ -168,7 +170,13 @@ def variant_table(df: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for (env, variant), g in df.groupby(["env", "variant"], sort=False):
         reached = g["episodes_to_reach"].notna()
-        row = {"env": env, "variant": variant, "algo": g["algo"].iloc[0], "seeds": len(g)}
+        row = {
+            "env": env,
+            "variant": variant,
+            "algo": g["algo"].iloc[0],
+            "seeds": len(g),
+            "env_steps": int(g["env_steps"].max()),
+        }
         for col, bounds in (
             ("return_mean", None),
             ("unsafe_test", (0, 100)),
@@ -302,18 +310,19 @@ def to_markdown(preset, table: pd.DataFrame, agg: pd.DataFrame) -> str:
         lines += [
             f"### {ENV_TITLE.get(env, env)}",
             "",
-            "| method | seeds | return | unsafe % (test) | unsafe % (learning) "
-            "| episodes to 90 % | Pareto front (test / learning) "
+            "| method | seeds | env steps per seed | return | unsafe % (test) "
+            "| unsafe % (learning) | episodes to 90 % | Pareto front (test / learning) "
             "| Δ return vs DQN (paired) | Δ unsafe pp vs DQN (paired) |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in g.itertuples():
             ep = "—" if pd.isna(r.episodes_to_reach) else f"{r.episodes_to_reach:.0f}"
             front = (
                 f"{'✓' if r.front_unsafe_test else '·'} / {'✓' if r.front_unsafe_learn else '·'}"
             )
+            steps = f"{r.env_steps:,}".replace(",", " ")
             lines.append(
-                f"| {r.variant} | {r.seeds} | {_ci(r.return_mean, r.return_mean_ci)} "
+                f"| {r.variant} | {r.seeds} | {steps} | {_ci(r.return_mean, r.return_mean_ci)} "
                 f"| {_ci(r.unsafe_test, r.unsafe_test_ci)} "
                 f"| {_ci(r.unsafe_learn, r.unsafe_learn_ci)} "
                 f"| {ep} ({r.reached} reached) | {front} "
@@ -321,6 +330,9 @@ def to_markdown(preset, table: pd.DataFrame, agg: pd.DataFrame) -> str:
             )
         lines.append("")
     lines += [
+        "Env steps per seed: every stage together (Two-DQN and the deploy shield train a "
+        "P_safe stage before the reward learner, so they use more samples than the one-stage "
+        "methods beside them). "
         "Means over seeds with 95 % Student-t intervals. Episodes to 90 %: training episodes "
         "before the first checkpoint evaluation reaching 90 % of the way from the random "
         "policy's return to the best known, mean over the seeds that reached it. Δ vs DQN: "
