@@ -59,7 +59,7 @@ def test_a_read_only_database_is_refused_before_anything_changes(pg_url):
     assert up.returncode == 0 and "the newest" in up.stdout, up.stderr
     _admin(
         pg_url,
-        "SET default_transaction_read_only = off",  # this session may write again ...
+        "SET default_transaction_read_only = off",  # this connection may write again ...
         f'ALTER DATABASE "{name}" SET default_transaction_read_only = off',  # ... and all
     )
     assert _count_runs(pg_url) == 1

@@ -4,7 +4,7 @@ Each task calls `run_job` on a Ray worker: the worker opens its own database eng
 the job's URL and writes its results straight to the store, so nothing but the small
 `JobOutcome` travels back. Progress is read from the database, as with the local executor.
 
-Choices the issue leaves open:
+Choices made here:
 
 * Without ``--address`` a private local Ray instance is started with
   ``$SAFECLI_RAY_NUM_CPUS`` CPUs (default: all of this machine's), no dashboard and no
