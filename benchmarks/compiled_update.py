@@ -34,10 +34,10 @@ import numpy as np
 import torch
 import train_throughput as tt
 
-from safecli import numerics
 from safecli.agents.learner import QLearner
 from safecli.agents.networks import clip_per_model_
 from safecli.agents.replay import StackedReplay
+from safecli.core import numerics
 from safecli.domains import get_domain
 
 
@@ -178,7 +178,7 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=500, help="timed calls of the micro benchmark")
     ap.add_argument("--rounds", type=int, default=2, help="interleaved eager/compiled pairs")
     ap.add_argument(
-        "--numerics", default=None, help="fast (default) or reproducible (safecli.numerics)"
+        "--numerics", default=None, help="fast (default) or reproducible (safecli.core.numerics)"
     )
     args = ap.parse_args()
     numerics.apply(args.numerics)  # before this process's first torch GEMM

@@ -21,9 +21,9 @@ import time
 
 import torch
 
-from safecli import numerics
 from safecli.algorithms import get_algorithm
 from safecli.config import default_config_path, expand_runs, load_experiments
+from safecli.core import numerics
 from safecli.domains import get_domain
 
 
@@ -34,7 +34,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument(
-        "--numerics", default=None, help="fast (default) or reproducible (safecli.numerics)"
+        "--numerics", default=None, help="fast (default) or reproducible (safecli.core.numerics)"
     )
     args = ap.parse_args()
     numerics.apply(args.numerics)  # before this process's first torch GEMM

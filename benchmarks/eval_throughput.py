@@ -17,9 +17,9 @@ import time
 import numpy as np
 import torch
 
-from safecli import numerics
 from safecli.algorithms import get_algorithm
 from safecli.config import AlgoSettings, TrainSettings
+from safecli.core import numerics
 from safecli.domains import get_domain
 from safecli.domains.base import RowRNG
 from safecli.domains.registry import available_domains
@@ -48,7 +48,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=10_000)
     ap.add_argument("--envs", default="subhunt,continuum,navigation,urban")
     ap.add_argument(
-        "--numerics", default=None, help="fast (default) or reproducible (safecli.numerics)"
+        "--numerics", default=None, help="fast (default) or reproducible (safecli.core.numerics)"
     )
     args = ap.parse_args()
     numerics.apply(args.numerics)  # before this process's first torch GEMM

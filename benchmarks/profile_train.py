@@ -17,7 +17,7 @@ import time
 import torch
 import train_throughput as tt
 
-from safecli import numerics
+from safecli.core import numerics
 
 
 def main() -> None:

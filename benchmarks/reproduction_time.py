@@ -33,9 +33,9 @@ from pathlib import Path
 
 import torch
 
-from safecli import numerics
 from safecli.algorithms import get_algorithm
 from safecli.config import default_config_path, expand_runs, load_experiments
+from safecli.core import numerics
 from safecli.domains import get_domain
 from safecli.domains.registry import available_domains
 from safecli.groundtruth import has_ground_truth, load_or_solve
@@ -139,7 +139,7 @@ def main() -> None:
     ap.add_argument("--model-dir", type=Path, help="cached value-iteration solutions")
     ap.add_argument("--envs", default="subhunt,continuum,navigation,urban", help="domains")
     ap.add_argument(
-        "--numerics", default=None, help="fast (default) or reproducible (safecli.numerics)"
+        "--numerics", default=None, help="fast (default) or reproducible (safecli.core.numerics)"
     )
     args = ap.parse_args()
     numerics.apply(args.numerics)  # before this process's first torch GEMM

@@ -26,9 +26,9 @@ import time
 import numpy as np
 import torch
 
-from safecli import numerics
 from safecli.algorithms import get_algorithm
 from safecli.config import default_config_path, load_experiments
+from safecli.core import numerics
 from safecli.core.seeding import Stream, stream_seed
 from safecli.domains import get_domain
 from safecli.groundtruth import load_or_solve
@@ -108,7 +108,7 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="a learner setting for every method (repeatable)")  # fmt: skip
     parser.add_argument(
-        "--numerics", default=None, help="fast (default) or reproducible (safecli.numerics)"
+        "--numerics", default=None, help="fast (default) or reproducible (safecli.core.numerics)"
     )
     args = parser.parse_args()
     numerics.apply(args.numerics)  # before this process's first torch GEMM

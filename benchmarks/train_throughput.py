@@ -29,9 +29,9 @@ import gymnasium as gym
 import torch
 
 import safecli.domains  # noqa: F401  (registers the environments)
-from safecli import numerics
 from safecli.algorithms import get_algorithm
 from safecli.config import AlgoSettings, TrainSettings
+from safecli.core import numerics
 from safecli.domains import get_domain
 
 
@@ -159,7 +159,7 @@ def main() -> None:
     ap.add_argument("--no-jax", action="store_true", help="skip the JAX peer")
     ap.add_argument("--threads", type=int, default=1, help="torch threads for ours and SB3")
     ap.add_argument(
-        "--numerics", default=None, help="fast (default) or reproducible (safecli.numerics)"
+        "--numerics", default=None, help="fast (default) or reproducible (safecli.core.numerics)"
     )
     args = ap.parse_args()
     numerics.apply(args.numerics)  # before this process's first torch GEMM

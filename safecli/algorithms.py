@@ -3,7 +3,7 @@ reads it.
 
 An algorithm's knobs come in blocks (the P_safe learner, Two-DQN's stage 1, the deploy
 rule, …), each a frozen dataclass declared once here with every field's bound
-(safecli.bounds); a row names the blocks it reads, and only their fields enter its config
+(safecli.core.bounds); a row names the blocks it reads, and only their fields enter its config
 hash. `safecli.config.AlgoSettings`, the stored and hashed record, is all blocks together.
 
 Config validation and run hashes (`knobs`), the CLI's lists and pair checks (`applies_to`,
@@ -14,7 +14,7 @@ come from here: a question about an algorithm is asked of its row, never of its 
 A new algorithm is one module (its trainer) plus one row.
 
 This module stands on the ground floor: it imports no other safecli module but the bound
-declarations (`safecli.bounds`, which import nothing). The trainer is named by
+declarations (`safecli.core.bounds`, which import nothing). The trainer is named by
 ``"module:Class"`` and imported on first use (as domains name their simulators), so
 reports and config stay below agents.
 """
@@ -26,7 +26,7 @@ import importlib
 import importlib.util
 from dataclasses import dataclass
 
-from safecli.bounds import MAX_STEPS, THETA, UNIT, setting
+from safecli.core.bounds import MAX_STEPS, THETA, UNIT, setting
 
 SAFETY_LOSSES = ("squared", "cross-entropy")
 STAGE1_BEHAVIOURS = ("greedy-p", "allowed-progress", "allowed-uniform", "allowed-reward")

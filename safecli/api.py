@@ -97,7 +97,7 @@ def train(
     `RunInfo` per run, in the order of the plan; a failed run has ``status == "failed"``
     and its ``error`` (the call does not raise for it, so the other runs' results survive).
     ``numerics``: ``"fast"`` (default: ``$SAFECLI_NUMERICS``, else fast) or
-    ``"reproducible"`` (safecli.numerics); it is applied to this process when training
+    ``"reproducible"`` (safecli.core.numerics); it is applied to this process when training
     starts, so ``"reproducible"`` raises if this process has already run a torch GEMM in
     another MKL mode.
     """
@@ -107,7 +107,7 @@ def train(
     from safecli.store.engine import make_engine
 
     n_seeds, explicit = _seed_list(seeds)
-    from safecli import numerics as numerics_modes
+    from safecli.core import numerics as numerics_modes
 
     mode = numerics_modes.resolve(numerics)
     plan = plan_training(  # the same checks and expansion as `safecli run`

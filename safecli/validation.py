@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from safecli.bounds import MAX_EPISODES, MAX_SEEDS, MAX_THETAS, THETA, normal_theta
+from safecli.core.bounds import MAX_EPISODES, MAX_SEEDS, MAX_THETAS, THETA, normal_theta
 
 MAX_JOBS = 256
 MAX_SEED_VALUE = 2**32 - 1  # numpy's SeedSequence entropy per word

@@ -9,8 +9,8 @@ import dataclasses
 import typing
 
 from safecli.algorithms import ALGORITHMS, KNOB_BLOCKS, algo_fields
-from safecli.bounds import bounds
 from safecli.config import AlgoSettings, TrainSettings, default_config_path, load_experiments
+from safecli.core.bounds import bounds
 
 DOMAINS = ["subhunt", "continuum", "navigation", "urban"]
 
@@ -109,7 +109,7 @@ def print_own_training(exp, rows: dict[str, dict]) -> None:
 
 
 def print_bounds() -> None:
-    """Every setting's declared bound (safecli.bounds), the one every check reads."""
+    """Every setting's declared bound (safecli.core.bounds), the one every check reads."""
     print("\n## What each setting may hold\n")
     print("Declared once per field (`safecli/config/settings.py`, `safecli/algorithms.py`);")
     print("experiments.toml, `--set`,")

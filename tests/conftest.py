@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from safecli import numerics
+from safecli.core import numerics
 
 # The whole suite runs in one numerics mode, applied before any test runs a torch GEMM:
 # $SAFECLI_NUMERICS, else the default (fast). Subprocesses inherit it.

@@ -20,8 +20,8 @@ from safecli.config import (
     schema_spec,
 )
 from safecli.config.schema import json_schema, problems
+from safecli.config.sweep import sweep_specs
 from safecli.runner.stage1 import stage1_key
-from safecli.sweep import sweep_specs
 from tests.conftest import TINY_TOML
 from tests.fixtures.config_hashes import current_hashes
 

@@ -176,7 +176,7 @@ def shielded_toy(monkeypatch):
 def test_a_toy_row_is_in_the_schema_validation_and_lists(toy, shielded_toy, tmp_path):
     from safecli.config import expand_runs, load_experiments, schema_spec
     from safecli.config.schema import json_schema
-    from safecli.sweep import reads
+    from safecli.config.sweep import reads
 
     schema = json_schema(schema_spec())
     assert "toy-shield" in schema["$defs"]["Algorithms"]["properties"]

@@ -69,7 +69,7 @@ def test_export_and_schema_leave_the_previous_file_when_writing_fails(tmp_path, 
 def test_an_export_cut_short_leaves_the_previous_export(tmp_path, monkeypatch):
     import pandas as pd
 
-    from safecli.export import export
+    from safecli.report.export import export
     from safecli.store.engine import make_engine
 
     engine = make_engine(f"sqlite:///{tmp_path / 'e.db'}")

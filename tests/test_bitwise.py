@@ -14,7 +14,7 @@ import sys
 
 import pytest
 
-from safecli import numerics
+from safecli.core import numerics
 from tests.conftest import REPO
 from tests.fixtures import bitwise
 

@@ -76,7 +76,7 @@ def test_no_import_circles_between_modules():
 def _reach(graph: dict[str, set[str]], start: str) -> set[str]:
     """Every module ``start`` imports, directly or through others. The root ``safecli``
     is not followed: its ``__init__`` loads nothing eagerly and re-exports the API lazily
-    (``__getattr__``), so ``from safecli import numerics`` is no path to it."""
+    (``__getattr__``), so ``from safecli import validation`` is no path to it."""
     seen: set[str] = set()
     todo = [start]
     while todo:
@@ -123,14 +123,14 @@ def test_the_report_rule_sees_imports_and_catches_a_break():
 
 def test_the_ground_floor_imports_nothing_above_it():
     for m in MODULES:
-        if _in(m, "safecli.core") or m in ("safecli.algorithms", "safecli.tables"):
+        if _in(m, "safecli.core") or m == "safecli.algorithms":
             above = {d for d in _deps(m) if _in(d, "safecli.agents", "safecli.runner")}
             above |= {d for d in _deps(m) if _in(d, "safecli.report", "safecli.store")}
             assert not above, (m, above)
 
 
 # Modules that import no other safecli module: the tables every layer may read stand on them.
-BEDROCK = ("safecli.bounds",)
+BEDROCK = ("safecli.core.bounds",)
 
 
 def _table_breaks(graph: dict[str, set[str]]) -> set[str]:
@@ -142,7 +142,7 @@ def _table_breaks(graph: dict[str, set[str]]) -> set[str]:
 
 def test_the_algorithm_table_imports_only_the_bound_declarations():
     """``algorithms.py`` is asked every question about an algorithm (config, runner,
-    reports, CLI): it reads nothing of the package but `safecli.bounds`, which reads
+    reports, CLI): it reads nothing of the package but `safecli.core.bounds`, which reads
     nothing — not a domain, not the value-iteration models (a domain row says whether it
     has one), not config."""
     graph = {m: _deps(m) for m in MODULES}
@@ -151,9 +151,9 @@ def test_the_algorithm_table_imports_only_the_bound_declarations():
 
 def test_the_algorithm_table_rule_catches_a_break():
     graph = {m: _deps(m) for m in MODULES}
-    assert graph["safecli.algorithms"] == {"safecli.bounds"}  # the scanner sees its import
+    assert graph["safecli.algorithms"] == {"safecli.core.bounds"}  # the scanner sees its import
     graph["safecli.algorithms"] = graph["safecli.algorithms"] | {"safecli.groundtruth"}
-    graph["safecli.bounds"] = {"safecli.config"}
+    graph["safecli.core.bounds"] = {"safecli.config"}
     assert _table_breaks(graph) == {"safecli.groundtruth", "safecli.config"}
 
 
@@ -166,8 +166,14 @@ CONFIG_FLOORS = {
     "safecli.config.identity": 2,
     "safecli.config.experiments": 3,
     "safecli.config": 4,
+    "safecli.config.sweep": 4,  # a one-knob sweep's cells; not among the package's names
 }
-BELOW_CONFIG = ("safecli.algorithms", "safecli.bounds", "safecli.validation", "safecli.domains")
+BELOW_CONFIG = (
+    "safecli.algorithms",
+    "safecli.core.bounds",
+    "safecli.validation",
+    "safecli.domains",
+)
 # What stands below the settings layer imports none of it.
 UNDER_CONFIG = (*BELOW_CONFIG, "safecli.core", "safecli.store", "safecli.groundtruth")
 
@@ -201,8 +207,8 @@ def test_the_settings_layer_keeps_its_floors():
 def test_the_settings_layer_rule_catches_a_break():
     graph = {m: _deps(m) for m in MODULES}
     assert "safecli.config.schema" in graph["safecli.config.experiments"]  # lazy, seen
-    assert graph["safecli.config.schema"] == {"safecli.bounds"}
-    graph["safecli.config.schema"] = {"safecli.bounds", "safecli.config.settings"}
+    assert graph["safecli.config.schema"] == {"safecli.core.bounds"}
+    graph["safecli.config.schema"] = {"safecli.core.bounds", "safecli.config.settings"}
     graph["safecli.config.settings"] = graph["safecli.config.settings"] | {"safecli.config"}
     graph["safecli.config.identity"] = graph["safecli.config.identity"] | {"safecli.store"}
     graph["safecli.store.runs"] = graph["safecli.store.runs"] | {"safecli.config.identity"}

@@ -12,7 +12,7 @@ import sys
 
 import pytest
 
-from safecli import numerics
+from safecli.core import numerics
 from tests.conftest import REPO
 
 GEMM = "torch.randn(64, 64) @ torch.randn(64, 64)"
@@ -35,7 +35,7 @@ def _needs_mkl(seen: dict) -> None:
 
 def test_importing_safecli_changes_nothing_process_wide():
     got = _probe(
-        "import os, json, safecli, safecli.api, torch; from safecli import numerics; "
+        "import os, json, safecli, safecli.api, torch; from safecli.core import numerics; "
         f"{GEMM}; print(json.dumps({{**numerics.provenance(), 'env': os.environ.get('MKL_CBWR')}}))"
     )
     _needs_mkl(got)
@@ -55,7 +55,7 @@ def test_importing_safecli_changes_nothing_process_wide():
 def test_apply_puts_mkl_in_the_mode_asked_for(asked, env_mode, effective):
     extra = {} if env_mode is None else {numerics.ENV_VAR: env_mode}
     got = _probe(
-        "import json, torch; from safecli import numerics; "
+        "import json, torch; from safecli.core import numerics; "
         f"numerics.apply({asked!r}); {GEMM}; print(json.dumps(numerics.provenance()))",
         **extra,
     )
@@ -67,7 +67,7 @@ def test_apply_puts_mkl_in_the_mode_asked_for(asked, env_mode, effective):
 
 FLUSH_PROBE = """
 import json, torch
-from safecli import numerics
+from safecli.core import numerics
 numerics.apply({mode!r})
 subnormal = lambda: bool((torch.full((8,), 1e-39) * 1.0 != 0).all())
 with numerics.computing():
@@ -86,7 +86,7 @@ def test_fast_mode_flushes_subnormals_while_computing_only(mode, flushed):
 
 REFUSAL_PROBE = f"""
 import json, torch
-from safecli import numerics
+from safecli.core import numerics
 {GEMM}
 try:
     numerics.apply("reproducible")

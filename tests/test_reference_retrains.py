@@ -39,7 +39,7 @@ def _rows(path) -> list[tuple]:
 
 
 def _reference_cpu() -> bool:
-    from safecli import numerics
+    from safecli.core import numerics
 
     seen = numerics.provenance()
     return (seen["cpu"] or "").startswith("AMD EPYC") and seen["torch_cpu_capability"] == "AVX2"

@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from safecli.result_flags import SMOKE_NOTE, mask_falls_back
+from safecli.core.result_flags import SMOKE_NOTE, mask_falls_back
 from safecli.store import runs as store
 from safecli.store.engine import make_engine
 

@@ -1,4 +1,4 @@
-"""Each setting's bound is declared once (safecli.bounds) and holds on every path a value
+"""Each setting's bound is declared once (safecli.core.bounds) and holds on every path a value
 arrives by: experiments.toml, ``--set``, ``sweep --param``, the Python API and the options
 of `evaluate` / `watch`. Out of bound: one line naming the setting and its bound, exit 2,
 nothing created."""
@@ -15,7 +15,6 @@ from hypothesis import strategies as st
 from pydantic import ValidationError
 from typer.testing import CliRunner
 
-from safecli.bounds import THETA, Bound, bounds
 from safecli.cli import app
 from safecli.config import (
     AlgoSettings,
@@ -26,7 +25,8 @@ from safecli.config import (
     schema_spec,
 )
 from safecli.config.schema import file_model
-from safecli.sweep import parse_values
+from safecli.config.sweep import parse_values
+from safecli.core.bounds import THETA, Bound, bounds
 
 TINY = """
 [defaults]

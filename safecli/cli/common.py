@@ -12,7 +12,8 @@ from pathlib import Path
 
 import typer
 
-from safecli import numerics, validation
+from safecli import validation
+from safecli.core import numerics
 
 # What `status --json` and `runs list` show of each run (runs list adds its id).
 RUN_COLUMNS = (

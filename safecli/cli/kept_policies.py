@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from safecli import numerics, validation
+from safecli import validation
 from safecli.cli.common import UsageError, guard, open_store, resolve_envs
 from safecli.cli.options import (
     DbOption,
@@ -24,6 +24,7 @@ from safecli.cli.options import (
     complete_algorithm,
     complete_domain,
 )
+from safecli.core import numerics
 from safecli.store.paths import results_dir_for  # x.db → x.results/
 
 if TYPE_CHECKING:
@@ -297,7 +298,7 @@ def _print_single(engine, point, row: dict, deploy: KeptNetwork, as_json: bool) 
 def _flag_evaluations(engine, points, rows: list[dict]) -> None:
     """Notes on numbers that are not results: a smoke-test preset, a mask that falls back
     (one line each, however many evaluations)."""
-    from safecli.result_flags import fallback_note, mask_falls_back, smoke_note
+    from safecli.core.result_flags import fallback_note, mask_falls_back, smoke_note
     from safecli.store.runs import get_run
 
     presets, falling = {}, []

@@ -1,7 +1,7 @@
 """The stored results as files and records: export, runs (list, retry, rm), db upgrade
 and config schema.
 
-The logic lives in safecli.export, safecli.runner.rerun and safecli.store.{manage,
+The logic lives in safecli.report.export, safecli.runner.rerun and safecli.store.{manage,
 migrations}; these commands only parse, check and print.
 """
 
@@ -70,7 +70,7 @@ def export(
     """
     from safecli.algorithms import ALGO_GROUPS, ALGORITHMS, algorithms_in_group
     from safecli.domains.registry import DOMAINS
-    from safecli.export import export as write_export
+    from safecli.report.export import export as write_export
 
     envs = validation.names(env, "--env")
     for e in envs:

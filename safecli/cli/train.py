@@ -12,7 +12,7 @@ from typing import Annotated
 import typer
 
 from safecli import algorithms as algorithm_table
-from safecli import numerics, validation
+from safecli import validation
 from safecli.cli.common import (
     UsageError,
     echo_json,
@@ -42,6 +42,7 @@ from safecli.cli.options import (
     ThetasOption,
     complete_domain,
 )
+from safecli.core import numerics
 from safecli.store.paths import results_dir_for  # x.db → x.results/
 
 SWEEP_THETAS = [0.95, 0.96, 0.97, 0.98, 0.99]
@@ -275,8 +276,8 @@ def sweep(
     Example:
       safecli sweep continuum --param lr --values 3e-4,1e-3 --algos dqn,two-dqn --seeds 3
     """
+    from safecli.config.sweep import parse_values, reads, sweep_specs, value_of
     from safecli.runner.scheduling import run_specs
-    from safecli.sweep import parse_values, reads, sweep_specs, value_of
 
     given = validation.check_training_inputs(
         envs=[env], algos=algos_, thetas_=None, seeds=seeds, seed_list=seed, jobs=jobs, db=db,

@@ -22,9 +22,9 @@ from pathlib import Path
 from typing import Any
 
 from safecli.algorithms import algorithm_names, layers_from, masked_algorithms
-from safecli.bounds import normal_theta
 from safecli.config.identity import RunSpec
 from safecli.config.settings import AlgoSettings, ConfigError, TrainSettings, check_rollouts
+from safecli.core.bounds import normal_theta
 from safecli.validation import BadInput, finite, read_config
 
 

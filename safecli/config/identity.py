@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from safecli.algorithms import algo_fields, staged_algorithms
-from safecli.bounds import later_fields
 from safecli.config.settings import AlgoSettings, TrainSettings, stage1_budget
+from safecli.core.bounds import later_fields
 
 # Bumped when a change alters what a run computes, so old results are not mistaken for new.
 RUN_FORMAT_VERSION = 1

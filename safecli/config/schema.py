@@ -4,7 +4,7 @@ Every table of the file — ``[defaults]``, ``[domains.D]``, ``[algos.A]``,
 ``[presets.P.…]`` — is a partial layer of `TrainSettings` or, for an algorithm's tables,
 of `AlgoSettings` and `TrainSettings` together (a training key there is that algorithm's
 own): the same fields, each optional, with its type and the bound its field declares
-(safecli.bounds). Validating the raw file against `file_model()` finds every problem at
+(safecli.core.bounds). Validating the raw file against `file_model()` finds every problem at
 once and names the table it really is in (not the merged layer it ends up in); `problems`
 and `one_line` turn pydantic's errors into one line, each bound said in the words of
 `Bound.message`. The same models give the JSON schema editors use to complete the file
@@ -22,7 +22,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
-from safecli.bounds import Bound, bound_of, bounds
+from safecli.core.bounds import Bound, bound_of, bounds
 
 STRICT = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
 DESIGN_SEEDS_TYPE = Annotated[
@@ -40,7 +40,7 @@ DESIGN_SEEDS_HELP = (
 class SchemaSpec:
     """What the file's model is built from, handed in by `safecli.config` (which imports
     this module, not the other way round): its two settings dataclasses, whose fields
-    declare their bounds (safecli.bounds), and the algorithm and domain names as they are
+    declare their bounds (safecli.core.bounds), and the algorithm and domain names as they are
     now."""
 
     train: type

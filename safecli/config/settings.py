@@ -1,5 +1,5 @@
 """The settings of a run: `TrainSettings` (a domain's learner) and `AlgoSettings` (every
-algorithm's knobs), frozen, each field declaring its bound once (safecli.bounds); the
+algorithm's knobs), frozen, each field declaring its bound once (safecli.core.bounds); the
 checks that need more than one field; `ConfigError`, what every check of the file raises.
 """
 
@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from safecli.algorithms import KNOB_BLOCKS, algo_fields
-from safecli.bounds import (
+from safecli.core.bounds import (
     MAX_EPISODES,
     MAX_SEEDS,
     MAX_STEPS,
@@ -34,7 +34,7 @@ Q_LOSSES = ("huber", "mse")  # the reward learner's (agents/learner.py)
 @dataclass(frozen=True)
 class TrainSettings:
     """Everything a learner of one domain needs (the merged domain layer). Each field
-    declares its bound (safecli.bounds): the checks, the schema and the docs read it."""
+    declares its bound (safecli.core.bounds): the checks, the schema and the docs read it."""
 
     hidden: tuple[int, ...] = setting(
         (64, 64), items=Bound(ge=1, le=65536), min_items=1, max_items=16

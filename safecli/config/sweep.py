@@ -14,17 +14,10 @@ import dataclasses
 import typing
 
 from safecli.algorithms import algo_fields, learns_network, masked_algorithms
-from safecli.bounds import bounds
-from safecli.config import (
-    SWEEP_AXES,
-    AlgoSettings,
-    ConfigError,
-    Experiments,
-    RunSpec,
-    TrainSettings,
-    check_theta,
-    expand_runs,
-)
+from safecli.config.experiments import Experiments, expand_runs
+from safecli.config.identity import SWEEP_AXES, RunSpec
+from safecli.config.settings import AlgoSettings, ConfigError, TrainSettings, check_theta
+from safecli.core.bounds import bounds
 
 _NOT_SWEPT = (*SWEEP_AXES, "options", "hidden")  # which runs exist, or not a scalar
 

@@ -24,7 +24,7 @@ def _git(*args: str) -> str | None:
 
 
 def collect() -> dict:
-    from safecli import numerics
+    from safecli.core import numerics
 
     fixed = _fixed()
     # Flat strings beside the package versions: what decides the CPU's rounding. Read on

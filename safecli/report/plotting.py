@@ -25,7 +25,7 @@ from matplotlib.text import Text
 
 from safecli.algorithms import ALGORITHMS, plot_key
 from safecli.domains.registry import DOMAINS
-from safecli.tables import Column
+from safecli.report.columns import Column
 
 # Both styles embed TrueType (Type 42) fonts in PDF and PS: IEEE/ACM reject Type 3.
 _FONTS_42 = {"pdf.fonttype": 42, "ps.fonttype": 42}

@@ -177,7 +177,7 @@ def _mean_or_none(values: pd.Series) -> float | None:
 
 def flag_notes(preset: str, p: pd.DataFrame) -> list[str]:
     """The notes a preset's table carries: a smoke-test preset, masks that fall back."""
-    from safecli.result_flags import fallback_note, mask_falls_back, smoke_note
+    from safecli.core.result_flags import fallback_note, mask_falls_back, smoke_note
 
     falling = [
         f"{label(r.algo)} on {domain_title(r.env)} ({100 * r.mask_fallback_rate:.0f} %)"

@@ -21,11 +21,10 @@ from typing import Any
 
 import torch
 
-from safecli import numerics
 from safecli.agents.loop import Checkpoint
 from safecli.algorithms import get_algorithm
 from safecli.config import RunSpec
-from safecli.core import provenance, timing
+from safecli.core import numerics, provenance, timing
 from safecli.core.layout import (
     BEST,
     DEPLOY,

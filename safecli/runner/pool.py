@@ -29,7 +29,7 @@ import threading
 import time
 from multiprocessing.connection import wait
 
-from safecli import numerics
+from safecli.core import numerics
 from safecli.runner.interrupts import BLOCKED, interrupts_deferred
 from safecli.runner.job import Job, JobOutcome, run_job
 from safecli.runner.job_queue import JobQueue

@@ -12,10 +12,9 @@ import hashlib
 import json
 from pathlib import Path
 
-from safecli import numerics
 from safecli.agents.behaviour import needs_scout
 from safecli.config import RunSpec, relevant_algo_settings, train_identity
-from safecli.core import layout
+from safecli.core import layout, numerics
 from safecli.runner import checkpoints
 from safecli.store import runs as store
 

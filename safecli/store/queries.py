@@ -7,7 +7,7 @@ import json
 import pandas as pd
 from sqlalchemy import Engine, select
 
-from safecli import numerics
+from safecli.core import numerics
 from safecli.store.runs import is_interrupted, utcnow
 from safecli.store.schema import Evaluation, Metric, Run
 
