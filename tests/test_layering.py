@@ -121,12 +121,69 @@ def test_the_report_rule_sees_imports_and_catches_a_break():
     assert ("safecli.report.table1", "safecli.runner.policies") in _report_breaks(graph)
 
 
+def _ground_breaks(graph: dict[str, set[str]]) -> set[tuple[str, str]]:
+    """(core module, what it imports of the package outside core/)."""
+    return {
+        (m, d)
+        for m, deps in graph.items()
+        if _in(m, "safecli.core")
+        for d in deps
+        if not _in(d, "safecli.core")
+    }
+
+
 def test_the_ground_floor_imports_nothing_above_it():
-    for m in MODULES:
-        if _in(m, "safecli.core") or m == "safecli.algorithms":
-            above = {d for d in _deps(m) if _in(d, "safecli.agents", "safecli.runner")}
-            above |= {d for d in _deps(m) if _in(d, "safecli.report", "safecli.store")}
-            assert not above, (m, above)
+    """core/ (the bounds, the numerics modes, seeding, masking, the metric names, …)
+    imports nothing of the package outside core/: every layer may read it."""
+    graph = {m: _deps(m) for m in MODULES}
+    assert not _ground_breaks(graph), sorted(_ground_breaks(graph))
+
+
+def test_the_ground_floor_rule_catches_a_break():
+    graph = {m: _deps(m) for m in MODULES}
+    assert "safecli.core.numerics" in graph["safecli.core.provenance"]  # lazy, seen
+    graph["safecli.core.numerics"] = {"safecli.domains.registry"}
+    graph["safecli.core.bounds"] = {"safecli"}
+    assert _ground_breaks(graph) == {
+        ("safecli.core.numerics", "safecli.domains.registry"),
+        ("safecli.core.bounds", "safecli"),
+    }
+
+
+# What a learner may import of the package: it hands a `Checkpoint` to a callback, so it
+# needs no database, no runner and no report.
+BELOW_AGENTS = (
+    "safecli.agents",
+    "safecli.algorithms",
+    "safecli.config",
+    "safecli.core",
+    "safecli.domains",
+)
+# PPO's shield is the public `SafetyMaskWrapper`, a module on the top floor (its `from_run`
+# source loads a kept policy through the API).
+AGENT_BREAKS = {("safecli.agents.ppo", "safecli.masked_env")}
+
+
+def _agent_breaks(graph: dict[str, set[str]]) -> set[tuple[str, str]]:
+    return {
+        (m, d)
+        for m, deps in graph.items()
+        if _in(m, "safecli.agents")
+        for d in deps
+        if not _in(d, *BELOW_AGENTS)
+    }
+
+
+def test_learners_import_no_database_no_runner_and_no_report():
+    graph = {m: _deps(m) for m in MODULES}
+    assert _agent_breaks(graph) == AGENT_BREAKS
+
+
+def test_the_learner_rule_catches_a_break():
+    graph = {m: _deps(m) for m in MODULES}
+    assert "safecli.config" in graph["safecli.agents.ppo"]  # the scanner sees its imports
+    graph["safecli.agents.loop"] = graph["safecli.agents.loop"] | {"safecli.store.runs"}
+    assert _agent_breaks(graph) == AGENT_BREAKS | {("safecli.agents.loop", "safecli.store.runs")}
 
 
 # Modules that import no other safecli module: the tables every layer may read stand on them.
