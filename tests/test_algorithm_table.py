@@ -137,7 +137,7 @@ def test_toy_algorithm_and_domain_reach_table1_and_the_figures(toy_db, tmp_path,
     finally:
         engine.dispose()
     assert "return: Toy DQN" in md and "unsafe %: Toy DQN" in md  # the table's label
-    assert "| toyworld |" in (tmp_path / "table1.md").read_text()
+    assert "| Toy World |" in (tmp_path / "table1.md").read_text()  # its display name
     rows = json.loads((tmp_path / "table1.json").read_text())
     assert {(r["env"], r["algo"]) for r in rows} == {("toyworld", "toy-dqn")}
     fig2, fig3, fig4 = (" | ".join(t) for t in texts[::2])  # png and pdf: one each

@@ -116,7 +116,7 @@ def test_paper_db_re_renders_the_committed_table1(tmp_path):
     from safecli.report import render
     from safecli.store.engine import make_engine
 
-    engine = make_engine(f"sqlite:///{REPO / 'reports' / 'paper.db'}", create=False)
+    engine = make_engine(f"sqlite:///{REPO / 'reports' / 'design' / 'paper.db'}", create=False)
     try:
         render("table1", engine, tmp_path, ["md"])
     finally:

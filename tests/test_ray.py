@@ -5,14 +5,21 @@ giving the same table as the local executor, on SQLite and on PostgreSQL."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
+import subprocess
+import time
 from pathlib import Path
 
 import pytest
 
 from tests.pg_fixtures import (  # noqa: F401  (fixtures)
     PG_PASSWORD,
+    REPO,
     SWEEP,
+    cli_args,
+    cli_env,
     invoke,
     metric_key_counts,
     pg_server,
@@ -101,3 +108,66 @@ def test_unreachable_ray_address_is_one_clear_line_and_exit_2(tmp_path):
     assert res.returncode == 2
     assert res.stderr.strip().splitlines()[-1].startswith("safecli: error: cannot reach Ray at")
     assert "Traceback" not in res.stderr
+
+
+@pytest.mark.parametrize(("signum", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupt_stops_the_ray_tasks_and_the_rerun_resumes_exactly(
+    signum, code, tmp_path, tmp_path_factory
+):
+    """Ctrl-C (or SIGTERM) to the whole process group while Ray tasks train: the command
+    stops within seconds with its own exit code and one line, no task trains on, and the
+    same command resumes to the uninterrupted table."""
+    expected = reference_table(tmp_path_factory.mktemp("ref"), preset="long", long_steps=3000)
+    cfg = write_config(tmp_path, long_steps=3000)
+    db = tmp_path / "ray.db"
+    args = [*SWEEP, "--preset", "long", "--config", str(cfg), "--db", f"sqlite:///{db}"]
+    proc = subprocess.Popen(
+        cli_args("run", *args, "--executor", "ray", "-q"), cwd=REPO, stderr=subprocess.PIPE,
+        text=True, start_new_session=True, env=cli_env(SAFECLI_RESULTS=str(tmp_path / "r")),
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and proc.poll() is None:
+            if any(status == "running" for _, status, _, _ in _statuses(db)):
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None, proc.stderr.read()
+        os.killpg(proc.pid, signum)
+        t0 = time.monotonic()
+        _, err = proc.communicate(timeout=60)
+        stopped_in = time.monotonic() - t0
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == code, err
+    assert stopped_in < 20, stopped_in
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    unfinished = [s for _, s, _, _ in _statuses(db) if s != "finished"]
+    assert unfinished, "the interrupt came too late: every run had finished"
+    steps = _steps(db)
+    time.sleep(3)  # a task still training would write a checkpoint's metrics by now
+    assert _steps(db) == steps
+    again = invoke("run", *args, "--executor", "ray", "-q", SAFECLI_RESULTS=str(tmp_path / "r"))
+    assert again.returncode == 0, again.stderr
+    assert table1(f"sqlite:///{db}", tmp_path / "rep") == expected
+    assert all(n == 1 for n in metric_key_counts(f"sqlite:///{db}").values())
+
+
+def _statuses(db: Path) -> list:
+    from sqlalchemy.exc import OperationalError
+
+    try:  # the command makes the database and its tables first
+        return run_statuses(f"sqlite:///{db}") if db.exists() else []
+    except OperationalError:
+        return []
+
+
+def _steps(db: Path) -> int:
+    import sqlite3
+
+    con = sqlite3.connect(db)
+    try:
+        return con.execute("SELECT count(*) FROM metrics").fetchone()[0]
+    finally:
+        con.close()

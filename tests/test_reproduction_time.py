@@ -31,7 +31,7 @@ def test_projects_every_job_of_a_domain(tmp_path):
     out = subprocess.run(
         [sys.executable, str(SCRIPT), "--envs", "continuum", "--seeds", "1",
          "--fraction", "0.0005", "--model-dir", str(tmp_path),
-         "--reference-db", f"sqlite:///{ROOT / 'reports' / 'paper.db'}"],
+         "--reference-db", f"sqlite:///{ROOT / 'reports' / 'design' / 'paper.db'}"],
         capture_output=True, text=True, check=True, cwd=ROOT,
         env={**os.environ, "PYTHONPATH": str(ROOT)},
     ).stdout.splitlines()  # fmt: skip

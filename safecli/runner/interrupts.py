@@ -28,7 +28,13 @@ class Terminated(KeyboardInterrupt):
     exit_code = 143
 
 
+# Set once SIGTERM arrived: code that turns any exception raised in it into a plain
+# KeyboardInterrupt (Ray's wait does) must not turn a SIGTERM's 143 into Ctrl-C's 130.
+_terminated = threading.Event()
+
+
 def _raise_terminated(_signum, _frame) -> None:
+    _terminated.set()
     raise Terminated()
 
 
@@ -56,7 +62,7 @@ def install_sigterm_handler() -> None:
 
 
 def exit_code(e: KeyboardInterrupt) -> int:
-    return getattr(e, "exit_code", 130)
+    return 143 if _terminated.is_set() else getattr(e, "exit_code", 130)
 
 
 @contextlib.contextmanager

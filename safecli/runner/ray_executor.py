@@ -21,13 +21,19 @@ Choices made here:
   `safecli.runner.shared_results`); jobs carry it as an absolute path.
 * Worker output is not forwarded to this terminal (it would tear the progress bars);
   errors come back as each job's outcome instead.
+* Ctrl-C (or SIGTERM) stops the command within about a second and cancels its running
+  tasks, killing their worker processes, also on a cluster; the runs they held are
+  interrupted and the same command resumes them.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
+import signal
 import socket
+import threading
 import time
 from typing import Any
 
@@ -44,6 +50,10 @@ from safecli.store.engine import Store
 # Retries of a task whose worker process died; application errors are not retried
 # (run_job records them on the runs and returns them).
 TASK_RETRIES = 3
+# ray.wait blocks in Ray's C++ core, where Python cannot raise KeyboardInterrupt: the
+# driver waits in slices this long, so a Ctrl-C is acted on within about that time.
+WAIT_SLICE_S = 0.5
+CANCEL_WAIT_S = 10.0  # how long a cancelled task's worker may take to go
 
 
 def _import_ray():
@@ -85,10 +95,16 @@ def probe_address(address: str, timeout_s: float = 5.0) -> None:
 
 def start_ray(address: str | None) -> Any:
     """Connect to the cluster at ``address`` or start a local instance; return the module."""
-    ray = _import_ray()
-    # No usage reporting to Ray's servers unless the user's environment asks for it.
+    # Read by Ray when it is imported. No usage reporting to Ray's servers unless the
+    # user's environment asks for it; and Ray's C++ core would otherwise take over SIGTERM
+    # in this driver, print a stack dump and abort: safecli's own handler stops the jobs
+    # and exits 143, as without Ray.
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    os.environ.setdefault("RAY_DISABLE_FAILURE_SIGNAL_HANDLER", "1")
+    ray = _import_ray()
     common = dict(log_to_driver=False, configure_logging=False, ignore_reinit_error=True)
+    # ray.init replaces the SIGTERM handler with sys.exit(15); safecli's is put back.
+    on_sigterm = signal.getsignal(signal.SIGTERM) if _main_thread() else None
     try:
         if address:
             probe_address(address)
@@ -102,7 +118,14 @@ def start_ray(address: str | None) -> Any:
         where = f"at {address}" if address else "locally"
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise ConfigError(f"cannot start or reach Ray {where}: {first}") from None
+    finally:
+        if on_sigterm is not None:
+            signal.signal(signal.SIGTERM, on_sigterm)
     return ray
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
 
 
 def _remote_run_job(ray):
@@ -118,6 +141,21 @@ def _error_text(e: BaseException) -> str:
     text = str(e).strip()
     first = text.splitlines()[0] if text else ""
     return f"{type(e).__name__}: {first}" if first else type(e).__name__
+
+
+def _cancel(ray, refs: list) -> None:
+    """Stop running tasks: their worker processes are killed, so on a cluster nothing
+    trains on after the command; the runs they held count as interrupted (their owner is
+    gone) and the same command resumes them from their last checkpoint."""
+    for ref in refs:
+        # already finished, or Ray is going down: then there is nothing left to stop
+        with contextlib.suppress(Exception):
+            ray.cancel(ref, force=True)
+    # Wait for the cancellations to land while this driver still listens: Ray's core
+    # logs a "Failed to push error to driver" line to the terminal for each that finds
+    # the driver gone.
+    with contextlib.suppress(Exception):
+        ray.wait(refs, num_returns=len(refs), timeout=CANCEL_WAIT_S)
 
 
 def run_ray(
@@ -142,21 +180,24 @@ def run_ray(
         queue = JobQueue(jobs)  # a job reusing another's stage 1 is sent once it is saved
         pending: dict[Any, tuple[int, Job]] = {}
         out: list[JobOutcome] = []
-        while queue or pending:
-            while (item := queue.pop_ready()) is not None:
-                pending[task.remote(item[1])] = item
-            if not pending:  # only waiting jobs left, and nothing running to wait on
-                time.sleep(WAITING_POLL_S)
-                continue
-            timeout = WAITING_POLL_S if queue else None
-            ready, _ = ray.wait(list(pending), num_returns=1, timeout=timeout)
-            for ref in ready:
-                index, job = pending.pop(ref)
-                queue.ended(index)
-                try:
-                    out.append(ray.get(ref))
-                except Exception as e:  # the task died for good, or Ray itself failed
-                    out.append(JobOutcome(job.label, [], [], _error_text(e)))
+        try:
+            while queue or pending:
+                while (item := queue.pop_ready()) is not None:
+                    pending[task.remote(item[1])] = item
+                if not pending:  # only waiting jobs left, and nothing running to wait on
+                    time.sleep(WAITING_POLL_S)
+                    continue
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=WAIT_SLICE_S)
+                for ref in ready:
+                    index, job = pending.pop(ref)
+                    queue.ended(index)
+                    try:
+                        out.append(ray.get(ref))
+                    except Exception as e:  # the task died for good, or Ray itself failed
+                        out.append(JobOutcome(job.label, [], [], _error_text(e)))
+        except BaseException:  # Ctrl-C, SIGTERM: stop the tasks too, not only this driver
+            _cancel(ray, list(pending))
+            raise
         return out
 
     try:
