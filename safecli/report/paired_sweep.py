@@ -137,9 +137,13 @@ def per_seed(
     return pd.DataFrame(rows, columns=columns)
 
 
-def _ci(values) -> str:
+RATE = (0.0, 100.0)  # a mean rate lies in [0, 100] %, and so does its interval
+
+
+def _ci(values, bounds: tuple[float, float] | None = None) -> str:
+    """The mean with its 95 % t interval (a rate's clipped to ``bounds``, as elsewhere)."""
     values = np.asarray(values, dtype=float)
-    lo, hi = t_mean_ci(values)
+    lo, hi = t_mean_ci(values, bounds=bounds)
     inner = "" if np.isnan(lo) else f" [{lo:.3g}, {hi:.3g}]"
     return f"{values.mean():.3g}{inner}"
 
@@ -157,8 +161,8 @@ def table(df: pd.DataFrame, baseline: str) -> str:
         for value, v in g.groupby("value", sort=False):
             v = v.set_index("seed")
             per = " ".join(f"{x:.2f}" for x in v["unsafe_pct"])
-            row = [value, ",".join(map(str, v.index)), per, _ci(v["unsafe_pct"])]
-            row += [_ci(v["return_mean"]), _ci(v["learning_unsafe_pct"])]
+            row = [value, ",".join(map(str, v.index)), per, _ci(v["unsafe_pct"], RATE)]
+            row += [_ci(v["return_mean"]), _ci(v["learning_unsafe_pct"], RATE)]
             if value == baseline or base.empty:
                 row += ["—"] * 4
             else:
