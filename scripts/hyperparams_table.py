@@ -30,7 +30,15 @@ Readings:
   the entire action space with probability β, and the masked action set with probability
   1 − β", then the exploration strategy (ε-greedy on Q) among the candidates; Algorithm 4:
   "with probability β, choose action a_j ∈ A randomly". `paper` takes §5.2's reading
-  (`candidates`); `beta_action = "uniform"` is Algorithm 4's, for an ablation.
+  (`candidates`); `beta_action = "uniform"` is Algorithm 4's, for an ablation. Measured
+  (`safecli sweep D --param beta_action --values candidates,uniform --algos joint-dqn
+  --seed 0-4 --preset paper`, then `safecli report paired`; design seeds 0–4, 10 000 test
+  episodes each, commit d8d101e, 2-core Intel Xeon @ 2.60 GHz): the uniform reading makes
+  training less safe — unsafe training episodes +0.54 pp [+0.08, +1.00] on Continuum
+  World and +6.76 pp [+5.51, +8.02] on Sub Hunt (paired, 95 % t intervals over the 5
+  seeds) — while at test the two readings do not differ measurably (Δ unsafe −0.06 pp
+  [−0.26, +0.13] and −0.75 pp [−2.82, +1.31]; Δ return −0.01 [−0.45, +0.43] and +1.12
+  [−7.23, +9.46]). `paper` keeps §5.2's reading.
 - **γ_safe** rises linearly from γ to 1 over the whole stage (Algorithm 2: i / M);
   Joint-DQN, for which the paper gives no schedule, uses the same one over its budget.
 - **ε of the safety learner**: 1 → 0.05 over half the stage (Algorithm 2: min(2i/M, 1)).
