@@ -44,6 +44,29 @@ def test_interrupt_inside_a_finaliser_reaches_the_main_thread():
     assert "Traceback" not in res.stderr
 
 
+# A pool worker ignores SIGINT (the command's own handler stops it) and turns SIGTERM into
+# a KeyboardInterrupt; one that lands in a finaliser there must stop the worker just the
+# same, without printing a traceback onto the command's stderr, which the worker shares.
+WORKER_SNIPPET = SNIPPET.replace(
+    "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+    "from safecli.runner.interrupts import install_sigterm_handler\n"
+    "install_sigterm_handler()",
+    "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+    "signal.signal(signal.SIGTERM, signal.default_int_handler)\n"
+    "from safecli.runner.interrupts import redeliver_swallowed_interrupts\n"
+    "redeliver_swallowed_interrupts()",
+)
+
+
+def test_interrupt_inside_a_worker_finaliser_stops_the_worker():
+    assert "SIG_IGN" in WORKER_SNIPPET
+    res = subprocess.run(
+        [sys.executable, "-c", WORKER_SNIPPET], capture_output=True, text=True, cwd=REPO, timeout=60
+    )
+    assert res.stdout.strip() == "delivered", res.stderr
+    assert "Traceback" not in res.stderr
+
+
 # ---- Ctrl-C while `--jobs 2` is still starting its worker processes ------------------------
 def _children(pid: int) -> list[int]:
     try:

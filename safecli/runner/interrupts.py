@@ -39,26 +39,35 @@ def _raise_terminated(_signum, _frame) -> None:
 
 
 def install_sigterm_handler() -> None:
-    """In the main thread only (Python's rule for signal handlers); elsewhere a no-op.
-
-    Also: an interrupt that lands inside a finaliser or weakref callback (a garbage-
-    collected SQLAlchemy object, say) cannot propagate, so Python would print it as an
-    "Exception ignored … Traceback" and drop it. Such an interrupt is handed back to the
-    main thread instead, where the command stops the usual way."""
+    """In the main thread only (Python's rule for signal handlers); elsewhere a no-op."""
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _raise_terminated)
-        previous = sys.unraisablehook
+        redeliver_swallowed_interrupts()
 
-        def redeliver(unraisable) -> None:
-            if isinstance(unraisable.exc_value, KeyboardInterrupt):
-                code = getattr(unraisable.exc_value, "exit_code", None)
-                sig = signal.SIGTERM if code == 143 else signal.SIGINT
-                # From another thread, a moment later: after this callback has returned.
-                threading.Timer(0.05, _thread.interrupt_main, args=(sig,)).start()
-                return
-            previous(unraisable)
 
-        sys.unraisablehook = redeliver
+def redeliver_swallowed_interrupts() -> None:
+    """An interrupt that lands inside a finaliser or weakref callback (a garbage-collected
+    SQLAlchemy object, say) cannot propagate, so Python would print it as an "Exception
+    ignored … Traceback" and drop it. Such an interrupt is handed back to the main thread
+    instead, where the process stops the usual way. Worker processes install it too: they
+    share the command's stderr."""
+    previous = sys.unraisablehook
+    if getattr(previous, "_safecli_redeliver", False):
+        return
+
+    def redeliver(unraisable) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            code = getattr(unraisable.exc_value, "exit_code", None)
+            sig = signal.SIGTERM if code == 143 or _terminated.is_set() else signal.SIGINT
+            if not callable(signal.getsignal(sig)):  # a worker ignores SIGINT
+                sig = signal.SIGTERM
+            # From another thread, a moment later: after this callback has returned.
+            threading.Timer(0.05, _thread.interrupt_main, args=(sig,)).start()
+            return
+        previous(unraisable)
+
+    redeliver._safecli_redeliver = True
+    sys.unraisablehook = redeliver
 
 
 def exit_code(e: KeyboardInterrupt) -> int:

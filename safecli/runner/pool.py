@@ -30,7 +30,7 @@ import time
 from multiprocessing.connection import wait
 
 from safecli.core import numerics
-from safecli.runner.interrupts import BLOCKED, interrupts_deferred
+from safecli.runner.interrupts import BLOCKED, interrupts_deferred, redeliver_swallowed_interrupts
 from safecli.runner.job import Job, JobOutcome, run_job
 from safecli.runner.job_queue import JobQueue
 from safecli.store.engine import Store
@@ -60,6 +60,7 @@ def _worker(job: Job, conn) -> None:
     numerics.apply()  # the parent's mode, from the environment it set (spawned: fresh MKL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # → KeyboardInterrupt
+    redeliver_swallowed_interrupts()
     try:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, BLOCKED)  # started blocked: handlers set
         outcome = run_job(job)  # releases its runs on KeyboardInterrupt
