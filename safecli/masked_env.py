@@ -15,17 +15,15 @@ read off the simulator's own state) or from a trained run's kept P_safe network
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from safecli.core.masking import allowed_actions, fallback_fired
+from safecli.agents.mask_wrapper import PSafeFn, PSafeMaskWrapper
 
-# P_safe of the env's current state: (observation float[obs_dim], simulator state) → float[A]
-PSafeFn = Callable[[np.ndarray, dict[str, np.ndarray]], np.ndarray]
+__all__ = ["PSafeFn", "SafetyMaskWrapper", "domain_of"]
 
 
 def domain_of(env: gym.Env) -> str:
@@ -40,14 +38,9 @@ def domain_of(env: gym.Env) -> str:
     raise ValueError(f"{env.unwrapped!r} is not a safecli environment")
 
 
-class SafetyMaskWrapper(gym.Wrapper):
-    def __init__(self, env: gym.Env, p_safe: PSafeFn, theta: float):
-        if not 0.0 <= theta <= 1.0:
-            raise ValueError(f"theta must be in [0, 1], got {theta}")
-        super().__init__(env)
-        self.p_safe_fn = p_safe
-        self.theta = float(theta)
-        self._obs: np.ndarray | None = None
+class SafetyMaskWrapper(PSafeMaskWrapper):
+    """`PSafeMaskWrapper` with P_safe's two sources: the domain's value iteration and a
+    trained run's kept P_safe network."""
 
     # ---- sources ----------------------------------------------------------------------------
     @classmethod
@@ -85,27 +78,3 @@ class SafetyMaskWrapper(gym.Wrapper):
             return policy.p_safe(obs[None], state)[0]
 
         return cls(env, p_safe, policy.theta if theta is None else theta)
-
-    # ---- the mask ---------------------------------------------------------------------------
-    def p_safe(self) -> np.ndarray:
-        """float[A]: P_safe of every action in the current state."""
-        if self._obs is None:
-            raise RuntimeError("call reset() before asking for the mask")
-        return np.asarray(self.p_safe_fn(self._obs, self.env.unwrapped.sim.state), dtype=float)
-
-    def action_masks(self) -> np.ndarray:
-        """bool[A]: the actions the mask allows in the current state (never none)."""
-        return allowed_actions(self.p_safe(), self.theta)
-
-    def reset(self, **kwargs: Any):
-        obs, info = self.env.reset(**kwargs)
-        self._obs = np.asarray(obs)
-        info["mask_fallback"] = bool(fallback_fired(self.p_safe(), self.theta))
-        return obs, info
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        self._obs = np.asarray(obs)
-        if not (terminated or truncated):
-            info["mask_fallback"] = bool(fallback_fired(self.p_safe(), self.theta))
-        return obs, reward, terminated, truncated, info

@@ -159,9 +159,7 @@ BELOW_AGENTS = (
     "safecli.core",
     "safecli.domains",
 )
-# PPO's shield is the public `SafetyMaskWrapper`, a module on the top floor (its `from_run`
-# source loads a kept policy through the API).
-AGENT_BREAKS = {("safecli.agents.ppo", "safecli.masked_env")}
+AGENT_BREAKS: set[tuple[str, str]] = set()  # none left
 
 
 def _agent_breaks(graph: dict[str, set[str]]) -> set[tuple[str, str]]:

@@ -2,7 +2,7 @@
 learned P_safe (docs/BENCHMARK_METHODS.md).
 
 - ``ppo``: MaskablePPO with every action allowed, which is PPO.
-- ``ppo-vi-shield``: MaskablePPO on `SafetyMaskWrapper` with the domain's value-iteration
+- ``ppo-vi-shield``: MaskablePPO on `PSafeMaskWrapper` with the domain's value-iteration
   P_safe: it samples (and finally acts) only among ``{a : P_safe(s, a) ≥ θ}``,
   ``{argmax_a P_safe}`` where that set is empty.
 - ``ppo-learned-shield``: Two-DQN's stage 1 exactly (the same P_safe learner and settings;
@@ -35,12 +35,12 @@ import numpy as np
 import torch
 
 from safecli.agents.loop import Checkpoint, Stage
+from safecli.agents.mask_wrapper import PSafeMaskWrapper
 from safecli.agents.ppo_env import AllActions, MaskLog, TrainingEnv
 from safecli.agents.two_stage import TwoDQN
 from safecli.config import check_rollouts
 from safecli.core import timing
 from safecli.core.masking import allowed_actions, fallback_fired
-from safecli.masked_env import SafetyMaskWrapper
 
 
 @dataclass(frozen=True)
@@ -88,7 +88,7 @@ class _Seed:
         seed = trainer.seeds[index]
         self.env = TrainingEnv(trainer.domain, t.options, seed, trainer.gamma, t.reward_scale)
         p_safe = trainer.p_safe_of(index)
-        self.shield = None if p_safe is None else SafetyMaskWrapper(self.env, p_safe, trainer.theta)
+        self.shield = None if p_safe is None else PSafeMaskWrapper(self.env, p_safe, trainer.theta)
         wrapped = AllActions(self.env) if self.shield is None else MaskLog(self.shield)
         # SB3's seed= reseeds the process-wide generators: the caller's are put back.
         with _rng_state_guard():
@@ -159,7 +159,7 @@ class MaskablePPOTrainer:
     def __init__(self, domain, train, algo, theta, seeds, *, mask_source=None):
         if train.deploy_best:
             raise ValueError(f"{self.name} does not support deploy_best")
-        # The PPO methods use the paper's absolute rule θ (SafetyMaskWrapper's) only.
+        # The PPO methods use the paper's absolute rule θ (the mask wrapper's) only.
         self.algo = dataclasses.replace(algo, mask_rule="absolute")
         self.domain, self.hp, self.theta = domain, train, theta
         self.seeds = list(seeds)

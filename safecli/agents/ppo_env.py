@@ -5,7 +5,7 @@ draws from the seed's own environment generator and logs episodes as the DQN loo
 episode and draws again; its episode returns are discounted by the domain's γ and its
 learner sees the reward times ``reward_scale``. `TrainingEnv` does the same for one row,
 so a PPO run's training rows (`EpisodeLog.summary`) mean what DQN's mean. `MaskLog` sits
-outside `safecli.masked_env.SafetyMaskWrapper` and counts, at every acting step, the
+outside `safecli.agents.mask_wrapper.PSafeMaskWrapper` and counts, at every acting step, the
 actions the mask removed and whether it fell back — the loop's mask statistics.
 """
 
@@ -101,7 +101,7 @@ class AllActions(gym.Wrapper):
 
 
 class MaskLog(gym.Wrapper):
-    """The mask of the `SafetyMaskWrapper` inside, with the loop's mask statistics."""
+    """The mask of the `PSafeMaskWrapper` inside, with the loop's mask statistics."""
 
     def __init__(self, env: gym.Wrapper):
         super().__init__(env)
