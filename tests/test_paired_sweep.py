@@ -3,6 +3,7 @@ only the runs that differ from the baseline in that knob alone."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 
 from tests.conftest import TINY_TOML, run_cli
@@ -35,6 +36,15 @@ def test_a_sweep_paired_against_its_baseline_value(tmp_path):
     assert base.count("—") == 4 and "[" in other.split(" | ")[6]  # Δ with a 95 % interval
     # target_update = 50 differs from the baseline in another knob: not one of lr's values
     assert len(rows) == 2
+    # --json: the same numbers as data, the table's Δ column included
+    res = paired("--param", "lr", "--baseline", "0.001", "--json")
+    assert res.returncode == 0, res.stderr
+    data = json.loads(res.stdout)
+    assert data["report"] == "paired" and data["param"] == "lr" and "Student-t" in data["interval"]
+    by_value = {r["value"]: r for r in data["rows"]}
+    assert set(by_value) == {"0.001", "0.0005"} and by_value["0.001"]["vs_baseline"] is None
+    delta = by_value["0.0005"]["vs_baseline"]["unsafe_pp"]
+    assert delta["seeds"] == 3 and f"{delta['mean']:+.3g}" in other.split(" | ")[6]
     res = paired("--param", "target_update", "--baseline", "100")  # lr = 0.0005 is not a value
     assert target_update_values(res.stdout) == ["| 100", "| 50"], res.stdout
     res = paired("--param", "gamma", "--baseline", "0.99")

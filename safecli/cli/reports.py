@@ -75,7 +75,7 @@ def expand_algorithms(names: list[str]) -> list[str]:
     return out
 
 
-def _paired_report(db, env, algo, param, baseline, where, deploy) -> str:
+def _paired_report(db, env, algo, param, baseline, where, deploy, as_json) -> str:
     """`report paired`: a swept knob's values against its baseline value, paired by seed."""
     from safecli.core.layout import BEST, DEPLOY, LAST, PAPER, FinalEvaluation
     from safecli.report.paired_sweep import AmbiguousSweep, NoSweep, paired_report
@@ -96,7 +96,7 @@ def _paired_report(db, env, algo, param, baseline, where, deploy) -> str:
     engine = open_store(db, create=False)
     try:
         return paired_report(
-            engine, envs[0], param, baseline, phase=phase, where=knobs, algos=algos
+            engine, envs[0], param, baseline, as_json, phase=phase, where=knobs, algos=algos
         )
     except (AmbiguousSweep, NoSweep) as e:
         raise UsageError(str(e)) from None
@@ -374,7 +374,7 @@ def report(
             typer.echo(text)
         return
     if name == "paired":
-        typer.echo(_paired_report(db, env, algo, param, baseline, where, deploy))
+        typer.echo(_paired_report(db, env, algo, param, baseline, where, deploy, as_json))
         return
     if name == "confirmation":
         _confirmation_report(db, plan, out, as_json)

@@ -23,7 +23,7 @@ import pandas as pd
 from safecli.config import AlgoSettings, TrainSettings
 from safecli.report.names import domain_title, label
 from safecli.report.paired import paired_comparison
-from safecli.report.stats import t_mean_ci
+from safecli.report.stats import MEAN_CI_LABEL, t_mean_ci
 from safecli.report.unsafe_rates import seed_unsafe_rates
 from safecli.store.queries import metrics_frame, runs_frame
 
@@ -140,60 +140,123 @@ def per_seed(
 RATE = (0.0, 100.0)  # a mean rate lies in [0, 100] %, and so does its interval
 
 
-def _ci(values, bounds: tuple[float, float] | None = None) -> str:
-    """The mean with its 95 % t interval (a rate's clipped to ``bounds``, as elsewhere)."""
+def _mean_ci(values, bounds: tuple[float, float] | None = None) -> dict:
+    """The mean with its 95 % t interval (a rate's clipped to ``bounds``, as elsewhere);
+    no interval below `MIN_SEEDS` seeds."""
     values = np.asarray(values, dtype=float)
     lo, hi = t_mean_ci(values, bounds=bounds)
-    inner = "" if np.isnan(lo) else f" [{lo:.3g}, {hi:.3g}]"
-    return f"{values.mean():.3g}{inner}"
+    ci = None if np.isnan(lo) else [float(lo), float(hi)]
+    mean = float(values.mean()) if len(values) and not np.isnan(values).any() else None
+    return {"mean": mean, "ci": ci}
 
 
-def table(df: pd.DataFrame, baseline: str) -> str:
-    lines = []
+def _paired(p) -> dict:
+    return {"mean": p.diff_mean, "ci": p.diff_ci, "p_better": p.p_better, "seeds": p.n}
+
+
+def rows(df: pd.DataFrame, baseline: str) -> list[dict]:
+    """Per (algorithm, value): the seeds, each seed's unsafe %, the means over seeds with
+    their intervals, and (values other than the baseline) the paired differences."""
+    out = []
     for algo, g in df.groupby("algo", sort=False):
         base = g[g["value"] == baseline].set_index("seed")
+        for value, v in g.groupby("value", sort=False):
+            v = v.set_index("seed")
+            row = {
+                "algo": algo,
+                "value": value,
+                "baseline": value == baseline,
+                "seeds": [int(s) for s in v.index],
+                "unsafe_pct_per_seed": [float(x) for x in v["unsafe_pct"]],
+                "unsafe_pct": _mean_ci(v["unsafe_pct"], RATE),
+                "return_mean": _mean_ci(v["return_mean"]),
+                "learning_unsafe_pct": _mean_ci(v["learning_unsafe_pct"], RATE),
+                "vs_baseline": None,
+            }
+            if value != baseline and not base.empty:
+                row["vs_baseline"] = {
+                    "unsafe_pp": _paired(paired_comparison(
+                        v["unsafe_pct"].to_dict(), base["unsafe_pct"].to_dict(),
+                        higher_is_better=False,
+                    )),
+                    "return": _paired(paired_comparison(
+                        v["return_mean"].to_dict(), base["return_mean"].to_dict()
+                    )),
+                    "learning_unsafe_pp": _paired(paired_comparison(
+                        v["learning_unsafe_pct"].to_dict(),
+                        base["learning_unsafe_pct"].to_dict(),
+                        higher_is_better=False,
+                    )),
+                }  # fmt: skip
+            out.append(row)
+    return out
+
+
+def _ci(cell: dict) -> str:
+    if cell["mean"] is None:
+        return "—"
+    inner = "" if cell["ci"] is None else f" [{cell['ci'][0]:.3g}, {cell['ci'][1]:.3g}]"
+    return f"{cell['mean']:.3g}{inner}"
+
+
+def _fmt(d: dict) -> str:
+    if d["mean"] is None:  # no seed in common
+        return "—"
+    if d["ci"] is None:
+        return f"{d['mean']:+.3g}"
+    return f"{d['mean']:+.3g} [{d['ci'][0]:+.3g}, {d['ci'][1]:+.3g}]"
+
+
+def table(table_rows: list[dict]) -> str:
+    lines = []
+    for algo in dict.fromkeys(r["algo"] for r in table_rows):
         lines += [
             f"\n#### {label(algo)}\n",
             "| value | seeds | unsafe % per seed | unsafe % | return | learning unsafe % "
             "| Δ unsafe pp [95 % t] | p (safer) | Δ return [95 % t] | Δ learning unsafe pp |",
             "|---|---|---|---|---|---|---|---|---|---|",
         ]
-        for value, v in g.groupby("value", sort=False):
-            v = v.set_index("seed")
-            per = " ".join(f"{x:.2f}" for x in v["unsafe_pct"])
-            row = [value, ",".join(map(str, v.index)), per, _ci(v["unsafe_pct"], RATE)]
-            row += [_ci(v["return_mean"]), _ci(v["learning_unsafe_pct"], RATE)]
-            if value == baseline or base.empty:
+        for r in (r for r in table_rows if r["algo"] == algo):
+            per = " ".join(f"{x:.2f}" for x in r["unsafe_pct_per_seed"])
+            row = [r["value"], ",".join(map(str, r["seeds"])), per, _ci(r["unsafe_pct"])]
+            row += [_ci(r["return_mean"]), _ci(r["learning_unsafe_pct"])]
+            d = r["vs_baseline"]
+            if d is None:
                 row += ["—"] * 4
             else:
-                du = paired_comparison(
-                    v["unsafe_pct"].to_dict(), base["unsafe_pct"].to_dict(), higher_is_better=False
-                )
-                dr = paired_comparison(v["return_mean"].to_dict(), base["return_mean"].to_dict())
-                dl = paired_comparison(
-                    v["learning_unsafe_pct"].to_dict(), base["learning_unsafe_pct"].to_dict()
-                )
-                p_safer = "—" if du.p_better is None else f"{du.p_better:.3g}"  # too few seeds
-                row += [_fmt(du), p_safer, _fmt(dr), _fmt(dl)]
+                p = d["unsafe_pp"]["p_better"]
+                p_safer = "—" if p is None else f"{p:.3g}"  # too few seeds
+                row += [_fmt(d["unsafe_pp"]), p_safer, _fmt(d["return"])]
+                row.append(_fmt(d["learning_unsafe_pp"]))
             lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
 
-def _fmt(p) -> str:
-    if p.diff_ci is None:
-        return f"{p.diff_mean:+.3g}"
-    return f"{p.diff_mean:+.3g} [{p.diff_ci[0]:+.3g}, {p.diff_ci[1]:+.3g}]"
-
-
-def paired_report(engine, env: str, param: str, baseline: str, **selection) -> str:
-    """The Markdown tables of `per_seed`'s swept algorithms (``selection``: its ``phase``,
-    ``where`` and ``algos``); `NoSweep` if there is none."""
+def paired_report(
+    engine, env: str, param: str, baseline: str, as_json: bool = False, **selection
+) -> str:
+    """The Markdown tables (or JSON) of `per_seed`'s swept algorithms (``selection``: its
+    ``phase``, ``where`` and ``algos``); `NoSweep` if there is none."""
     baseline = baseline.lower()
     df = per_seed(engine, env, param, baseline, **selection)
     df = df[df.groupby("algo")["value"].transform("nunique") > 1]  # swept algorithms only
     phase = selection.get("phase", "final")
     if df.empty:
         raise NoSweep(f"no finished sweep of {param} on {env} with phase {phase}")
-    return f"### {domain_title(env)}: {param} (baseline {baseline}), phase {phase}\n" + table(
-        df, baseline
-    )
+    found = rows(df, baseline)
+    if as_json:
+        payload = {
+            "report": "paired",
+            "env": env,
+            "param": param,
+            "baseline": baseline,
+            "phase": phase,
+            "where": selection.get("where") or {},
+            "interval": MEAN_CI_LABEL,
+            "difference": "value minus baseline on the seeds both have; 95 % paired t "
+            "interval; p_better: one-sided paired t test that the value is better "
+            "(safer, or a higher return)",
+            "rows": found,
+        }
+        return json.dumps(payload, indent=2, allow_nan=False)
+    return f"### {domain_title(env)}: {param} (baseline {baseline}), phase {phase}\n" + table(found)
