@@ -21,8 +21,10 @@ from safecli.cli.options import (
     KeptNetwork,
     KeptNetworkOption,
     NumericsOption,
-    complete_algorithm,
-    complete_domain,
+    algo_filter,
+    env_filter,
+    preset_filter,
+    seed_filter,
 )
 from safecli.core import numerics
 from safecli.store.paths import results_dir_for  # x.db → x.results/
@@ -31,6 +33,14 @@ if TYPE_CHECKING:
     from safecli.runner.reevaluate_grid import Selection
 
 RunIdArg = Annotated[int, typer.Argument(metavar="RUN_ID", help="Run id (see safecli runs list).")]
+
+_SelectEnv = env_filter("Select the finished runs of these domain(s).")
+_SelectAlgo = algo_filter("Select the finished runs of these algorithm(s) or group(s).")
+_SelectPreset = preset_filter("Select the finished runs of these preset(s).")
+_SelectSeed = seed_filter(
+    "Select the finished runs of these seed(s): numbers, lists and ranges, "
+    "e.g. 0-4 or 5,6,7 (repeatable)."
+)
 
 
 def _finished_policy_checks(
@@ -81,45 +91,10 @@ def evaluate(
             show_default=False,
         ),
     ] = None,
-    env: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--env",
-            metavar="ENV[,ENV…]",
-            help="Select the finished runs of these domain(s).",
-            show_default=False,
-            autocompletion=complete_domain,
-        ),
-    ] = None,
-    algo: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--algo",
-            metavar="ALGO[,ALGO…]",
-            help="Select the finished runs of these algorithm(s) or group(s).",
-            show_default=False,
-            autocompletion=complete_algorithm,
-        ),
-    ] = None,
-    preset: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--preset",
-            metavar="PRESET[,PRESET…]",
-            help="Select the finished runs of these preset(s).",
-            show_default=False,
-        ),
-    ] = None,
-    seed: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--seed",
-            metavar="SEED",
-            help="Select the finished runs of these seed(s): numbers, lists and ranges, "
-            "e.g. 0-4 or 5,6,7 (repeatable).",
-            show_default=False,
-        ),
-    ] = None,
+    env: _SelectEnv = None,
+    algo: _SelectAlgo = None,
+    preset: _SelectPreset = None,
+    seed: _SelectSeed = None,
     deploy: KeptNetworkOption = KeptNetwork.last,
     numerics_mode: NumericsOption = None,
     as_json: JsonOption = False,

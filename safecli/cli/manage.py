@@ -17,8 +17,18 @@ import typer
 
 from safecli import validation
 from safecli.cli.common import RUN_COLUMNS, UsageError, echo_json, guard, open_store
-from safecli.cli.options import DbOption, JsonOption, complete_algorithm, complete_domain
+from safecli.cli.options import (
+    DbOption,
+    JsonOption,
+    algo_filter,
+    env_filter,
+    preset_filter,
+)
 from safecli.store.paths import results_dir_for  # x.db → x.results/
+
+_OnlyEnv = env_filter("Only these domain(s).")
+_OnlyAlgo = algo_filter("Only these algorithm(s), or a group (all, benchmark, every).")
+_OnlyPreset = preset_filter("Only these preset(s).")
 
 
 class ExportFormat(StrEnum):
@@ -33,30 +43,9 @@ def export(
         ExportFormat, typer.Option("--format", help="csv, parquet, or tensorboard event files.")
     ] = ExportFormat.csv,
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("export"),
-    env: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--env",
-            metavar="ENV[,ENV…]",
-            help="Only these domain(s).",
-            show_default=False,
-            autocompletion=complete_domain,
-        ),
-    ] = None,
-    algo: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--algo",
-            metavar="ALGO[,ALGO…]",
-            help="Only these algorithm(s), or a group (all, benchmark, every).",
-            show_default=False,
-            autocompletion=complete_algorithm,
-        ),
-    ] = None,
-    preset: Annotated[
-        list[str] | None,
-        typer.Option("--preset", help="Only these preset(s).", show_default=False),
-    ] = None,
+    env: _OnlyEnv = None,
+    algo: _OnlyAlgo = None,
+    preset: _OnlyPreset = None,
     as_json: JsonOption = False,
     db: DbOption = None,
 ) -> None:

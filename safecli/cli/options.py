@@ -10,7 +10,7 @@ from __future__ import annotations
 import subprocess
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -101,6 +101,50 @@ class FigureStyle(StrEnum):
 
     screen = "screen"
     paper = "paper"
+
+
+# ---- selecting stored runs: the same four filters, each command saying what they select ---
+def env_filter(help: str) -> Any:
+    """``--env ENV[,ENV…]``: runs of these domain(s)."""
+    return Annotated[
+        list[str] | None,
+        typer.Option(
+            "--env",
+            metavar="ENV[,ENV…]",
+            help=help,
+            show_default=False,
+            autocompletion=complete_domain,
+        ),
+    ]
+
+
+def algo_filter(help: str) -> Any:
+    """``--algo ALGO[,ALGO…]``: runs of these algorithm(s) or group(s)."""
+    return Annotated[
+        list[str] | None,
+        typer.Option(
+            "--algo",
+            metavar="ALGO[,ALGO…]",
+            help=help,
+            show_default=False,
+            autocompletion=complete_algorithm,
+        ),
+    ]
+
+
+def preset_filter(help: str) -> Any:
+    """``--preset PRESET[,PRESET…]``: runs of these preset(s)."""
+    return Annotated[
+        list[str] | None,
+        typer.Option("--preset", metavar="PRESET[,PRESET…]", help=help, show_default=False),
+    ]
+
+
+def seed_filter(help: str) -> Any:
+    """``--seed SEED``: numbers, lists and ranges (repeatable)."""
+    return Annotated[
+        list[str] | None, typer.Option("--seed", metavar="SEED", help=help, show_default=False)
+    ]
 
 
 # ---- the training option set of `run` and `sweep-theta` ----------------------------------

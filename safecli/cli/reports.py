@@ -24,13 +24,27 @@ from safecli.cli.options import (
     DbOption,
     FigureStyle,
     JsonOption,
-    complete_algorithm,
+    algo_filter,
     complete_report,
+    preset_filter,
+    seed_filter,
 )
 from safecli.store.paths import results_dir_for  # x.db → x.results/
 
 # Reports whose printed text is the result itself (stdout); the rest print notes (stderr).
 CONTENT_REPORTS = ("table1", "aggregate", "claims", "goals", "vs-paper", "benchmark", "all")
+
+_ReportAlgo = algo_filter(
+    "Table 1 and the reports on it (aggregate, claims, goals, index.html): "
+    "these algorithm(s) or a group. Default: all, the paper's (with the tabular "
+    "check beside it); benchmark or every adds the baselines. paired: the "
+    "algorithm(s) to pair (default: every one that reads the knob). mask-rules: "
+    "these algorithm(s) (default: every one evaluated)."
+)
+_ReportPreset = preset_filter(
+    "mask-rules: only runs of these preset(s) (default: each preset its own rows)."
+)
+_ReportSeed = seed_filter("mask-rules: only these seed(s), e.g. 0-4 or 1000-1019.")
 
 
 class ReportFormat(StrEnum):
@@ -248,20 +262,7 @@ def report(
     rollouts: Annotated[
         int, typer.Option("--rollouts", help="mask: Monte-Carlo rollouts per pair.")
     ] = 20,
-    algo: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--algo",
-            metavar="ALGO[,ALGO…]",
-            help="Table 1 and the reports on it (aggregate, claims, goals, index.html): "
-            "these algorithm(s) or a group. Default: all, the paper's (with the tabular "
-            "check beside it); benchmark or every adds the baselines. paired: the "
-            "algorithm(s) to pair (default: every one that reads the knob). mask-rules: "
-            "these algorithm(s) (default: every one evaluated).",
-            show_default=False,
-            autocompletion=complete_algorithm,
-        ),
-    ] = None,
+    algo: _ReportAlgo = None,
     plan: Annotated[
         Path | None,
         typer.Option(
@@ -271,24 +272,8 @@ def report(
             "checks are decided on its seeds, under its correction.",
         ),
     ] = None,
-    preset: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--preset",
-            metavar="PRESET[,PRESET…]",
-            help="mask-rules: only runs of these preset(s) (default: each preset its own rows).",
-            show_default=False,
-        ),
-    ] = None,
-    seed: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--seed",
-            metavar="SEED",
-            help="mask-rules: only these seed(s), e.g. 0-4 (design) or 5-9 (held out).",
-            show_default=False,
-        ),
-    ] = None,
+    preset: _ReportPreset = None,
+    seed: _ReportSeed = None,
     eval_seed: Annotated[
         int | None,
         typer.Option(
