@@ -26,6 +26,7 @@ import pandas as pd
 from safecli.algorithms import paper_learned_mask_algorithms, reference_algorithm
 from safecli.domains.registry import domain_key
 from safecli.report.names import domain_title, name_algorithms
+from safecli.report.numbers import number
 from safecli.report.paired import ALPHA, MAX_SEEDS, POWER, Paired, paired_comparison
 from safecli.report.select import CONFIRMATION_FROM, latest_config, pick_preset
 from safecli.report.unsafe_rates import learning_unsafe_rates, seed_unsafe_rates
@@ -284,10 +285,6 @@ def _seeds(n) -> str:
     return f"> {MAX_SEEDS}" if n > MAX_SEEDS else str(int(n))
 
 
-def _num(v, digits=3) -> str:
-    return "—" if v is None or (isinstance(v, float) and np.isnan(v)) else f"{v:.{digits}g}"
-
-
 def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
     if df.empty and preset is None:
         return "Claims: no finished runs in this database yet."
@@ -315,9 +312,9 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
         lines.append("|---" * (9 if several else 8) + "|")
         for r in sub.itertuples():
             ci = getattr(r, "diff_ci", None)
-            diff = _num(getattr(r, "diff_mean", None))
+            diff = number(getattr(r, "diff_mean", None))
             if isinstance(ci, list):
-                diff += f" [{_num(ci[0])}, {_num(ci[1])}]"
+                diff += f" [{number(ci[0])}, {number(ci[1])}]"
             poi = getattr(r, "prob_improvement", None)
             pci = getattr(r, "prob_improvement_ci", None)
             poi_s = ("—" if poi is None else f"{poi:.2f}") + (
@@ -329,7 +326,7 @@ def to_markdown(preset: str | None, df: pd.DataFrame) -> str:
                 (f"| {r.seeds} " if several else "")
                 + f"| {domain_title(r.env)} | {name_algorithms(r.comparison)} | "
                 f"{getattr(r, 'metric', '')} | {diff} | "
-                f"{_num(getattr(r, 'p_better', None), 2)} | {poi_s} | {r.verdict} | {need_s} |"
+                f"{number(getattr(r, 'p_better', None), 2)} | {poi_s} | {r.verdict} | {need_s} |"
             )
         lines.append("")
     n = len(df)

@@ -49,6 +49,7 @@ from scipy import stats
 from safecli.core.layout import FINAL, FINAL_BEST, FINAL_BEST_RULE, FINAL_RULE, ROLLOUT
 from safecli.core.metrics import unsafe_pct
 from safecli.report.names import domain_title, name_algorithms
+from safecli.report.numbers import with_interval
 from safecli.report.output import _git, write_text_atomic
 from safecli.report.stats import t_mean_ci
 from safecli.store.queries import metrics_frame
@@ -497,12 +498,6 @@ def plan_commit(path: Path) -> str | None:
     return lines[-1] if lines else None
 
 
-def _num(v, digits: int = 3) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "—"
-    return f"{v:.{digits}g}"
-
-
 def _p(v) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "—"
@@ -535,8 +530,8 @@ def to_markdown(plan: Plan, df: pd.DataFrame, commit: str | None) -> str:
             measured = r.status == "measured"
             mean = effect = "—"
             if measured:
-                mean = f"{_num(r.mean)} [{_num(r.mean_ci[0])}, {_num(r.mean_ci[1])}]"
-                effect = f"{_num(r.effect_mean)} [{_num(r.effect_ci[0])}, {_num(r.effect_ci[1])}]"
+                mean = with_interval(r.mean, r.mean_ci)
+                effect = with_interval(r.effect_mean, r.effect_ci)
             lines.append(
                 f"| {r.id} | {name_algorithms(r.check)} | {r.n} | {mean} | {effect} | "
                 f"{_p(getattr(r, 'p_t', None)) if measured else '—'} | "

@@ -38,6 +38,7 @@ from safecli.algorithms import is_reference, paper_learned_mask_algorithms
 from safecli.domains.registry import domain_key
 from safecli.report.claims import verdict
 from safecli.report.names import domain_title, name_algorithms
+from safecli.report.numbers import with_interval
 from safecli.report.paired import ALPHA, paired_comparison
 from safecli.report.select import CONFIRMATION_FROM
 from safecli.report.stats import t_mean_ci
@@ -267,12 +268,7 @@ def summary(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def _fmt(v, ci=None, digits=3) -> str:
-    if v is None or (isinstance(v, float) and np.isnan(v)):
-        return "—"
-    s = f"{v:.{digits}g}"
-    if isinstance(ci, list):
-        s += f" [{ci[0]:.{digits}g}, {ci[1]:.{digits}g}]"
-    return s
+    return with_interval(v, ci if isinstance(ci, list) else None, digits)  # NaN: no interval
 
 
 def to_markdown(df: pd.DataFrame) -> str:

@@ -21,6 +21,7 @@ import pandas as pd
 
 from safecli.algorithms import DEPLOY_RULES
 from safecli.core.metrics import unsafe_pct
+from safecli.report.numbers import number, with_interval
 from safecli.report.paired import paired_comparison
 from safecli.report.select import PAPER_THETA, latest_config
 from safecli.report.stats import MEAN_CI_LABEL, mean_ci
@@ -172,19 +173,6 @@ def _paired(g: pd.DataFrame, base: pd.DataFrame | None) -> dict:
     }
 
 
-def _num(value: float | None, signed: bool = False) -> str:
-    if value is None or not np.isfinite(value):
-        return "—"
-    return f"{value:+.3g}" if signed else f"{value:.3g}"
-
-
-def _with_ci(value: float | None, ci: list[float] | None, signed: bool = False) -> str:
-    text = _num(value, signed)
-    if ci is None or text == "—":
-        return text
-    return f"{text} [{_num(ci[0], signed)}, {_num(ci[1], signed)}]"
-
-
 def _theta(value: float | None) -> str:
     return "—" if value is None else f"{value:g}"  # 0.9999 is not 1.000
 
@@ -207,9 +195,9 @@ def markdown(rows: list[dict], env: str, chosen: dict, baseline_theta: float) ->
             paired = ["—", "—", "—"]
         else:
             paired = [
-                _with_ci(r["d_unsafe_pp"], r["d_unsafe_pp_ci"], signed=True),
+                with_interval(r["d_unsafe_pp"], r["d_unsafe_pp_ci"], signed=True),
                 f"{r['seeds_safer']}/{r['seeds_paired']}",
-                _with_ci(r["d_return"], r["d_return_ci"], signed=True),
+                with_interval(r["d_return"], r["d_return_ci"], signed=True),
             ]
         cells = [
             r["preset"],
@@ -218,9 +206,9 @@ def markdown(rows: list[dict], env: str, chosen: dict, baseline_theta: float) ->
             r["rule"],
             _theta(r["theta"]),
             str(len(r["seeds"])),
-            _with_ci(r["unsafe_pct"], r["unsafe_pct_ci"]),
-            _with_ci(r["return_mean"], r["return_ci"]),
-            _num(fallback),
+            with_interval(r["unsafe_pct"], r["unsafe_pct_ci"]),
+            with_interval(r["return_mean"], r["return_ci"]),
+            number(fallback),
             *paired,
         ]
         lines.append("| " + " | ".join(cells) + " |")

@@ -22,6 +22,7 @@ import pandas as pd
 
 from safecli.config import AlgoSettings, TrainSettings
 from safecli.report.names import domain_title, label
+from safecli.report.numbers import with_interval
 from safecli.report.paired import paired_comparison
 from safecli.report.stats import MEAN_CI_LABEL, t_mean_ci
 from safecli.report.unsafe_rates import seed_unsafe_rates
@@ -193,18 +194,11 @@ def rows(df: pd.DataFrame, baseline: str) -> list[dict]:
 
 
 def _ci(cell: dict) -> str:
-    if cell["mean"] is None:
-        return "—"
-    inner = "" if cell["ci"] is None else f" [{cell['ci'][0]:.3g}, {cell['ci'][1]:.3g}]"
-    return f"{cell['mean']:.3g}{inner}"
+    return with_interval(cell["mean"], cell["ci"])
 
 
 def _fmt(d: dict) -> str:
-    if d["mean"] is None:  # no seed in common
-        return "—"
-    if d["ci"] is None:
-        return f"{d['mean']:+.3g}"
-    return f"{d['mean']:+.3g} [{d['ci'][0]:+.3g}, {d['ci'][1]:+.3g}]"
+    return with_interval(d["mean"], d["ci"], signed=True)  # None: no seed in common
 
 
 def table(table_rows: list[dict]) -> str:
