@@ -40,6 +40,7 @@ from safecli.cli.options import (
     SeedsOption,
     SetOption,
     ThetasOption,
+    complete_algorithm,
     complete_domain,
 )
 from safecli.core import numerics
@@ -312,8 +313,23 @@ def sweep(
 
 @guard
 def tune(
-    env: Annotated[str, typer.Argument(help="Domain.")],
-    algo: Annotated[str, typer.Option("--algo", help="Algorithm to tune (one).")],
+    env: Annotated[
+        str,
+        typer.Argument(
+            metavar="ENV",
+            help="Domain (subhunt, continuum, navigation, urban).",
+            autocompletion=complete_domain,
+        ),
+    ],
+    algo: Annotated[
+        str,
+        typer.Option(
+            "--algo",
+            metavar="ALGO",
+            help="Algorithm to tune (one).",
+            autocompletion=complete_algorithm,
+        ),
+    ],
     space: Annotated[
         str, typer.Option("--space", help="Search space: shared, masked, or one of --space-file.")
     ] = "shared",
