@@ -141,11 +141,12 @@ def test_an_interrupted_trial_is_proposed_again_with_its_settings(tuned, tmp_pat
 def test_the_fragment_pastes_into_experiments_toml_as_the_best_trial(tuned):
     folder, result = tuned
     text = fragment(result)
-    assert text.startswith("# design_seeds = 0, 2 trials, objective safe-return")
+    assert text.startswith("# 2 trials on design seeds 0, objective safe-return")
     config = folder / "pasted.toml"
     config.write_text(TOML + "\n" + text)
     (spec,) = expand_runs(load_experiments(config), ["continuum"], ["dqn"], "tiny")
-    assert spec.config_hash == result.best.config_hash
+    assert spec.config_hash == result.best.config_hash  # design_seeds enters no hash
+    assert list(spec.design_seeds) == [0]  # the seeds the search chose on, recorded
 
 
 def test_the_fragment_changes_the_tuned_algorithms_cells_only(tuned):
@@ -153,7 +154,8 @@ def test_the_fragment_changes_the_tuned_algorithms_cells_only(tuned):
     every other method of the domain at its settings and its hash."""
     folder, result = tuned
     pasted = tomllib.loads(fragment(result))["presets"]["tiny"]["domains"]["continuum"]
-    assert set(pasted) == {"algos"} and pasted["algos"]["dqn"] == result.best.params
+    assert set(pasted) == {"algos"} and pasted["algos"]["dqn"].pop("design_seeds") == [0]
+    assert pasted["algos"]["dqn"] == result.best.params
     others = ["two-dqn", "joint-dqn", "penalty-dqn", "deploy-shield"]
     config = folder / "pasted-others.toml"
     config.write_text(TOML + "\n" + fragment(result))

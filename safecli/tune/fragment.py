@@ -5,8 +5,9 @@ Every knob, training settings and algorithm knobs alike, goes into
 setting there is the tuned algorithm's own and leaves the domain's other algorithms as
 they are (the algorithms whose layers start from A's — the shields on Two-DQN's stage 1 —
 read it too, and the fragment says so). The
-design seeds, the trial count and the objective are recorded as a comment line
-``# design_seeds = 0-4, …``, so the fragment stays a valid file today.
+table records the design seeds as its ``design_seeds`` (metadata, no part of any
+configuration hash), so the reports never call the seeds the search chose on held out; a
+comment line above it names the trial count and the objective.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ def fragment(result: TuneResult) -> str:
     assert best is not None
     heirs = [a for a, spec in ALGORITHMS.items() if spec.layers_from == req.algo]
     lines = [
-        f"# design_seeds = {seed_text(req.seeds)}, {req.trials} trials, objective "
+        f"# {req.trials} trials on design seeds {seed_text(req.seeds)}, objective "
         f"{objective_text(result)}",
         f"# {req.algo} best: trial {best.slot + 1} of study {result.study_name} "
         f"({best.config_hash}); on the design seeds ({best.score.phase}) return "
@@ -68,8 +69,14 @@ def fragment(result: TuneResult) -> str:
     lines += [
         f"[presets.{req.preset}.domains.{req.env}.algos.{req.algo}]",
         *(_line(k, v, result.base_values) for k, v in best.params.items()),
+        f"design_seeds = {toml_value(_design_seeds(req.seeds))}",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _design_seeds(seeds: list[int]) -> list[int | str]:
+    """As the preset's tables write them: a lone seed an integer, a run of seeds "a-b"."""
+    return [part if "-" in part else int(part) for part in seed_text(seeds).split(",")]
 
 
 def _line(knob: str, value: Any, before: dict[str, Any]) -> str:
