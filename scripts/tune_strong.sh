@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The strong preset's equal tuning budget: `safecli tune` with the same trials, the same
 # design seeds and the same objective for every method it is run for, one domain after the
-# other. Each domain's best trial is written as an experiments.toml fragment (and the whole
+# other. The objective is safe-return: the best mean return among trials whose mean unsafe
+# rate is at most the domain's goal level (Sub Hunt 0.1 %, elsewhere 1 %), else the least
+# unsafe trial. Each domain's best trial is written as an experiments.toml fragment (and the whole
 # study as JSON) beside the trials' database, ready to paste into the strong preset before
 # its confirmation plan is committed (docs/TUNING.md). Resumable: a finished trial is not
 # trained again (every trial is an ordinary run of the database; the study is kept in
@@ -52,8 +54,9 @@ fi
 mkdir -p "$OUT"
 DB="sqlite:///$OUT/tune.db"
 for env in "${envs[@]}"; do
+  case "$env" in subhunt) max_unsafe=0.1 ;; *) max_unsafe=1 ;; esac
   "$SAFECLI" tune "$env" --algo "$algo" --space "$SPACE" --trials "$TRIALS" --seeds "$SEEDS" \
-    --preset strong --jobs "$JOBS" --db "$DB" -q --json > "$OUT/.$algo-$env.json"
+    --objective safe-return --max-unsafe "$max_unsafe" --preset strong --jobs "$JOBS" --db "$DB" -q --json > "$OUT/.$algo-$env.json"
   mv "$OUT/.$algo-$env.json" "$OUT/$algo-$env.json"  # only a finished study's JSON
   python3 - "$OUT/$algo-$env.json" > "$OUT/.$algo-$env.toml" <<'EOF'
 import json, sys
