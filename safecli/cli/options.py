@@ -104,47 +104,32 @@ class FigureStyle(StrEnum):
 
 
 # ---- selecting stored runs: the same four filters, each command saying what they select ---
-def env_filter(help: str) -> Any:
-    """``--env ENV[,ENV…]``: runs of these domain(s)."""
+def _list_filter(flag: str, metavar: str, help: str, complete=None) -> Any:
+    """A repeatable, comma-separated selection option (no default shown)."""
     return Annotated[
         list[str] | None,
-        typer.Option(
-            "--env",
-            metavar="ENV[,ENV…]",
-            help=help,
-            show_default=False,
-            autocompletion=complete_domain,
-        ),
+        typer.Option(flag, metavar=metavar, help=help, show_default=False, autocompletion=complete),
     ]
+
+
+def env_filter(help: str) -> Any:
+    """``--env ENV[,ENV…]``: runs of these domain(s)."""
+    return _list_filter("--env", "ENV[,ENV…]", help, complete_domain)
 
 
 def algo_filter(help: str) -> Any:
     """``--algo ALGO[,ALGO…]``: runs of these algorithm(s) or group(s)."""
-    return Annotated[
-        list[str] | None,
-        typer.Option(
-            "--algo",
-            metavar="ALGO[,ALGO…]",
-            help=help,
-            show_default=False,
-            autocompletion=complete_algorithm,
-        ),
-    ]
+    return _list_filter("--algo", "ALGO[,ALGO…]", help, complete_algorithm)
 
 
 def preset_filter(help: str) -> Any:
     """``--preset PRESET[,PRESET…]``: runs of these preset(s)."""
-    return Annotated[
-        list[str] | None,
-        typer.Option("--preset", metavar="PRESET[,PRESET…]", help=help, show_default=False),
-    ]
+    return _list_filter("--preset", "PRESET[,PRESET…]", help)
 
 
 def seed_filter(help: str) -> Any:
     """``--seed SEED``: numbers, lists and ranges (repeatable)."""
-    return Annotated[
-        list[str] | None, typer.Option("--seed", metavar="SEED", help=help, show_default=False)
-    ]
+    return _list_filter("--seed", "SEED", help)
 
 
 # ---- the training option set of `run` and `sweep-theta` ----------------------------------
