@@ -88,3 +88,22 @@ def test_presets_paired_against_a_baseline_preset(tmp_path):
     rows |= {line.split(" | ")[0]: line for line in res.stdout.splitlines() if line[:3] == "| t"}
     assert set(rows) == {"| slow", "| tiny"}, res.stdout
     assert rows["| tiny"].count("—") == 4 and rows["| slow"].split(" | ")[1] == "0,1"
+
+
+def test_a_training_setting_left_out_of_the_identity_at_its_default_still_pairs(tmp_path):
+    """q_loss entered the settings after the first hashes: a run at its default ("huber")
+    stores no q_loss at all, and DQN stores no algorithm settings either. The sweep's
+    baseline runs are still found, as the default's value."""
+    cfg = tmp_path / "experiments.toml"
+    cfg.write_text(TINY_TOML.replace("train_steps = 600", "train_steps = 300"))
+    db = f"sqlite:///{tmp_path / 'r.db'}"
+    env = {"SAFECLI_RESULTS": str(tmp_path / "res")}
+    out = run_cli("sweep", "continuum", "--param", "q_loss", "--values", "huber,mse",
+                  "--algos", "dqn", "--seeds", "3", "--preset", "tiny", "--config", str(cfg),
+                  "--db", db, "-q", env=env)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    res = run_cli("report", "paired", "--db", db, "--env", "continuum", "--param", "q_loss",
+                  "--baseline", "huber", "--json", env=env)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rows = {r["value"]: r for r in json.loads(res.stdout)["rows"]}
+    assert set(rows) == {"huber", "mse"} and rows["mse"]["vs_baseline"]["unsafe_pp"]["seeds"] == 3

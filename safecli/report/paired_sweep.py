@@ -30,7 +30,8 @@ from safecli.store.queries import metrics_frame, runs_frame
 
 
 def knob_default(param: str) -> str | None:
-    """The knob's default: a stored configuration leaves out algorithm knobs at theirs."""
+    """The knob's default: a stored configuration leaves out algorithm knobs at theirs, and
+    training settings added later (``later``) too, so older hashes stay as they were."""
     for cls in (AlgoSettings, TrainSettings):
         for f in dataclasses.fields(cls):
             if f.name == param and f.default is not dataclasses.MISSING:
@@ -45,8 +46,8 @@ def knob_value(config_json: str, param: str) -> tuple[str | None, str]:
     for part in (cfg.get("algo_settings", {}), cfg.get("train", {})):
         if param in part:
             value = str(part.pop(param)).lower()
-    if value is None and cfg.get("algo_settings"):
-        value = knob_default(param)
+    if value is None:  # left out at its default (a knob the algorithm does not read: all
+        value = knob_default(param)  # its runs share the value, so it is no sweep)
     return value, json.dumps(cfg, sort_keys=True)
 
 
