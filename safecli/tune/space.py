@@ -40,6 +40,7 @@ BUILTIN_SPACES = """
 [tune.space.shared]
 lr = { low = 1e-4, high = 3e-3, log = true }
 reward_scale = [0.01, 0.1, 1.0]
+q_loss = ["huber", "mse"]
 double_q = [false, true]
 dueling = [false, true]
 n_step = [1, 3, 5]
