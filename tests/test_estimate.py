@@ -94,3 +94,26 @@ def _jobs_of_plan(config, tmp_path):
     exp = load_experiments(config)
     specs = expand_runs(exp, ["continuum"], ["dqn"], "tiny", None)
     return [j for s in specs for j in plan_jobs([s], [0, 1], "sqlite://", tmp_path)]
+
+
+def _timings(**cpu) -> estimate.Rates:
+    import pandas as pd
+
+    row = {
+        "env": "continuum", "algo": "dqn", "config_hash": "h", "hidden": (64, 64),
+        "batch_size": 64, "seeds": 2, "wall_seconds": 100.0, "train_seconds": 80.0,
+        "train_steps": 1000, "eval_seconds": 10.0, "eval_calls": 4, "eval_episodes": 400,
+        "eval_loop_steps": 400, "eval_episode_steps": 8000, **cpu,
+    }  # fmt: skip
+    return estimate.Rates(pd.DataFrame([row])).measured_from_frame()
+
+
+def test_a_job_that_shared_its_core_projects_its_cpu_time_not_its_wall_time():
+    """The rates come from CPU seconds where a job recorded them: one that got half of a
+    core (wall 80 s, CPU 40 s of training) projects the 40 s a quiet machine takes."""
+    loaded = _timings(train_cpu_seconds=40.0, eval_cpu_seconds=5.0)
+    older = _timings()  # recorded before the CPU clock: its wall seconds stand
+    args = ("continuum", "dqn", (64, 64), 64, 2)
+    assert loaded.step_seconds(*args)[0] == pytest.approx(40.0 / 1000)
+    assert older.step_seconds(*args)[0] == pytest.approx(80.0 / 1000)
+    assert sum(loaded.eval_rates("continuum")) < sum(older.eval_rates("continuum"))

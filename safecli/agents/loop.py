@@ -12,7 +12,6 @@ Learners know no database: at every checkpoint they hand a `Checkpoint` to a cal
 
 from __future__ import annotations
 
-import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -294,12 +293,13 @@ class SeedBatchTrainer(ABC):
         stages = self.stages()  # fixed for the run: not rebuilt every step
         total = sum(s.steps for s in stages)
         every = self.hp.checkpoint_every
-        t0, first_step, self._callback_seconds = time.perf_counter(), self.global_step, 0.0
+        t0, first_step, self._callback_time = timing.now(), self.global_step, (0.0, 0.0)
         try:
             self._loop(stages, total, every, on_checkpoint)
         finally:  # the loop's own time, without its checkpoints' evaluations and writes
-            timing.TOTALS.train_seconds += time.perf_counter() - t0 - self._callback_seconds
-            timing.TOTALS.train_steps += self.global_step - first_step
+            wall, cpu = timing.elapsed(t0)
+            spent = (wall - self._callback_time[0], cpu - self._callback_time[1])
+            timing.TOTALS.add_train(spent, self.global_step - first_step)
 
     def _loop(self, stages: list[Stage], total: int, every: int, on_checkpoint) -> None:
         while self.global_step < total:
@@ -359,13 +359,14 @@ class SeedBatchTrainer(ABC):
             self.ep_return[i], self.ep_discount[i], self.ep_length[i] = 0.0, 1.0, 0
 
     def _checkpoint(self, on_checkpoint, stage: Stage, is_last: bool) -> None:
-        t0 = time.perf_counter()
+        t0 = timing.now()
         rollout = [log.summary() for log in self.logs]
         self.logs = [EpisodeLog() for _ in range(self.n)]
         try:
             self._call_back(on_checkpoint, stage, is_last, rollout)
         finally:
-            self._callback_seconds += time.perf_counter() - t0
+            wall, cpu = timing.elapsed(t0)
+            self._callback_time = (self._callback_time[0] + wall, self._callback_time[1] + cpu)
 
     def _call_back(self, on_checkpoint, stage: Stage, is_last: bool, rollout) -> None:
         on_checkpoint(

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import dataclasses
 import random
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -197,13 +196,12 @@ class MaskablePPOTrainer:
         every = self.hp.checkpoint_every
         while self.global_step < end:
             chunk = min(every, end - self.global_step)
-            t0 = time.perf_counter()
+            t0 = timing.now()
             for seed in self._ppo:
                 seed.learn(chunk)
             # The loop's own time, without the checkpoint's evaluations and writes (as
             # SeedBatchTrainer's: `run --dry-run` learns per-step rates from it).
-            timing.TOTALS.train_seconds += time.perf_counter() - t0
-            timing.TOTALS.train_steps += chunk
+            timing.TOTALS.add_train(timing.elapsed(t0), chunk)
             self.global_step += chunk
             rollout = [seed.env.take_log().summary() for seed in self._ppo]
             on_checkpoint(

@@ -14,6 +14,10 @@ reference machine's figures where none has run here:
   evaluations and large final ones;
 * value iteration, once per domain whose model is not cached yet.
 
+Training and evaluation rates are learned from each job's CPU seconds where it recorded
+them (safecli.core.timing), its wall seconds otherwise: a job that shared its core with
+other work does not slow the projection, which is for a machine the command has to itself.
+
 Two-DQN's stage 1 is shared by every θ of a sweep: it is charged to the first job that
 trains it and to no other (nor to any when its file already exists).
 """
@@ -95,10 +99,21 @@ class Rates:
         import pandas as pd
 
         df = pd.DataFrame() if engine is None else job_timings(engine)
-        if not df.empty:
+        return cls(df).measured_from_frame()
+
+    def measured_from_frame(self) -> Rates:
+        """The finished jobs' frame readied: the usable rows, each job's fixed cost, and
+        the clock its rates are read from."""
+        df = self.jobs
+        if not getattr(df, "empty", True):
             df = df[(df["wall_seconds"] > 0) & (df["seeds"] > 0)].copy()
             df["fixed"] = (df["wall_seconds"] - df["train_seconds"] - df["eval_seconds"]).clip(0)
-        return cls(df)
+            # The rates' clock: CPU seconds where the job recorded them (older jobs did not).
+            for part in ("train", "eval"):
+                cpu = df.get(f"{part}_cpu_seconds")
+                wall = df[f"{part}_seconds"]
+                df[f"{part}_time"] = wall if cpu is None else cpu.where(cpu > 0, wall)
+        return Rates(df)
 
     def _of(self, **match):
         df = self.jobs
@@ -117,7 +132,7 @@ class Rates:
             df = self._of(**match)
             df = df[df["train_steps"] > 0] if len(df) else df
             if len(df):
-                per_job = df["train_seconds"] / df["train_steps"] / df["seeds"].map(_stack)
+                per_job = df["train_time"] / df["train_steps"] / df["seeds"].map(_stack)
                 return float(per_job.median()) * _stack(n), f"{what} over {len(df)} job(s)"
         table = REFERENCE_STEP_SECONDS.get(env, {})
         dqn = table.get("dqn", FALLBACK_STEP_SECONDS)
@@ -141,7 +156,7 @@ class Rates:
         if not len(df):
             return ref
         x = df[["eval_loop_steps", "eval_episode_steps"]].to_numpy(float)
-        y = df["eval_seconds"].to_numpy(float)
+        y = df["eval_time"].to_numpy(float)
         if len(df) >= 2 and np.linalg.matrix_rank(x / x.max(axis=0)) == 2:
             coef, *_ = np.linalg.lstsq(x, y, rcond=None)
             if (coef > 0).all():

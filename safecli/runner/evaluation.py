@@ -6,7 +6,6 @@ Finished rows leave the batch at once (`BatchedSim.take`), so long tails cost li
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
 import numpy as np
@@ -34,7 +33,7 @@ def evaluate(
     state (a risk budget, `runner.policies.Deployment`) also has ``begin(rows)``, called
     once, and ``keep(rows)``, called with the rows that stay whenever episodes end.
     """
-    t0 = time.perf_counter()
+    t0 = timing.now()
     sim = domain.make_sim(episodes, evaluation=True, **(options or {}))
     rng = RowRNG(np.random.default_rng(seed), episodes)
     sim.reset(rng)
@@ -65,7 +64,7 @@ def evaluate(
             sim, rng, live = sim.take(rows), rng.take(rows), live[rows]
             if hasattr(policy, "keep"):
                 policy.keep(rows)
-    timing.TOTALS.eval_seconds += time.perf_counter() - t0
+    timing.TOTALS.add_eval(timing.elapsed(t0))
     timing.TOTALS.eval_calls += 1
     timing.TOTALS.eval_episodes += episodes
     timing.TOTALS.eval_loop_steps += loop_steps
