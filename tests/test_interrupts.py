@@ -116,3 +116,45 @@ def test_ctrl_c_while_worker_processes_start_stops_everything_within_seconds(tmp
     assert proc.returncode == 130, err
     assert stopped_in < 20, stopped_in
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+
+
+# The first worker of a command also starts multiprocessing's resource tracker, whose launch
+# blocks SIGINT around itself and then unblocks it. Inside the block that keeps SIGINT
+# blocked while a worker starts, that left the first worker starting with SIGINT live: a
+# Ctrl-C during its interpreter's start-up aborted it ("Fatal Python error:
+# init_import_site"). The pool starts the tracker first; a worker then begins blocked.
+# The "lazily" case shows the hole itself (Python 3.11's tracker): should a Python stop
+# unblocking SIGINT there, it fails, and the workaround in `pool` can go.
+TRACKER_SNIPPET = """
+import multiprocessing, signal, sys
+from safecli.runner import pool
+from safecli.runner.interrupts import interrupts_deferred
+
+def report(conn):
+    conn.send(signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, set()))
+
+if __name__ == "__main__":
+    if sys.argv[1] == "pool":
+        pool._start_resource_tracker()
+    ctx = multiprocessing.get_context("spawn")
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=report, args=(send,))
+    with interrupts_deferred():
+        proc.start()
+    print("blocked" if recv.recv() else "live")
+    proc.join()
+"""
+
+
+@pytest.mark.parametrize("start, expected", [("pool", "blocked"), ("lazily", "live")])
+def test_the_first_worker_starts_with_sigint_blocked_once_the_tracker_runs(
+    start, expected, tmp_path
+):
+    script = tmp_path / "first_worker.py"
+    script.write_text(TRACKER_SNIPPET)
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    res = subprocess.run(
+        [sys.executable, str(script), start], capture_output=True, text=True, env=env,
+        timeout=120,
+    )  # fmt: skip
+    assert res.stdout.strip() == expected, res.stderr

@@ -86,12 +86,25 @@ def _death(exitcode: int | None) -> str:
     return f"worker process exited with code {exitcode} before reporting"
 
 
+def _start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker now, before any worker. Launched lazily by
+    the first `Process.start`, it would block SIGINT around its own start and then unblock
+    it, inside the block that keeps SIGINT blocked while a worker starts: that worker would
+    begin with SIGINT live, and a Ctrl-C during its interpreter start-up aborts it with a
+    fatal error instead of stopping it cleanly."""
+    from multiprocessing import resource_tracker
+
+    with interrupts_deferred():
+        resource_tracker.ensure_running()
+
+
 def run_pool(jobs: list[Job], workers: int, engine: Store) -> list[JobOutcome]:
     """Run ``jobs`` with at most ``workers`` processes at a time; outcomes in finish order.
 
     A job that reuses another's stage 1 starts once that stage 1 is saved (`JobQueue`);
     until then a free worker takes the next job that is ready."""
     ctx = multiprocessing.get_context("spawn")
+    _start_resource_tracker()
     queue = JobQueue(jobs)
     # sentinel → (index in the plan, job, process, conn)
     running: dict[int, tuple[int, Job, object, object]] = {}
