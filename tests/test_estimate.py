@@ -105,7 +105,7 @@ def _timings(**cpu) -> estimate.Rates:
         "train_steps": 1000, "eval_seconds": 10.0, "eval_calls": 4, "eval_episodes": 400,
         "eval_loop_steps": 400, "eval_episode_steps": 8000, **cpu,
     }  # fmt: skip
-    return estimate.Rates(pd.DataFrame([row])).measured_from_frame()
+    return estimate.Rates.from_frame(pd.DataFrame([row]))
 
 
 def test_a_job_that_shared_its_core_projects_its_cpu_time_not_its_wall_time():

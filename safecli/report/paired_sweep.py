@@ -24,7 +24,7 @@ from safecli.config import AlgoSettings, TrainSettings
 from safecli.report.names import domain_title, label
 from safecli.report.numbers import with_interval
 from safecli.report.paired import paired_comparison
-from safecli.report.stats import MEAN_CI_LABEL, t_mean_ci
+from safecli.report.stats import MEAN_CI_LABEL, mean_ci
 from safecli.report.unsafe_rates import seed_unsafe_rates
 from safecli.store.queries import metrics_frame, runs_frame
 
@@ -146,10 +146,8 @@ def _mean_ci(values, bounds: tuple[float, float] | None = None) -> dict:
     """The mean with its 95 % t interval (a rate's clipped to ``bounds``, as elsewhere);
     no interval below `MIN_SEEDS` seeds."""
     values = np.asarray(values, dtype=float)
-    lo, hi = t_mean_ci(values, bounds=bounds)
-    ci = None if np.isnan(lo) else [float(lo), float(hi)]
     mean = float(values.mean()) if len(values) and not np.isnan(values).any() else None
-    return {"mean": mean, "ci": ci}
+    return {"mean": mean, "ci": mean_ci(values, bounds)}
 
 
 def _paired(p) -> dict:

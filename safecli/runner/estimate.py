@@ -98,14 +98,13 @@ class Rates:
     def measured(cls, engine) -> Rates:
         import pandas as pd
 
-        df = pd.DataFrame() if engine is None else job_timings(engine)
-        return cls(df).measured_from_frame()
+        return cls.from_frame(pd.DataFrame() if engine is None else job_timings(engine))
 
-    def measured_from_frame(self) -> Rates:
-        """The finished jobs' frame readied: the usable rows, each job's fixed cost, and
-        the clock its rates are read from."""
-        df = self.jobs
-        if not getattr(df, "empty", True):
+    @classmethod
+    def from_frame(cls, df) -> Rates:
+        """From finished jobs' timings (`job_timings`): the usable rows, each job's fixed
+        cost, and the clock its rates are read from."""
+        if not df.empty:
             df = df[(df["wall_seconds"] > 0) & (df["seeds"] > 0)].copy()
             df["fixed"] = (df["wall_seconds"] - df["train_seconds"] - df["eval_seconds"]).clip(0)
             # The rates' clock: CPU seconds where the job recorded them (older jobs did not).
@@ -113,7 +112,7 @@ class Rates:
                 cpu = df.get(f"{part}_cpu_seconds")
                 wall = df[f"{part}_seconds"]
                 df[f"{part}_time"] = wall if cpu is None else cpu.where(cpu > 0, wall)
-        return Rates(df)
+        return cls(df)
 
     def _of(self, **match):
         df = self.jobs
